@@ -1,0 +1,77 @@
+"""Cell cross-sections and the paper's bounds on cell geometry.
+
+Sizes, mm: a circle's diameter, a square's side, a regular hexagon's width across corners.
+The *opening* of a cell is the diameter of the largest circle inside its cross-section.
+"""
+
+import math
+
+import shapely
+
+from . import needle
+
+SHAPES = ("circle", "square", "hexagon")
+
+#: Largest opening that the printer closes reliably (7 mm overhang), mm.
+MAX_OPENING = 6.5
+#: Smallest opening the paper prints, mm (must also exceed the needle).
+MIN_OPENING = 2.5
+SCREEN_RANGE = (0.6, 1.0)
+MAX_DEPTH = 5.0
+MIN_WALL = 0.4
+
+
+class CellBoundsError(ValueError):
+    """Cell parameters outside what the paper found printable."""
+
+
+def opening(shape, size):
+    """Inscribed diameter (mm) of a cell cross-section of `shape` and `size` (mm)."""
+    if shape == "circle" or shape == "square":
+        return float(size)
+    if shape == "hexagon":
+        return float(size) * math.sqrt(3.0) / 2.0
+    raise CellBoundsError("cell shape must be one of %s, not %r" % (", ".join(SHAPES), shape))
+
+
+def outline(shape, size, centre=(0.0, 0.0), angle=0.0, segments=48):
+    """shapely Polygon of the cross-section, centred at `centre`, rotated by `angle` (radians)."""
+    cx, cy = centre
+    if shape == "circle":
+        r = size / 2.0
+        pts = [(cx + r * math.cos(2 * math.pi * i / segments + angle),
+                cy + r * math.sin(2 * math.pi * i / segments + angle)) for i in range(segments)]
+    elif shape == "square":
+        h = size / 2.0 * math.sqrt(2.0)
+        pts = [(cx + h * math.cos(math.pi / 4 + i * math.pi / 2 + angle),
+                cy + h * math.sin(math.pi / 4 + i * math.pi / 2 + angle)) for i in range(4)]
+    elif shape == "hexagon":
+        r = size / 2.0
+        pts = [(cx + r * math.cos(math.pi / 2 + i * math.pi / 3 + angle),
+                cy + r * math.sin(math.pi / 2 + i * math.pi / 3 + angle)) for i in range(6)]
+    else:
+        raise CellBoundsError("cell shape must be one of %s, not %r" % (", ".join(SHAPES), shape))
+    return shapely.Polygon(pts)
+
+
+def check_bounds(shape, size, depth, screen, gap, needle_gauge=14):
+    """Raise CellBoundsError with the limit and the fix when a parameter is out of bounds."""
+    d = opening(shape, size)
+    od = needle.outer_diameter(needle_gauge)
+    if d <= od:
+        raise CellBoundsError("a %s of %.2f mm has an opening of %.2f mm, not wider than the %d Ga needle "
+                              "(%.2f mm): make the cells larger" % (shape, size, d, needle_gauge, od))
+    if d < MIN_OPENING:
+        raise CellBoundsError("a %s of %.2f mm has an opening of %.2f mm, below the %.1f mm the paper prints"
+                              % (shape, size, d, MIN_OPENING))
+    if d > MAX_OPENING:
+        raise CellBoundsError("a %s of %.2f mm has an opening of %.2f mm, wider than %.1f mm cannot be closed "
+                              "reliably: make the cells smaller" % (shape, size, d, MAX_OPENING))
+    if not SCREEN_RANGE[0] <= screen <= SCREEN_RANGE[1]:
+        raise CellBoundsError("screen %.2f mm is outside %.1f..%.1f mm (2-3 layers seal and stay clear)"
+                              % (screen, SCREEN_RANGE[0], SCREEN_RANGE[1]))
+    if not 0 < depth <= MAX_DEPTH:
+        raise CellBoundsError("cell depth %.2f mm is outside 0..%.1f mm (the powder must cross the cell)"
+                              % (depth, MAX_DEPTH))
+    if gap < MIN_WALL:
+        raise CellBoundsError("gap %.2f mm between cells is below the %.1f mm minimum wall" % (gap, MIN_WALL))

@@ -1,0 +1,92 @@
+"""Where and how much to inject into one cell, for the layers a slicer really printed.
+
+The paper's rule: from the top down, the highest layer whose opening (the cell's cross-section in
+that layer) has a largest inscribed circle wider than the needle's outer diameter; give up once
+less than `min_fill` of the cell's volume lies below. The point is the circle's centre at the
+layer top; the volume is the cell's volume below the layer top.
+
+The opening of a layer is taken at the layer's slicing plane (its middle), which is where Cura
+cut the outline it printed.
+"""
+
+from dataclasses import dataclass
+
+import shapely
+
+from .meshes import section_polygons
+
+#: Tolerance of the inscribed-circle search, mm.
+CIRCLE_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class Injection:
+    layer: int          # index into the `layers` sequence given to `find_injection`
+    x: float            # mm, print frame
+    y: float
+    z: float            # layer top, mm
+    volume: float       # µl (= mm³) below the layer top
+    opening: float      # diameter of the largest inscribed circle, mm
+    fill: float         # volume / cell volume
+
+
+@dataclass(frozen=True)
+class NotInjectable:
+    reason: str
+
+
+def find_injection(cell, layers, needle_od, min_fill=0.8):
+    """Plan one cell.
+
+    Parameters
+    ----------
+    cell : manifold3d.Manifold
+      The cell cavity in the print frame, mm.
+    layers : sequence of (top, thickness)
+      Layer tops and thicknesses in mm, in print order (ascending tops).
+    needle_od : float
+      Needle outer diameter, mm.
+    min_fill : float
+      Least share of the cell's volume that must lie below the opening.
+
+    Returns
+    -------
+    Injection or NotInjectable
+    """
+    total = cell.volume()
+    if total <= 0:
+        return NotInjectable("the cell has no volume")
+    bbox = cell.bounding_box()
+    zmin, zmax = bbox[2], bbox[5]
+    candidates = [(i, top, thick) for i, (top, thick) in enumerate(layers)
+                  if zmin < top - thick / 2.0 < zmax]
+    if not candidates:
+        return NotInjectable("no printed layer cuts the cell (%.2f..%.2f mm)" % (zmin, zmax))
+    widest = 0.0
+    for i, top, thick in sorted(candidates, key=lambda c: -c[1]):
+        below = cell.trim_by_plane([0.0, 0.0, -1.0], -top).volume() if top < zmax else total
+        if below < min_fill * total:
+            break
+        centre, diameter = _inscribed(section_polygons(cell, top - thick / 2.0))
+        if diameter > needle_od:
+            return Injection(layer=i, x=centre[0], y=centre[1], z=top, volume=below, opening=diameter,
+                             fill=below / total)
+        widest = max(widest, diameter)
+    return NotInjectable("no opening is wider than the needle (%.2f mm) while %d %% of the cell lies below; "
+                         "the widest is %.2f mm" % (needle_od, round(min_fill * 100), widest))
+
+
+def _inscribed(area):
+    """Centre (x, y) and diameter of the largest circle inside the shapely `area`."""
+    if area.is_empty:
+        return (0.0, 0.0), 0.0
+    best = ((0.0, 0.0), 0.0)
+    for poly in getattr(area, "geoms", [area]):
+        if poly.is_empty or poly.area <= 0:
+            continue
+        line = shapely.maximum_inscribed_circle(poly, CIRCLE_TOLERANCE)
+        (cx, cy), _ = line.coords
+        diameter = 2.0 * line.length
+        if diameter > best[1]:
+            best = ((cx, cy), diameter)
+    return best

@@ -1,0 +1,133 @@
+"""The `magnetophoretic` command: the engine and the design back end without OctoPrint.
+
+    magnetophoretic inject GCODE --design DESIGN -o OUT [--settings FILE] [--report REPORT.json]
+    magnetophoretic panel -o OUTDIR [--width 40 --height 40 --shape square --size 4 ...]
+    magnetophoretic settings            # every setting with its default, unit and help, as YAML
+
+Errors exit with status 2 and one line on stderr; no partial output file is left behind.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="magnetophoretic", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("inject", help="add injection blocks to Cura G-code")
+    p.add_argument("gcode")
+    p.add_argument("--design", required=True, help="the .design.json written by 'design' or 'panel'")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--settings", help="YAML or JSON file with settings (same keys as the plugin)")
+    p.add_argument("--report", help="write a JSON report here")
+    p.add_argument("-q", "--quiet", action="store_true")
+
+    p = sub.add_parser("panel", help="make a flat test panel design (the paper's 40 x 40 mm samples)")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--name", default="panel")
+    p.add_argument("--width", type=float, default=40.0)
+    p.add_argument("--height", type=float, default=40.0)
+    p.add_argument("--shape", default="square", choices=("circle", "square", "hexagon"))
+    p.add_argument("--size", type=float, default=4.0, help="diameter / side / across corners, mm")
+    p.add_argument("--gap", type=float, default=1.0)
+    p.add_argument("--depth", type=float, default=3.0)
+    p.add_argument("--screen", type=float, default=0.6)
+    p.add_argument("--margin", type=float, default=2.0)
+    p.add_argument("--needle-gauge", type=int, default=14)
+    p.add_argument("--no-dump-tray", action="store_true")
+
+    sub.add_parser("settings", help="print every setting with its default")
+
+    args = parser.parse_args(argv)
+    try:
+        return {"inject": _inject, "panel": _panel, "settings": _settings}[args.command](args)
+    except KeyboardInterrupt:
+        _fail("interrupted")
+    except (ValueError, OSError, ImportError) as exc:
+        _fail(_one_line(exc))
+
+
+def _inject(args):
+    from geometry.bundle import load_design
+
+    from .engine import inject_file
+    from .engine.settings import Settings, load_file
+
+    settings = load_file(args.settings) if args.settings else Settings()
+    design = load_design(args.design)
+    if not os.path.isfile(args.gcode):
+        raise OSError("no such G-code file: %s" % args.gcode)
+    if os.path.abspath(args.gcode) == os.path.abspath(args.output):
+        raise ValueError("the output must not overwrite the input file")
+    report = inject_file(args.gcode, design, settings, args.output, progress=None if args.quiet else _progress)
+    if not args.quiet:
+        sys.stderr.write("\n")
+    if args.report:
+        _write_json(args.report, report)
+    if report.get("already_processed"):
+        print("already processed: %s copied unchanged" % args.gcode)
+        return 0
+    t = report["totals"]
+    print("%d of %d cells injected in %d blocks, %.2f ml of liquid (%d refills), +%d min; %d not injectable"
+          % (t["cells_injected"], t["cells"], t["blocks"], t["liquid_ml"], t["refills"],
+             round(t["added_time_s"] / 60.0), t["cells_not_injectable"]))
+    for item in report["not_injectable"]:
+        print("  cell %d: %s" % (item["id"], item["reason"]))
+    for warning in report["warnings"]:
+        print("warning: %s" % warning)
+    return 0
+
+
+def _panel(args):
+    from geometry.bundle import write_design
+    from geometry.panel import make_panel
+
+    body, cells, info = make_panel(width=args.width, height=args.height, shape=args.shape, size=args.size,
+                                   gap=args.gap, depth=args.depth, screen=args.screen, margin=args.margin,
+                                   needle_gauge=args.needle_gauge, dump_tray=not args.no_dump_tray)
+    path = write_design(args.output, args.name, body, cells, parameters=info["parameters"], dump=info["dump"],
+                        model_bounds=info["model_bounds"])
+    print("%d cells; body %s, design %s" % (len(cells), os.path.join(args.output, args.name + ".body.stl"), path))
+    return 0
+
+
+def _settings(args):
+    from .engine.settings import TABLE
+
+    for spec in TABLE:
+        bounds = ""
+        if spec.lo is not None:
+            bounds = " [%s..%s]" % (spec.lo, spec.hi)
+        elif spec.choices:
+            bounds = " [%s]" % "|".join(spec.choices)
+        print("# %s%s%s" % (spec.help, (" (%s)" % spec.unit) if spec.unit else "", bounds))
+        print("%s: %s" % (spec.key, json.dumps(spec.default)))
+    return 0
+
+
+def _progress(fraction):
+    sys.stderr.write("\rprocessing %3d %%" % round(100 * fraction))
+    sys.stderr.flush()
+
+
+def _write_json(path, data):
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as handle:
+        json.dump(data, handle, indent=1)
+    os.replace(tmp, path)
+
+
+def _one_line(exc):
+    return " ".join(str(exc).split()) or exc.__class__.__name__
+
+
+def _fail(message):
+    sys.stderr.write("\nmagnetophoretic: error: %s\n" % message)
+    sys.exit(2)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,175 @@
+"""Plan the injections of a print as data: which cells after which layer, where, how much, in
+which order, and when the syringe needs a refill. Only `render` turns a plan into G-code.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from geometry import needle
+from geometry.injection import Injection, find_injection
+
+from .registration import register
+from .scan import GcodeError
+
+
+class PlanError(GcodeError):
+    """The print cannot be planned with these settings; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class Target:
+    id: int
+    x: float            # injection point (needle tip XY), mm, print frame
+    y: float
+    z: float            # top of the layer after which the cell is injected, mm
+    volume: float       # µl
+    layer: int          # scan layer index
+    opening: float      # mm
+    fill: float         # share of the cell volume injected
+    thickness: float    # of that layer, mm
+
+
+@dataclass
+class Block:
+    layer: object       # the scan.Layer after which the block runs
+    top: float          # printed top when the block runs, mm
+    cells: list         # [Target] in travel order
+    liquid: float       # µl leaving the syringe: purge + cells
+    refill: bool        # stop for a refill before this block
+    syringe_before: float  # µl in the syringe when the block starts (after any refill)
+
+
+@dataclass
+class Plan:
+    blocks: list
+    targets: list
+    skipped: list                     # [(cell id, reason)]
+    registration: object
+    footprint: tuple                  # (minx, miny, maxx, maxy), mm
+    dump_tip: tuple                   # (x, y) of the needle tip over the dump, mm
+    dump_z: float = None              # fixed dump: tip Z; design dump: None (follows the tray)
+    tray: tuple = None                # tray cavity (minx, miny, maxx, maxy) in the print frame
+    tray_top: float = None            # tray wall top, mm
+    warnings: list = field(default_factory=list)
+
+    @property
+    def liquid_ul(self):
+        return sum(b.liquid for b in self.blocks)
+
+
+def make_plan(scan, design, settings):
+    """Plan `design` (geometry.bundle.Design) in the scanned G-code with `settings`."""
+    reg = register(scan, design, settings["planning.registration_tolerance"])
+    warnings = list(reg.warnings)
+    od = needle.outer_diameter(settings["injector.needle_gauge"])
+    layers = [(top, thick) for _, top, thick in reg.layers]
+    solids = design.cell_solids()
+    targets, skipped = [], []
+    for cell in design.cells:
+        solid = solids[cell["id"]].translate(list(reg.offset))
+        found = find_injection(solid, layers, od, settings["planning.min_fill"])
+        if isinstance(found, Injection):
+            scan_layer = reg.layers[found.layer][0]
+            if scan_layer.index == reg.layers[-1][0].index:
+                skipped.append((cell["id"], "its opening is in the body's last layer, so nothing would close it"))
+                continue
+            targets.append(Target(cell["id"], found.x, found.y, found.z, found.volume, scan_layer.index,
+                                  found.opening, found.fill, layers[found.layer][1]))
+        else:
+            skipped.append((cell["id"], found.reason))
+    footprint = tuple(scan.footprint())
+    lo, hi = design.body_bounds
+    body_box = (lo[0] + reg.offset[0], lo[1] + reg.offset[1], hi[0] + reg.offset[0], hi[1] + reg.offset[1])
+    footprint = (min(footprint[0], body_box[0]), min(footprint[1], body_box[1]),
+                 max(footprint[2], body_box[2]), max(footprint[3], body_box[3]))
+    tray = tray_top = dump_z = None
+    if settings["dump.source"] == "design":
+        if not design.dump:
+            raise PlanError("the design has no dump tray: set dump.source to 'fixed' and dump.x / dump.y / dump.z "
+                            "to a container's position")
+        tmin = np.asarray(design.dump["min"]) + reg.offset
+        tmax = np.asarray(design.dump["max"]) + reg.offset
+        tray = (tmin[0], tmin[1], tmax[0], tmax[1])
+        tray_top = float(tmax[2])
+        dump_tip = ((tmin[0] + tmax[0]) / 2.0, (tmin[1] + tmax[1]) / 2.0)
+    else:
+        dump_tip = (settings["dump.x"], settings["dump.y"])
+        dump_z = settings["dump.z"]
+        if _near(footprint, dump_tip):
+            raise PlanError("the fixed dump position X%.1f Y%.1f lies over the print (X%.0f..%.0f, Y%.0f..%.0f): move "
+                            "it off the print area" % (dump_tip + footprint[0::2] + footprint[1::2]))
+    blocks = _blocks(scan, targets, dump_tip, settings)
+    return Plan(blocks=blocks, targets=targets, skipped=skipped, registration=reg, footprint=footprint,
+                dump_tip=dump_tip, dump_z=dump_z, tray=tray, tray_top=tray_top, warnings=warnings)
+
+
+def _blocks(scan, targets, start, settings):
+    by_layer = {}
+    for t in targets:
+        by_layer.setdefault(t.layer, []).append(t)
+    capacity = settings["syringe.capacity_ml"] * 1000.0
+    reserve = settings["syringe.reserve_ml"] * 1000.0
+    left = settings["syringe.initial_ml"] * 1000.0
+    purge = settings["syringe.purge_ul"]
+    blocks = []
+    top = 0.0
+    tops = {}
+    for layer in scan.layers:
+        if layer.top is not None:
+            top = max(top, layer.top)
+        tops[layer.index] = top
+    for index in sorted(by_layer):
+        cells = order_cells(by_layer[index], start)
+        need = purge + sum(c.volume for c in cells)
+        if need > capacity - reserve:
+            raise PlanError("the block after layer %d needs %.1f ml, more than the syringe holds (%.1f ml less a %.1f ml "
+                            "reserve)" % (scan.layers[index].number, need / 1000, capacity / 1000, reserve / 1000))
+        refill = left - need < reserve
+        if refill:
+            left = capacity
+        blocks.append(Block(layer=scan.layers[index], top=tops[index], cells=cells, liquid=need, refill=refill,
+                            syringe_before=left))
+        left -= need
+    return blocks
+
+
+def order_cells(cells, start):
+    """A short travel order: nearest neighbour from `start` (x, y), then 2-opt improvements."""
+    if len(cells) <= 2:
+        rest = list(cells)
+        rest.sort(key=lambda c: math.hypot(c.x - start[0], c.y - start[1]))
+        return rest
+    pts = np.array([[c.x, c.y] for c in cells])
+    todo = list(range(len(cells)))
+    route = []
+    here = np.asarray(start, dtype=float)
+    while todo:
+        d = np.hypot(pts[todo, 0] - here[0], pts[todo, 1] - here[1])
+        k = todo.pop(int(np.argmin(d)))
+        route.append(k)
+        here = pts[k]
+    path = np.vstack([np.asarray(start, dtype=float)[None, :], pts[route]])
+    improved = True
+    passes = 0
+    order = list(range(1, len(path)))
+    while improved and passes < 20:
+        improved = False
+        passes += 1
+        for i in range(0, len(order) - 1):
+            for j in range(i + 1, len(order)):
+                a = path[order[i - 1]] if i > 0 else path[0]
+                b = path[order[i]]
+                c = path[order[j]]
+                d = path[order[j + 1]] if j + 1 < len(order) else None
+                before = np.hypot(*(a - b)) + (np.hypot(*(c - d)) if d is not None else 0.0)
+                after = np.hypot(*(a - c)) + (np.hypot(*(b - d)) if d is not None else 0.0)
+                if after < before - 1e-9:
+                    order[i:j + 1] = order[i:j + 1][::-1]
+                    improved = True
+    return [cells[route[k - 1]] for k in order]
+
+
+def _near(box, point, margin=3.0):
+    return box[0] - margin <= point[0] <= box[2] + margin and box[1] - margin <= point[1] <= box[3] + margin

@@ -1,0 +1,122 @@
+"""The injection engine end to end: scan, plan, render, splice; the entry point of CLI and plugin.
+
+The output is the input with every line unchanged and in order plus the inserted blocks. It is
+written to a temporary file beside the destination and moved into place only when complete, so
+an error never leaves a partial file and never touches the input.
+"""
+
+import os
+import tempfile
+
+from .. import __version__
+from . import mixture
+from .plan import make_plan
+from .render import render_block, render_header
+from .scan import scan_file
+
+COPY_CHUNK = 1 << 20
+
+
+def plan_file(gcode_path, design, settings, progress=None):
+    """(scan, plan) of a G-code file for a design, without writing anything."""
+    scan = scan_file(gcode_path, progress=progress)
+    if scan.processed:
+        return scan, None
+    return scan, make_plan(scan, design, settings)
+
+
+def inject_file(gcode_path, design, settings, out_path, progress=None):
+    """Write the injected G-code of `gcode_path` to `out_path`; return the report (dict).
+
+    An already processed file is copied unchanged (report["already_processed"] is True).
+    Raises scan.GcodeError (and its subclasses) or render.RenderError with a one-line reason.
+    """
+    report_progress = progress or (lambda fraction: None)
+    scan, plan = plan_file(gcode_path, design, settings, progress=lambda f: report_progress(0.6 * f))
+    if plan is None:
+        if os.path.abspath(gcode_path) != os.path.abspath(out_path):
+            _splice(gcode_path, out_path, [], report_progress)
+        return {"version": __version__, "already_processed": True, "gcode": os.path.basename(gcode_path)}
+    inserts = []
+    added = 0.0
+    block_reports = []
+    for block in plan.blocks:
+        lines, seconds = render_block(block, block.layer.state, plan, settings)
+        inserts.append((block.layer.end, lines))
+        added += seconds
+        block_reports.append({"layer": block.layer.number, "layer_index": block.layer.index,
+                              "cells": [c.id for c in block.cells], "liquid_ul": round(block.liquid, 2),
+                              "refill": block.refill, "seconds": round(seconds, 1)})
+    grams = mixture.grams(plan.liquid_ul / 1000.0)
+    header = render_header(plan, design, settings, added, grams)
+    inserts.insert(0, (scan.header_end, header))
+    report_progress(0.8)
+    _splice(gcode_path, out_path, [(pos, _encode(lines, scan.line_ending)) for pos, lines in inserts],
+            lambda f: report_progress(0.8 + 0.2 * f))
+    return _report(gcode_path, design, settings, scan, plan, block_reports, added, grams)
+
+
+def _encode(lines, ending):
+    return ending.join(line.encode("utf-8") for line in lines) + ending
+
+
+def _splice(src, dst, inserts, progress):
+    """Copy `src` to `dst`, adding bytes at the given offsets [(offset, bytes)] (sorted)."""
+    inserts = sorted(inserts, key=lambda item: item[0])
+    folder = os.path.dirname(os.path.abspath(dst))
+    fd, tmp = tempfile.mkstemp(prefix=".magnetophoretic-", suffix=".part", dir=folder)
+    try:
+        size = os.path.getsize(src)
+        with open(src, "rb") as inp, os.fdopen(fd, "wb") as out:
+            pos = 0
+            for offset, data in inserts + [(size, b"")]:
+                remaining = offset - pos
+                while remaining > 0:
+                    chunk = inp.read(min(COPY_CHUNK, remaining))
+                    if not chunk:
+                        raise IOError("the input file changed while it was processed")
+                    out.write(chunk)
+                    remaining -= len(chunk)
+                pos = offset
+                out.write(data)
+                progress(pos / max(size, 1))
+        os.replace(tmp, dst)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def _report(gcode_path, design, settings, scan, plan, blocks, added, grams):
+    by_index = {layer.index: layer for layer in scan.layers}
+    cells = [{"id": t.id, "x": round(t.x, 3), "y": round(t.y, 3), "z": round(t.z, 3),
+              "layer": by_index[t.layer].number, "layer_index": t.layer, "layer_thickness": round(t.thickness, 4),
+              "volume_ul": round(t.volume, 2),
+              "opening_mm": round(t.opening, 3), "fill": round(t.fill, 4)} for t in plan.targets]
+    return {
+        "version": __version__,
+        "already_processed": False,
+        "design": design.name,
+        "gcode": os.path.basename(gcode_path),
+        "generator": scan.generator,
+        "settings_digest": settings.digest(),
+        "registration": {"mesh": plan.registration.mesh, "offset": [round(v, 3) for v in plan.registration.offset],
+                         "bottom": round(plan.registration.bottom, 3)},
+        "warnings": plan.warnings,
+        "cells": sorted(cells, key=lambda c: c["id"]),
+        "not_injectable": [{"id": cid, "reason": reason} for cid, reason in plan.skipped],
+        "blocks": blocks,
+        "totals": {
+            "cells": len(design.cells),
+            "cells_injected": len(plan.targets),
+            "cells_not_injectable": len(plan.skipped),
+            "liquid_ml": round(plan.liquid_ul / 1000.0, 4),
+            "cells_liquid_ml": round(sum(t.volume for t in plan.targets) / 1000.0, 4),
+            "blocks": len(plan.blocks),
+            "refills": sum(1 for b in plan.blocks if b.refill),
+            "added_time_s": round(added, 1),
+            "mixture_g": {k: round(v, 3) for k, v in grams.items()},
+        },
+    }

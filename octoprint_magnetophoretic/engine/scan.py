@@ -1,0 +1,455 @@
+"""First pass over a Cura G-code file: layers, their real tops, extents and the printer state at
+every layer end, read as a stream in fixed-size chunks (memory does not grow with the file).
+
+Layers are keyed by order of appearance (`;LAYER:` numbers may be negative for a raft). A layer's
+top is the highest Z at which it extrudes, so Z-hops and the travel to the next layer's height
+that Cura writes at the end of a layer do not count. Insertion point "after layer i" is the
+byte offset where the next `;LAYER:` line starts (after `;TIME_ELAPSED`), or for the last layer
+the end of its `;TIME_ELAPSED` line, before the end G-code.
+
+Most layers take a fast path of compiled regular expressions over the layer's bytes; a layer
+that changes modes (G90/G91, M82/M83, G92, G10/G11, T…) goes through the exact line tracker.
+"""
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .state import State, Tracker
+
+CHUNK = 4 << 20
+HEAD_BYTES = 64 << 10
+
+_LAYER = b"\n;LAYER:"
+# Commands that change modes or positions in ways the fast path does not follow. Cura writes
+# commands upper-case at the start of a line; anything else takes the exact path.
+_RARE = re.compile(rb"\n(?:G9[01]|G[23] |G28|M8[23]|T\d|G92 [XYZ])")
+_ZWORD = re.compile(rb" Z(-?\d+\.?\d*)")
+# Cura writes moves as G1 [F] X Y [Z] E: an X Y pair directly followed by E is an extrusion.
+_EXTRUDE = re.compile(rb" Y-?[\d.]+(?: Z-?[\d.]+)? E\d")
+_MARK = re.compile(rb"\n;(TYPE|MESH):([^\r\n]*)")
+_XYE = re.compile(rb"X-?[\d.]+ Y-?[\d.]+(?= (?:Z-?[\d.]+ )?E\d)")
+# Outer walls are a third of a typical file; their extents change little from one layer to the
+# next, so the fast path measures them on every WALL_STRIDE-th layer (and the first and last).
+WALL_STRIDE = 3
+_TIME = re.compile(rb"\n;TIME_ELAPSED:[^\n]*\n")
+
+# Types whose XY extents bound what is printed (inner walls, skin and infill lie inside them).
+_OUTLINE_TYPES = ("WALL-OUTER", "SKIRT", "SUPPORT", "SUPPORT-INTERFACE", "SUPPORT-INFILL", "PRIME-TOWER",
+                  "SUPPORT-ROOF", "SUPPORT-BOTTOM")
+
+
+class GcodeError(ValueError):
+    """The file is not G-code this engine can process; the message says why."""
+
+
+class ForeignGcode(GcodeError):
+    """G-code from another slicer: the plugin passes it through untouched."""
+
+
+@dataclass
+class Layer:
+    index: int                 # order of appearance, 0-based
+    number: int                # Cura's ;LAYER: number (negative for raft layers)
+    group: int                 # mesh group (more than one with "one at a time")
+    end: int                   # byte offset of the insertion point after this layer
+    top: float = None          # highest Z of the layer's extrusion, mm (None: no extrusion)
+    state: State = None        # printer state at `end`
+    meshes: set = field(default_factory=set)   # meshes printed in this layer
+    walls: dict = field(default_factory=dict)  # mesh name -> [minx, miny, maxx, maxy] of its outer walls
+    samples: dict = field(default_factory=dict)  # mesh name -> (n, 2) float: some outer-wall points, mm
+    outline: list = None       # [minx, miny, maxx, maxy] of every outline-type extrusion
+
+
+@dataclass
+class Scan:
+    size: int
+    line_ending: bytes
+    generator: str
+    flavor: str
+    layers: list
+    meshes: list
+    groups: int
+    processed: bool
+    header_end: int            # byte offset after Cura's header comments (where our header goes)
+    relative_e: bool
+    firmware_retraction: bool
+    max_z: float
+    settings: dict = field(default_factory=dict)  # Cura settings found in ;SETTING_3 (front end only)
+
+    def body_layers(self, mesh):
+        return [layer for layer in self.layers if mesh in layer.meshes]
+
+    def extents(self, mesh):
+        """[minx, miny, maxx, maxy] of `mesh`'s outer walls over all layers, or None."""
+        boxes = [layer.walls[mesh] for layer in self.layers if mesh in layer.walls]
+        return _union(boxes)
+
+    def footprint(self):
+        """[minx, miny, maxx, maxy] of everything printed (outer walls, skirt, brim, support)."""
+        return _union([layer.outline for layer in self.layers if layer.outline] +
+                      [b for layer in self.layers for b in layer.walls.values()])
+
+
+def scan_file(path, progress=None):
+    """Scan the G-code file at `path`. Raises GcodeError for files it cannot process."""
+    with open(path, "rb") as handle:
+        return scan_stream(handle, progress=progress)
+
+
+def scan_stream(handle, progress=None):
+    head = handle.read(HEAD_BYTES)
+    handle.seek(0, 2)
+    size = handle.tell()
+    handle.seek(0)
+    info = _check_header(head, size)
+    scanner = _Scanner(info)
+    # Sections begin at b"\n;LAYER:"; the first section is the start G-code.
+    pending = b"\n"  # a virtual newline so that line-anchored patterns match on the first line
+    pending_offset = -1
+    done = 0
+    while True:
+        chunk = handle.read(CHUNK)
+        data = pending + chunk
+        if not chunk:
+            scanner.section(data, pending_offset, final=True)
+            break
+        cut = data.rfind(_LAYER)
+        if cut <= 0:
+            pending = data
+            continue
+        # Split at every marker up to the last one; keep the last (incomplete) section pending.
+        start = 0
+        while True:
+            nxt = data.find(_LAYER, start + 1)
+            if nxt < 0 or nxt > cut:
+                break
+            scanner.section(data[start:nxt], pending_offset + start, final=False)
+            start = nxt
+        pending = data[start:]
+        pending_offset += start
+        done += len(chunk)
+        if progress:
+            progress(min(done / max(size, 1), 1.0))
+    return scanner.result(size)
+
+
+def _check_header(head, size):
+    if size == 0:
+        raise GcodeError("the file is empty")
+    if b"\0" in head:
+        raise GcodeError("this is not G-code (binary data)")
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        # a chunk boundary may cut a multi-byte character; anything else is not text
+        if exc.start < len(head) - 4:
+            raise GcodeError("this is not G-code (not a text file)") from None
+        text = head[:exc.start].decode("utf-8")
+    lower = text.lower()
+    for name in ("PrusaSlicer", "SuperSlicer", "OrcaSlicer", "Bambu Studio", "Simplify3D", "Slic3r", "ideaMaker",
+                 "KISSlicer"):
+        if re.search(r"generated (?:by|with) %s" % re.escape(name.lower()), lower):
+            raise ForeignGcode("G-code from %s is not supported; slice the design's body with Cura" % name)
+    if ";MAGNETOPHORETIC PROCESSED" in text:
+        processed = True
+    else:
+        processed = False
+    flavor = re.search(r"^;FLAVOR:(.*)$", text, re.M)
+    generator = re.search(r"^;Generated with (Cura_SteamEngine [^\r\n]*)", text, re.M)
+    if not generator:
+        if re.search(r"^\s*G[01]\s", text, re.M) or ";LAYER:" in text:
+            raise ForeignGcode("this G-code was not written by Cura (no ';Generated with Cura_SteamEngine' header)")
+        raise GcodeError("this is not G-code (no G0/G1 moves in the first %d KiB)" % (len(head) >> 10))
+    flavor = flavor.group(1).strip() if flavor else ""
+    if flavor and flavor not in ("Marlin", "RepRap (Marlin/Sprinter)"):
+        raise GcodeError("Cura G-code flavor %r is not supported; choose 'Marlin' in the printer settings" % flavor)
+    crlf = b"\r\n" in head[:4096]
+    header_end = head.find(b"\n", generator.end()) + 1
+    return {
+        "generator": generator.group(1).strip(),
+        "flavor": flavor,
+        "processed": processed,
+        "line_ending": b"\r\n" if crlf else b"\n",
+        "header_end": header_end,
+    }
+
+
+class _Scanner:
+    def __init__(self, info):
+        self.info = info
+        self.state = State()
+        self.layers = []
+        self.meshes = []
+        self.groups = 0
+        self.relative_e = False
+        self.fw_retraction = False
+        self.max_z = 0.0
+        self.saw_end = False
+        self.processed = info["processed"]
+        self.settings = {}
+
+    # -- one section: the start G-code, a layer (from its ;LAYER: line on), or the end
+    def section(self, data, offset, final):
+        if b";MAGNETOPHORETIC BEGIN" in data:
+            self.processed = True
+        if b";LAYER_COUNT:" in data:
+            self.groups += data.count(b";LAYER_COUNT:")
+        if not data.startswith(_LAYER):
+            self._slow(data)  # start G-code
+            if final:
+                raise GcodeError("the file has no ;LAYER: markers, so its layers cannot be found "
+                                 "(truncated, or not sliced by Cura)")
+            return
+        number = _layer_number(data)
+        end = len(data) + 1  # after the newline that ends this layer's last line
+        tail = b""
+        if final:
+            # the last layer ends after its ;TIME_ELAPSED line; what follows is the end G-code
+            times = list(_TIME.finditer(data))
+            if not times or b";End of Gcode" not in data:
+                raise GcodeError("the file is truncated: the last layer or the end G-code is missing")
+            end = times[-1].end()
+            tail = data[end:]
+            data = data[:end]
+            self.saw_end = True
+        layer = Layer(index=len(self.layers), number=number, group=max(self.groups, 1), end=offset + end)
+        if _RARE.search(data) or not self.state.absolute_xyz:
+            self._slow(data, layer)
+        else:
+            self._fast(data, layer, final)
+        layer.state = self.state.copy()
+        self.layers.append(layer)
+        if tail:
+            self._slow(tail)
+            self.settings = _cura_settings(tail)
+
+    # -- exact path
+    def _slow(self, data, layer=None):
+        tracker = Tracker(self.state)
+        for raw in data.split(b"\n"):
+            line = raw.decode("utf-8", "replace")
+            tracker.feed(line)
+            if line.startswith(";MESH:"):
+                self._add_mesh(line[6:].strip())
+        self.state = tracker.state
+        if not self.state.absolute_e:
+            self.relative_e = True
+        if self.state.fw_retracted or b"\nG10" in data:
+            self.fw_retraction = True
+        if layer is None:
+            return
+        tops = [z for z, _, _, _, _ in tracker.extrusions]
+        if tops:
+            layer.top = max(tops)
+            self.max_z = max(self.max_z, layer.top)
+        for z, x, y, mesh, kind in tracker.extrusions:
+            if mesh and mesh != "NONMESH":
+                layer.meshes.add(mesh)
+            if kind == "WALL-OUTER" and mesh and mesh != "NONMESH":
+                layer.walls[mesh] = _grow(layer.walls.get(mesh), x, y, x, y)
+                layer.samples.setdefault(mesh, []).append((x, y))
+            if kind in _OUTLINE_TYPES:
+                layer.outline = _grow(layer.outline, x, y, x, y)
+        for mesh, pts in layer.samples.items():
+            layer.samples[mesh] = _thin(np.array(pts, dtype=np.float64))
+
+    # -- regex path for plain layers (absolute XYZ, no mode changes)
+    def _fast(self, data, layer, final=False):
+        start = self.state
+        measure = final or layer.index % WALL_STRIDE == 0
+        end = start.copy()
+        zs = []
+        for m in _ZWORD.finditer(data):
+            begin = data.rfind(b"\n", 0, m.start()) + 1
+            if data[begin:begin + 3] in (b"G0 ", b"G1 ") and data.find(b";", begin, m.start()) < 0:
+                zs.append((begin, float(m.group(1))))
+        bounds = [0] + [p for p, _ in zs] + [len(data)]
+        values = [start.z] + [z for _, z in zs]
+        top = None
+        for i, z in enumerate(values):
+            if z is not None and (top is None or z > top) and _EXTRUDE.search(data, bounds[i], bounds[i + 1]):
+                top = z
+        if zs:
+            end.z = zs[-1][1]
+        layer.top = top
+        if top is not None:
+            self.max_z = max(self.max_z, top)
+        # sections by ;MESH: / ;TYPE:
+        marks = list(_MARK.finditer(data))
+        mesh, kind = start.mesh, start.type
+        cuts = [0] + [m.start() for m in marks] + [len(data)]
+        for i in range(len(cuts) - 1):
+            if i > 0:
+                m = marks[i - 1]
+                value = m.group(2).decode("utf-8", "replace").strip()
+                if m.group(1) == b"MESH":
+                    mesh = value
+                    self._add_mesh(value)
+                else:
+                    kind = value
+            if mesh and mesh != "NONMESH" and _EXTRUDE.search(data, cuts[i], cuts[i + 1]):
+                layer.meshes.add(mesh)
+            if measure and (kind == "WALL-OUTER" and mesh and mesh != "NONMESH" or kind in _OUTLINE_TYPES):
+                box, pts = _xy_box(data, cuts[i], cuts[i + 1])
+                if box is None:
+                    continue
+                if kind == "WALL-OUTER" and mesh and mesh != "NONMESH":
+                    layer.walls[mesh] = _merge(layer.walls.get(mesh), box)
+                    old = layer.samples.get(mesh)
+                    layer.samples[mesh] = _thin(pts if old is None else np.vstack([old, pts]))
+                if kind in _OUTLINE_TYPES:
+                    layer.outline = _merge(layer.outline, box)
+        end.mesh, end.type = mesh, kind
+        _end_position(data, start, end)
+        self.state = end
+
+    def _add_mesh(self, name):
+        if name and name != "NONMESH" and name not in self.meshes:
+            self.meshes.append(name)
+
+    def result(self, size):
+        if not self.layers:
+            raise GcodeError("the file has no ;LAYER: markers")
+        if not self.saw_end:
+            raise GcodeError("the file is truncated: the end G-code is missing")
+        return Scan(size=size, line_ending=self.info["line_ending"], generator=self.info["generator"],
+                    flavor=self.info["flavor"], layers=self.layers, meshes=self.meshes,
+                    groups=max(self.groups, 1), processed=self.processed, header_end=self.info["header_end"],
+                    relative_e=self.relative_e, firmware_retraction=self.fw_retraction, max_z=self.max_z,
+                    settings=self.settings)
+
+
+def _cura_settings(tail):
+    """key = value pairs of the ;SETTING_3 block Cura's front end appends (escaped JSON text)."""
+    parts = [line[len(b";SETTING_3 "):] for line in tail.split(b"\n") if line.startswith(b";SETTING_3 ")]
+    if not parts:
+        return {}
+    text = b"".join(p.rstrip(b"\r") for p in parts).decode("utf-8", "replace").replace("\\n", "\n")
+    return dict(re.findall(r"^\s*([a-z0-9_]+)\s*=\s*([^\n\\]*)", text, re.M))
+
+
+def _layer_number(data):
+    stop = data.find(b"\n", 1)
+    try:
+        return int(data[len(_LAYER):stop if stop > 0 else None].strip())
+    except ValueError:
+        raise GcodeError("malformed layer marker %r" % data[1:stop][:40].decode("utf-8", "replace")) from None
+
+
+def _xy_box(data, lo, hi):
+    pairs = _XYE.findall(data, lo, hi)
+    if not pairs:
+        return None, None
+    arr = np.array(b" ".join(pairs).translate(None, b"XY").split(), dtype=np.float64).reshape(-1, 2)
+    mins = arr.min(axis=0)
+    maxs = arr.max(axis=0)
+    return [mins[0], mins[1], maxs[0], maxs[1]], arr
+
+
+#: Outer-wall points kept per layer and mesh for comparing the shape with the design.
+SAMPLES = 96
+
+
+def _thin(points):
+    if len(points) <= SAMPLES:
+        return points
+    return points[np.linspace(0, len(points) - 1, SAMPLES).round().astype(int)]
+
+
+def _end_position(data, start, end):
+    """Fill X, Y, E, F, firmware-retraction and retraction state of `end` from the last lines of
+    `data` (a layer without mode changes)."""
+    for axis in (b" X", b" Y", b" F"):
+        value = _last_word(data, axis)
+        if value is not None:
+            setattr(end, axis[1:].decode().lower(), value)
+    g10, g11 = data.rfind(b"\nG10"), data.rfind(b"\nG11")
+    if g10 >= 0 or g11 >= 0:
+        end.fw_retracted = g10 > g11
+    begin, code = _last_e_event(data, len(data))
+    if code is None:
+        return
+    if code.startswith(b"G92"):
+        end.e = _word(code, b" E")
+    elif start.absolute_e:
+        end.e = _word(code, b" E")
+    # the retraction state follows from the last E move and the E value before it
+    while code is not None and code.startswith(b"G92"):
+        begin, code = _last_e_event(data, begin)
+    if code is None:
+        return
+    if b" X" in code or b" Y" in code or b" Z" in code:
+        end.retracted = 0.0
+        return
+    value = _word(code, b" E")
+    if start.absolute_e:
+        _, before = _last_e_event(data, begin)
+        delta = value - (_word(before, b" E") if before is not None else start.e)
+    else:
+        delta = value
+    if delta < 0:
+        end.retracted = -delta
+    elif delta > 0:
+        end.retracted = 0.0
+
+
+def _line_at(data, pos):
+    begin = data.rfind(b"\n", 0, pos) + 1
+    stop = data.find(b"\n", pos)
+    return begin, data[begin:stop if stop >= 0 else len(data)]
+
+
+def _last_word(data, word):
+    pos = len(data)
+    while True:
+        pos = data.rfind(word, 0, pos)
+        if pos < 0:
+            return None
+        begin, line = _line_at(data, pos)
+        comment = line.find(b";")
+        if line[:3] in (b"G0 ", b"G1 ") and (comment < 0 or pos - begin < comment):
+            return _word(line, word)
+        pos = begin
+
+
+def _last_e_event(data, stop):
+    """(line start, code) of the last G1 … E or G92 E line before `stop`, or (-1, None)."""
+    pos = stop
+    while True:
+        pos = data.rfind(b" E", 0, pos)
+        if pos < 0:
+            return -1, None
+        begin, line = _line_at(data, pos)
+        code = line.split(b";", 1)[0]
+        if (line[:3] == b"G1 " or line[:4] == b"G92 ") and b" E" in code:
+            return begin, code
+        pos = begin
+
+
+def _word(line, word):
+    code = line.split(b";", 1)[0]
+    i = code.find(word) + len(word)
+    j = i
+    while j < len(code) and code[j:j + 1] not in (b" ", b"\t", b"\r"):
+        j += 1
+    return float(code[i:j])
+
+
+def _grow(box, x0, y0, x1, y1):
+    if box is None:
+        return [x0, y0, x1, y1]
+    return [min(box[0], x0), min(box[1], y0), max(box[2], x1), max(box[3], y1)]
+
+
+def _merge(box, other):
+    return _grow(box, *other)
+
+
+def _union(boxes):
+    box = None
+    for b in boxes:
+        if b is not None:
+            box = _merge(box, b)
+    return box

@@ -1,0 +1,266 @@
+"""The one settings model of the injection engine, shared by the CLI and the OctoPrint plugin.
+
+Every setting is a row of `TABLE`: dotted key, default, type, bounds, unit and a help line. The
+plugin builds its defaults, its settings tab and its validation from this table; the CLI reads the
+same keys from a YAML or JSON file. Positions are printer coordinates in mm; volumes are µl.
+"""
+
+import hashlib
+import json
+from dataclasses import dataclass
+
+SETTINGS_VERSION = 1
+
+
+def N_(text):
+    """Mark `text` for translation without translating it here (the UI translates)."""
+    return text
+
+
+@dataclass(frozen=True)
+class Setting:
+    key: str
+    default: object
+    kind: str  # "int", "float", "bool", "choice", "text" (a G-code snippet or command)
+    lo: float = None
+    hi: float = None
+    unit: str = ""
+    help: str = ""
+    choices: tuple = ()
+
+    @property
+    def group(self):
+        return self.key.split(".", 1)[0]
+
+
+_FORK = "G0 X230 Y205 F6000\nG0 Y218 F1200\nG0 Y205 F6000"
+
+TABLE = (
+    # -- injector: the syringe tool and its needle
+    Setting("injector.tool", 1, "int", 1, 7, "", N_("Tool index of the syringe injector (T1 = second extruder).")),
+    Setting("injector.needle_gauge", 14, "int", 10, 27, "Ga",
+            N_("Needle gauge; sets the outer diameter a cell opening must exceed (14 Ga = 2.11 mm).")),
+    Setting("injector.tip_offset_x", 32.0, "float", -200, 200, "mm",
+            N_("X of the lowered needle tip relative to the nozzle.")),
+    Setting("injector.tip_offset_y", 0.0, "float", -200, 200, "mm",
+            N_("Y of the lowered needle tip relative to the nozzle.")),
+    Setting("injector.tip_drop", 3.0, "float", 0.2, 40, "mm",
+            N_("How far the lowered needle tip reaches below the nozzle tip.")),
+    Setting("injector.clearance", 0.5, "float", 0.0, 5, "mm",
+            N_("Height of the needle tip above the cell opening while injecting.")),
+    Setting("injector.travel_clearance", 2.0, "float", 0.5, 50, "mm",
+            N_("Lowest tool point above the printed top on every travel move.")),
+    Setting("injector.travel_speed", 100.0, "float", 1, 500, "mm/s", N_("XY travel speed inside injection blocks.")),
+    Setting("injector.z_speed", 8.0, "float", 0.5, 50, "mm/s", N_("Z speed inside injection blocks.")),
+    Setting("injector.fork_down", _FORK, "text", help=N_(
+        "G-code that pushes the injector down against the fork (absolute moves, run at a safe height).")),
+    Setting("injector.fork_up", _FORK, "text", help=N_(
+        "G-code that pushes the injector back up against the fork.")),
+    Setting("injector.no_move_tool_change", True, "bool", help=N_(
+        "Switch tools with 'T1 S1' so the firmware makes no moves of its own.")),
+    Setting("injector.cold_extrusion", "block", "choice", choices=("block", "none"), help=N_(
+        "'block': allow cold extrusion (M302 P1) inside each block and restore it (M302 P0) after; "
+        "'none': the firmware lets the syringe move (SINGLENOZZLE with a hot nozzle).")),
+    # -- syringe: the liquid drive
+    Setting("syringe.steps_per_ml", 1081.6, "float", 10, 1e7, "steps/ml",
+            N_("Motor steps that dispense 1 ml (lead screw, microstepping and barrel diameter).")),
+    Setting("syringe.e_steps_mode", "per_tool", "choice", choices=("per_tool", "firmware"), help=N_(
+        "'per_tool': each block sends M92 T1 E<steps/ml> so one E unit is 1 ml (needs DISTINCT_E_FACTORS); "
+        "'firmware': the firmware's own steps per E unit for the injector are used.")),
+    Setting("syringe.firmware_steps_per_unit", 93.0, "float", 1, 1e7, "steps/unit", N_(
+        "Injector steps per E unit configured in the firmware (used in 'firmware' mode).")),
+    Setting("syringe.capacity_ml", 30.0, "float", 0.5, 500, "ml", N_("Syringe capacity.")),
+    Setting("syringe.initial_ml", 30.0, "float", 0.0, 500, "ml", N_("Liquid loaded when the print starts.")),
+    Setting("syringe.reserve_ml", 0.5, "float", 0.0, 50, "ml", N_("Liquid that is never used (dead volume).")),
+    Setting("syringe.inject_speed", 20.0, "float", 0.1, 2000, "µl/s", N_("Injection flow.")),
+    Setting("syringe.retract_ul", 5.0, "float", 0.0, 200, "µl", N_(
+        "Small liquid retraction after every injection and after the purge.")),
+    Setting("syringe.retract_speed", 50.0, "float", 0.1, 2000, "µl/s", N_("Flow of the liquid retraction.")),
+    Setting("syringe.purge_ul", 100.0, "float", 0.0, 10000, "µl", N_(
+        "Liquid over-purged into the dump area at the start of every block.")),
+    Setting("syringe.dwell_ms", 500, "int", 0, 60000, "ms", N_(
+        "Pause after each injection so the pressure settles before the retraction.")),
+    Setting("syringe.refill_command", "@pause", "choice", choices=("@pause", "M0", "M600"), help=N_(
+        "Command that stops the print for a syringe refill (@pause pauses OctoPrint).")),
+    Setting("syringe.park_x", 5.0, "float", -50, 1000, "mm", N_("Nozzle X while waiting for a refill.")),
+    Setting("syringe.park_y", 200.0, "float", -50, 1000, "mm", N_("Nozzle Y while waiting for a refill.")),
+    # -- filament: the FDM extruder around a block
+    Setting("filament.over_retract", 6.0, "float", 0.0, 50, "mm", N_(
+        "Extra filament retraction before the injector works, against oozing.")),
+    Setting("filament.retract_speed", 40.0, "float", 1, 200, "mm/s", N_("Filament retraction speed.")),
+    Setting("filament.purge", 12.0, "float", 0.0, 200, "mm", N_(
+        "Filament purged over the brush after a block, on top of undoing the over-retraction.")),
+    Setting("filament.purge_speed", 3.0, "float", 0.1, 50, "mm/s", N_("Filament purge speed.")),
+    # -- dump area: where the liquid purge goes
+    Setting("dump.source", "design", "choice", choices=("design", "fixed"), help=N_(
+        "'design': purge into the dump tray printed with the design; 'fixed': a permanent container.")),
+    Setting("dump.x", 10.0, "float", -50, 1000, "mm", N_("Needle tip X over the fixed dump container.")),
+    Setting("dump.y", 10.0, "float", -50, 1000, "mm", N_("Needle tip Y over the fixed dump container.")),
+    Setting("dump.z", 10.0, "float", 0.0, 500, "mm", N_("Needle tip Z over the fixed dump container.")),
+    Setting("dump.clearance", 1.0, "float", 0.0, 20, "mm", N_(
+        "Needle tip height above the printed dump tray while purging.")),
+    # -- brush: nozzle wipe after a block
+    Setting("brush.x", 228.0, "float", -50, 1000, "mm", N_("Nozzle X at the brush centre.")),
+    Setting("brush.y", 110.0, "float", -50, 1000, "mm", N_("Nozzle Y at the brush centre.")),
+    Setting("brush.z", 2.0, "float", 0.0, 500, "mm", N_("Nozzle Z while wiping.")),
+    Setting("brush.wipes", 3, "int", 0, 50, "", N_("Back-and-forth wipes over the brush.")),
+    Setting("brush.wipe_length", 12.0, "float", 0.0, 100, "mm", N_("Length of one wipe stroke (along Y).")),
+    Setting("brush.wipe_speed", 80.0, "float", 1, 500, "mm/s", N_("Wipe speed.")),
+    # -- planning
+    Setting("planning.min_fill", 0.8, "float", 0.5, 1.0, "", N_(
+        "Give up on a cell once less than this share of its volume lies below the opening.")),
+    Setting("planning.registration_tolerance", 1.0, "float", 0.1, 20, "mm", N_(
+        "How far the sliced body may differ from the design before the G-code is refused.")),
+    # -- firmware limits
+    Setting("marlin.extrude_maxlength", 200.0, "float", 1, 100000, "E units", N_(
+        "Longest E move the firmware accepts (EXTRUDE_MAXLENGTH); longer moves are split.")),
+)
+
+BY_KEY = {s.key: s for s in TABLE}
+
+
+class SettingsError(ValueError):
+    """A settings value is unknown, of the wrong type or out of its bounds."""
+
+
+class Settings:
+    """Validated settings: ``s["syringe.steps_per_ml"]``.
+
+    Build with `Settings.from_mapping` from a nested dict (as the plugin stores them and the
+    CLI reads them) or a flat dotted dict; unknown keys and bad values raise `SettingsError`.
+    """
+
+    def __init__(self, values=None):
+        merged = {s.key: s.default for s in TABLE}
+        for key, value in (values or {}).items():
+            merged[key] = _coerce(key, value)
+        _cross_check(merged)
+        self._values = merged
+
+    @classmethod
+    def from_mapping(cls, mapping):
+        return cls(flatten(mapping or {}))
+
+    def __getitem__(self, key):
+        return self._values[key]
+
+    def as_flat(self):
+        return dict(self._values)
+
+    def as_nested(self):
+        return nest(self._values)
+
+    def digest(self):
+        """Short stable hash of every value; written into processed files."""
+        blob = json.dumps(self._values, sort_keys=True, separators=(",", ":")).encode("utf-8")
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+    @property
+    def ul_per_e_unit(self):
+        """Liquid dispensed by one injector E unit, µl."""
+        if self["syringe.e_steps_mode"] == "per_tool":
+            return 1000.0  # M92 T1 E<steps_per_ml> makes one E unit one ml
+        return 1000.0 * self["syringe.firmware_steps_per_unit"] / self["syringe.steps_per_ml"]
+
+
+def flatten(mapping, prefix=""):
+    """Nested dict -> flat dict with dotted keys. Keys already dotted pass through."""
+    flat = {}
+    for key, value in mapping.items():
+        full = prefix + str(key)
+        if isinstance(value, dict):
+            flat.update(flatten(value, full + "."))
+        else:
+            flat[full] = value
+    return flat
+
+
+def nest(flat):
+    nested = {}
+    for key, value in flat.items():
+        node = nested
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return nested
+
+
+def load_file(path):
+    """Settings from a YAML or JSON file (same keys as the plugin's settings)."""
+    with open(path, "r", encoding="utf-8") as handle:
+        text = handle.read()
+    try:
+        if str(path).lower().endswith(".json"):
+            data = json.loads(text)
+        else:
+            import yaml
+
+            data = yaml.safe_load(text)
+    except Exception as exc:  # a parse error of either library
+        raise SettingsError("settings file %s cannot be parsed: %s" % (path, exc)) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise SettingsError("settings file %s must hold a mapping of settings" % path)
+    return Settings.from_mapping(data)
+
+
+def _coerce(key, value):
+    spec = BY_KEY.get(key)
+    if spec is None:
+        close = [k for k in BY_KEY if k.split(".")[-1] == key.split(".")[-1]]
+        hint = " (did you mean %s?)" % ", ".join(close) if close else ""
+        raise SettingsError("unknown setting %r%s" % (key, hint))
+    kind = spec.kind
+    try:
+        if kind == "bool":
+            if isinstance(value, str):
+                if value.strip().lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
+                    raise ValueError(value)
+                value = value.strip().lower() in ("true", "1", "yes", "on")
+            elif not isinstance(value, (bool, int)):
+                raise ValueError(value)
+            return bool(value)
+        if kind == "int":
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise ValueError(value)
+            value = int(value)
+        elif kind == "float":
+            if isinstance(value, bool):
+                raise ValueError(value)
+            value = float(value)
+            if value != value or value in (float("inf"), float("-inf")):
+                raise ValueError(value)
+        elif kind == "choice":
+            value = str(value)
+            if value not in spec.choices:
+                raise SettingsError("%s must be one of %s, not %r" % (key, ", ".join(spec.choices), value))
+            return value
+        else:
+            if not isinstance(value, str):
+                raise ValueError(value)
+            return value.replace("\r\n", "\n")
+    except SettingsError:
+        raise
+    except (TypeError, ValueError):
+        raise SettingsError("%s must be %s, not %r" % (key, _kind_name(kind), value)) from None
+    if (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
+        raise SettingsError("%s = %s %s is out of range (%s..%s %s)"
+                            % (key, value, spec.unit, spec.lo, spec.hi, spec.unit))
+    return value
+
+
+def _kind_name(kind):
+    return {"int": "a whole number", "float": "a number", "bool": "true or false", "text": "text"}.get(kind, kind)
+
+
+def _cross_check(v):
+    if v["syringe.initial_ml"] > v["syringe.capacity_ml"]:
+        raise SettingsError("syringe.initial_ml (%s ml) exceeds syringe.capacity_ml (%s ml)"
+                            % (v["syringe.initial_ml"], v["syringe.capacity_ml"]))
+    if v["syringe.reserve_ml"] >= v["syringe.capacity_ml"]:
+        raise SettingsError("syringe.reserve_ml must be less than syringe.capacity_ml")
+    if v["syringe.e_steps_mode"] == "per_tool" and v["syringe.steps_per_ml"] < 20:
+        # Marlin rescales E feedrate and acceleration when M92 sets fewer than 20 steps per unit
+        raise SettingsError("syringe.steps_per_ml below 20 cannot be sent with M92 (Marlin rescales the E limits)")

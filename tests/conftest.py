@@ -1,0 +1,43 @@
+import json
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import cura  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODELS = os.path.join(os.path.dirname(ROOT), "shared", "models")
+ARTIFACTS = os.path.join(ROOT, "artifacts")
+
+
+@pytest.fixture(scope="session")
+def curaengine():
+    """The real CuraEngine; in CI its absence is a failure, elsewhere a skip."""
+    if not cura.available():
+        if os.environ.get("CI"):
+            pytest.fail("CuraEngine or Cura's definitions are missing (./dev setup installs them)")
+        pytest.skip("CuraEngine is not installed (./dev setup installs it)")
+    return cura
+
+
+@pytest.fixture(scope="session")
+def panel_factory(tmp_path_factory):
+    """Build (and cache) panel designs: panel_factory(**params) -> design json path."""
+    from geometry.bundle import write_design
+    from geometry.panel import make_panel
+
+    cache = {}
+
+    def build(name="panel", **params):
+        key = (name, json.dumps(params, sort_keys=True))
+        if key not in cache:
+            folder = tmp_path_factory.mktemp("design")
+            body, cells, info = make_panel(**params)
+            cache[key] = write_design(str(folder), name, body, cells, parameters=info["parameters"],
+                                      dump=info["dump"], model_bounds=info["model_bounds"])
+        return cache[key]
+
+    return build

@@ -1,0 +1,49 @@
+"""Slice with the real CuraEngine (Debian's cura-engine) and the Ender 3 Pro definition."""
+
+import os
+import shutil
+import subprocess
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_DEFS = os.path.join(ROOT, ".cache", "cura", "usr", "share", "cura", "resources")
+
+#: Cura's default quality for the machine ("Standard Quality" 0.2 mm) plus the paper's
+#: adjustments: 50-60 % print speed, bridge settings on.
+BASE = {
+    "layer_height": "0.2",
+    "speed_print": "30",
+    "bridge_settings_enabled": "true",
+    "infill_sparse_density": "20",
+}
+
+
+def definitions():
+    return os.environ.get("MAGNETOPHORETIC_CURA_DEFINITIONS", DEFAULT_DEFS)
+
+
+def available():
+    return shutil.which("CuraEngine") is not None and os.path.isfile(
+        os.path.join(definitions(), "definitions", "creality_ender3pro.def.json"))
+
+
+def slice_models(models, out, groups=None, **settings):
+    """Slice the STL files `models` (one mesh group, or `groups` lists of files) into `out`."""
+    defs = definitions()
+    env = dict(os.environ, CURA_ENGINE_SEARCH_PATH=os.pathsep.join(
+        [os.path.join(defs, "definitions"), os.path.join(defs, "extruders")]))
+    cmd = ["CuraEngine", "slice", "-j", os.path.join(defs, "definitions", "creality_ender3pro.def.json")]
+    values = dict(BASE)
+    values.update({k: str(v).lower() if isinstance(v, bool) else str(v) for k, v in settings.items()})
+    for key, value in values.items():
+        cmd += ["-s", "%s=%s" % (key, value)]
+    for i, group in enumerate(groups or [models]):
+        if i:
+            cmd.append("--next")  # a new mesh group (Cura front end: one per object "one at a time")
+        for model in group:
+            cmd += ["-l", model]
+    cmd += ["-o", out]
+    proc = subprocess.run(cmd, env=env, cwd=os.path.dirname(os.path.abspath(models[0] if models else groups[0][0])),
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=600)
+    if proc.returncode != 0 or not os.path.isfile(out):
+        raise RuntimeError("CuraEngine failed (%d): %s" % (proc.returncode, proc.stderr.decode()[-2000:]))
+    return out

@@ -1,0 +1,71 @@
+"""The magnetophoretic command as a user runs it."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SAMPLE = os.path.join(ROOT, "samples", "panel40")
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "octoprint_magnetophoretic.cli"] + list(args), cwd=cwd or ROOT,
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, timeout=300)
+
+
+def test_inject_the_bundled_sample(tmp_path):
+    out, rep = tmp_path / "o.gcode", tmp_path / "r.json"
+    settings = tmp_path / "s.yaml"
+    settings.write_text("syringe:\n  purge_ul: 50\n")
+    p = run("inject", os.path.join(SAMPLE, "panel.gcode"), "--design", os.path.join(SAMPLE, "panel.design.json"),
+            "-o", str(out), "--report", str(rep), "--settings", str(settings), "-q")
+    assert p.returncode == 0, p.stderr
+    assert "49 of 49 cells injected" in p.stdout
+    report = json.loads(rep.read_text())
+    assert report["totals"]["cells_injected"] == 49
+    assert report["totals"]["mixture_g"]["iron_powder"] > 0
+    assert {"id", "x", "y", "z", "layer", "volume_ul"} <= set(report["cells"][0])
+    assert out.read_text().count(";MAGNETOPHORETIC INJECT") == 49
+
+
+@pytest.mark.parametrize("args,message", [
+    (["nope.gcode"], "no such G-code file"),
+    ([os.path.join(SAMPLE, "panel.design.json")], "not G-code"),
+])
+def test_errors_are_one_line_and_leave_no_output(tmp_path, args, message):
+    out = tmp_path / "o.gcode"
+    p = run("inject", *args, "--design", os.path.join(SAMPLE, "panel.design.json"), "-o", str(out), "-q")
+    assert p.returncode == 2
+    assert message in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+    assert not [f for f in os.listdir(tmp_path) if f.endswith(".part")]
+
+
+def test_bad_settings_file(tmp_path):
+    s = tmp_path / "s.yaml"
+    s.write_text("injector:\n  needle_gauge: 40\n")
+    p = run("inject", os.path.join(SAMPLE, "panel.gcode"), "--design", os.path.join(SAMPLE, "panel.design.json"),
+            "-o", str(tmp_path / "o.gcode"), "--settings", str(s), "-q")
+    assert p.returncode == 2 and "injector.needle_gauge" in p.stderr
+
+
+def test_panel_command_writes_a_bundle(tmp_path):
+    p = run("panel", "-o", str(tmp_path), "--shape", "hexagon", "--size", "5")
+    assert p.returncode == 0, p.stderr
+    names = sorted(os.listdir(tmp_path))
+    assert names == ["panel.body.stl", "panel.cells.3mf", "panel.design.json"]
+    p = run("panel", "-o", str(tmp_path / "x"), "--size", "8")
+    assert p.returncode == 2 and "wider than 6.5 mm" in p.stderr
+
+
+def test_settings_command_lists_every_key():
+    from octoprint_magnetophoretic.engine.settings import TABLE
+
+    p = run("settings")
+    assert p.returncode == 0
+    for spec in TABLE:
+        assert "\n%s: " % spec.key in "\n" + p.stdout

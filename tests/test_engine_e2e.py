@@ -1,0 +1,130 @@
+"""The injection engine on real CuraEngine output, replayed by the Marlin simulator."""
+
+import os
+
+import pytest
+
+from check import check_processed
+from geometry.bundle import load_design
+from octoprint_magnetophoretic.engine import inject_file
+from octoprint_magnetophoretic.engine.registration import RegistrationError
+from octoprint_magnetophoretic.engine.settings import Settings
+
+
+def _slice(curaengine, design_path, tmp_path, name="out.gcode", extra_models=(), groups=None, **cura_settings):
+    design = load_design(design_path)
+    body = os.path.join(design.folder, design.body_file)
+    out = str(tmp_path / name)
+    if groups:
+        return curaengine.slice_models([], out, groups=[[body]] + [list(g) for g in groups], **cura_settings)
+    return curaengine.slice_models([body] + list(extra_models), out, **cura_settings)
+
+
+def _process(src, design_path, tmp_path, settings=None):
+    settings = settings or Settings()
+    out = str(tmp_path / "out.mag.gcode")
+    report = inject_file(src, load_design(design_path), settings, out)
+    check_processed(src, out, design_path, settings, report)
+    return report, out
+
+
+VARIANTS = {
+    "default": {},
+    "relative_extrusion": {"relative_extrusion": True},
+    "z_hop": {"retraction_hop_enabled": True, "retraction_hop": 1.0},
+    "adaptive_layers": {"adaptive_layer_height_enabled": True},
+    "raft": {"adhesion_type": "raft"},
+    "firmware_retraction": {"machine_firmware_retract": True},
+    "brim": {"adhesion_type": "brim"},
+    "layer_0.12": {"layer_height": 0.12},
+}
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_cura_variants_inject_every_cell(curaengine, panel_factory, tmp_path, variant):
+    design = panel_factory(shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6)
+    src = _slice(curaengine, design, tmp_path, **VARIANTS[variant])
+    report, _ = _process(src, design, tmp_path)
+    assert report["totals"]["cells_injected"] == report["totals"]["cells"] == 49
+    assert report["totals"]["blocks"] >= 1
+    # a flat panel's cells are all ready in the last layer below the top screen
+    tops = {c["z"] for c in report["cells"]}
+    assert len(tops) == 1 and max(tops) <= 0.6 + 3.0 + 1e-6 + report["registration"]["bottom"]
+
+
+@pytest.mark.parametrize("shape,size", [("circle", 4.0), ("hexagon", 5.0), ("square", 3.0)])
+def test_shapes(curaengine, panel_factory, tmp_path, shape, size):
+    design = panel_factory(shape=shape, size=size, gap=1.0, depth=2.5, screen=0.8)
+    src = _slice(curaengine, design, tmp_path)
+    report, _ = _process(src, design, tmp_path)
+    assert report["totals"]["cells_not_injectable"] == 0
+    assert report["totals"]["cells_injected"] > 20
+
+
+def test_two_objects_on_the_plate(curaengine, panel_factory, tmp_path):
+    import trimesh
+
+    design = panel_factory(shape="square", size=4.0)
+    other = str(tmp_path / "other.stl")
+    trimesh.creation.box([15, 15, 8]).apply_translation([70, 20, 4]).export(other)
+    src = _slice(curaengine, design, tmp_path, extra_models=[other])
+    report, _ = _process(src, design, tmp_path)
+    assert report["totals"]["cells_injected"] == 49
+
+
+def test_one_at_a_time_is_refused(curaengine, panel_factory, tmp_path):
+    import trimesh
+
+    design = panel_factory(shape="square", size=4.0)
+    other = str(tmp_path / "other.stl")
+    trimesh.creation.box([10, 10, 5]).apply_translation([70, 20, 2.5]).export(other)
+    src = _slice(curaengine, design, tmp_path, groups=[[other]], print_sequence="one_at_a_time")
+    with pytest.raises(RegistrationError, match="one at a time"):
+        inject_file(src, load_design(design), Settings(), str(tmp_path / "x.gcode"))
+    assert not os.path.exists(tmp_path / "x.gcode")
+
+
+def test_refill_pause_when_syringe_runs_low(curaengine, panel_factory, tmp_path):
+    design = panel_factory(shape="square", size=4.0)
+    src = _slice(curaengine, design, tmp_path)
+    settings = Settings.from_mapping({"syringe": {"initial_ml": 1.0, "reserve_ml": 0.2}})
+    report, out = _process(src, design, tmp_path, settings)
+    assert report["totals"]["refills"] == 1
+    text = open(out).read()
+    assert "@pause" in text and "M117 Refill syringe" in text
+
+
+def test_firmware_e_steps_mode_and_long_purge_split(curaengine, panel_factory, tmp_path):
+    design = panel_factory(shape="square", size=4.0)
+    src = _slice(curaengine, design, tmp_path)
+    # 93 shared steps per unit: one E unit is 86 µl; a 9 ml purge is 105 units, over a 40-unit limit
+    settings = Settings.from_mapping({"syringe": {"e_steps_mode": "firmware", "purge_ul": 9000.0},
+                                      "marlin": {"extrude_maxlength": 40.0}})
+    report, out = _process(src, design, tmp_path, settings)
+    text = open(out).read()
+    assert "M92 T1" not in text
+    purge = text.split(";MAGNETOPHORETIC PURGE", 1)[1].split("G4", 1)[0]
+    assert purge.count("G1 E") == 3  # the simulator refuses any single move over 40 units
+    assert report["totals"]["cells_injected"] == 49
+
+
+def test_processing_twice_is_a_no_op(curaengine, panel_factory, tmp_path):
+    design = panel_factory(shape="square", size=4.0)
+    src = _slice(curaengine, design, tmp_path)
+    _, out = _process(src, design, tmp_path)
+    again = str(tmp_path / "again.gcode")
+    report = inject_file(out, load_design(design), Settings(), again)
+    assert report["already_processed"] is True
+    assert open(again, "rb").read() == open(out, "rb").read()
+
+
+def test_crlf_line_endings(curaengine, panel_factory, tmp_path):
+    design = panel_factory(shape="square", size=4.0)
+    src = _slice(curaengine, design, tmp_path)
+    crlf = str(tmp_path / "crlf.gcode")
+    with open(src, "rb") as f, open(crlf, "wb") as g:
+        g.write(f.read().replace(b"\n", b"\r\n"))
+    report, out = _process(crlf, design, tmp_path)
+    data = open(out, "rb").read()
+    assert data.count(b"\n") == data.count(b"\r\n")
+    assert report["totals"]["cells_injected"] == 49
