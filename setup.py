@@ -20,6 +20,7 @@ setup(
         "trimesh>=4.0",
         "manifold3d>=3.0",
         "numpy>=1.22",
+        "scipy>=1.8",
         "shapely>=2.0",
         "pyserial>=3.4",
         "PyYAML>=5.1",

@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 from xml.etree import ElementTree
 
 import numpy as np
-import trimesh
 
 from . import __version__
-from .meshes import to_manifold
+from .meshes import read_stl, to_manifold
 
 FORMAT = "magnetophoretic-design"
 FORMAT_VERSION = 1
@@ -49,7 +48,7 @@ class Design:
     def cell_solids(self):
         """{cell id: manifold3d.Manifold} in the model frame (loaded once)."""
         if self._solids is None:
-            meshes = read_3mf(os.path.join(self.folder, self.cells_file))
+            meshes = read_3mf(os.path.join(self.folder, self.cells_file), arrays=True)
             solids = {}
             for name, mesh in meshes.items():
                 if not name.startswith("cell-"):
@@ -68,10 +67,9 @@ class Design:
         if self._body is None:
             path = os.path.join(self.folder, self.body_file)
             try:
-                mesh = trimesh.load(path, force="mesh")
-            except Exception as exc:
+                self._body = to_manifold(read_stl(path))
+            except (OSError, ValueError) as exc:
                 raise DesignError("cannot read the body %s: %s" % (path, exc)) from None
-            self._body = to_manifold(mesh)
         return self._body
 
 
@@ -191,8 +189,11 @@ def write_3mf(path, named_meshes):
     os.replace(tmp, path)
 
 
-def read_3mf(path):
-    """{object name: trimesh.Trimesh} of a 3MF file, build-item transforms applied."""
+def read_3mf(path, arrays=False):
+    """{object name: trimesh.Trimesh} of a 3MF file, build-item transforms applied.
+
+    With `arrays`, the values are (vertices, faces) pairs and trimesh is not needed.
+    """
     try:
         with zipfile.ZipFile(path) as z:
             model = next((n for n in z.namelist() if n.lower().endswith(".model")), None)
@@ -223,7 +224,12 @@ def read_3mf(path):
         if transform:
             t = np.array([float(v) for v in transform.split()]).reshape(4, 3)
             verts = verts @ t[:3] + t[3]
-        result[name] = trimesh.Trimesh(verts, faces, process=False)
+        if arrays:
+            result[name] = (verts, faces)
+        else:
+            import trimesh
+
+            result[name] = trimesh.Trimesh(verts, faces, process=False)
     return result
 
 

@@ -11,6 +11,7 @@ cut the outline it printed.
 
 from dataclasses import dataclass
 
+import numpy as np
 import shapely
 
 from .meshes import section_polygons
@@ -42,7 +43,7 @@ def find_injection(cell, layers, needle_od, min_fill=0.8):
     ----------
     cell : manifold3d.Manifold
       The cell cavity in the print frame, mm.
-    layers : sequence of (top, thickness)
+    layers : (n, 2) float
       Layer tops and thicknesses in mm, in print order (ascending tops).
     needle_od : float
       Needle outer diameter, mm.
@@ -58,18 +59,20 @@ def find_injection(cell, layers, needle_od, min_fill=0.8):
         return NotInjectable("the cell has no volume")
     bbox = cell.bounding_box()
     zmin, zmax = bbox[2], bbox[5]
-    candidates = [(i, top, thick) for i, (top, thick) in enumerate(layers)
-                  if zmin < top - thick / 2.0 < zmax]
-    if not candidates:
+    layers = np.asarray(layers, dtype=np.float64).reshape(-1, 2)
+    mids = layers[:, 0] - layers[:, 1] / 2.0
+    candidates = np.nonzero((mids > zmin) & (mids < zmax))[0]
+    if len(candidates) == 0:
         return NotInjectable("no printed layer cuts the cell (%.2f..%.2f mm)" % (zmin, zmax))
     widest = 0.0
-    for i, top, thick in sorted(candidates, key=lambda c: -c[1]):
+    for i in candidates[np.argsort(-layers[candidates, 0], kind="stable")]:
+        top, thick = float(layers[i, 0]), float(layers[i, 1])
         below = cell.trim_by_plane([0.0, 0.0, -1.0], -top).volume() if top < zmax else total
         if below < min_fill * total:
             break
         centre, diameter = _inscribed(section_polygons(cell, top - thick / 2.0))
         if diameter > needle_od:
-            return Injection(layer=i, x=centre[0], y=centre[1], z=top, volume=below, opening=diameter,
+            return Injection(layer=int(i), x=centre[0], y=centre[1], z=top, volume=below, opening=diameter,
                              fill=below / total)
         widest = max(widest, diameter)
     return NotInjectable("no opening is wider than the needle (%.2f mm) while %d %% of the cell lies below; "

@@ -1,10 +1,13 @@
 """Conversions between trimesh meshes and manifold3d solids, and small mesh helpers.
 
-manifold3d does the booleans, slices and volumes; trimesh does file input and output.
+manifold3d does the booleans, slices and volumes; trimesh does general file input and output.
+trimesh is imported only where it is used: it costs ~75 MB of memory, which the injection engine
+(STL and 3MF of our own bundles, read here with numpy) does without.
 """
 
+import struct
+
 import numpy as np
-import trimesh
 
 try:
     import manifold3d
@@ -20,10 +23,14 @@ def _require_manifold():
 
 
 def to_manifold(mesh):
-    """trimesh.Trimesh -> manifold3d.Manifold. Raises ValueError if it is not a closed solid."""
+    """trimesh.Trimesh (or a (vertices, faces) pair) -> manifold3d.Manifold.
+
+    Raises ValueError if it is not a closed, manifold solid.
+    """
     m3 = _require_manifold()
-    verts = np.array(mesh.vertices, dtype=np.float32)
-    faces = np.array(mesh.faces, dtype=np.uint32)
+    verts, faces = mesh if isinstance(mesh, tuple) else (mesh.vertices, mesh.faces)
+    verts = np.array(verts, dtype=np.float32)
+    faces = np.array(faces, dtype=np.uint32)
     solid = m3.Manifold(m3.Mesh(vert_properties=verts, tri_verts=faces))
     status = solid.status()
     if status != m3.Error.NoError:
@@ -36,7 +43,35 @@ def to_trimesh(solid):
     mesh = solid.to_mesh()
     verts = np.array(mesh.vert_properties, dtype=np.float64)[:, :3]
     faces = np.array(mesh.tri_verts, dtype=np.int64)
+    import trimesh
+
     return trimesh.Trimesh(verts, faces, process=False)
+
+
+def read_stl(path):
+    """(vertices (n, 3) float, faces (m, 3) int) of a binary or ASCII STL, duplicate corners merged."""
+    with open(path, "rb") as handle:
+        data = handle.read()
+    if len(data) >= 84:
+        (count,) = struct.unpack_from("<I", data, 80)
+        if 84 + 50 * count == len(data):
+            rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
+                                count=count, offset=84)
+            corners = rec["v"].reshape(-1, 3).astype(np.float64)
+            return _weld(corners)
+    text = data.decode("ascii", "replace")
+    if "vertex" not in text:
+        raise ValueError("%s is not an STL file" % path)
+    nums = [line.split()[1:4] for line in text.splitlines() if line.strip().startswith("vertex")]
+    corners = np.array(nums, dtype=np.float64)
+    if len(corners) % 3:
+        raise ValueError("%s is a broken ASCII STL" % path)
+    return _weld(corners)
+
+
+def _weld(corners):
+    verts, inverse = np.unique(corners, axis=0, return_inverse=True)
+    return verts, inverse.reshape(-1, 3).astype(np.int64)
 
 
 def prism(polygon, z0, z1):

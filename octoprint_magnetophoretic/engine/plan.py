@@ -64,7 +64,7 @@ def make_plan(scan, design, settings):
     reg = register(scan, design, settings["planning.registration_tolerance"])
     warnings = list(reg.warnings)
     od = needle.outer_diameter(settings["injector.needle_gauge"])
-    layers = [(top, thick) for _, top, thick in reg.layers]
+    layers = np.array([(top, thick) for _, top, thick in reg.layers], dtype=np.float64).reshape(-1, 2)
     solids = design.cell_solids()
     targets, skipped = [], []
     for cell in design.cells:

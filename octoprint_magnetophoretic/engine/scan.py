@@ -11,7 +11,10 @@ Most layers take a fast path of compiled regular expressions over the layer's by
 that changes modes (G90/G91, M82/M83, G92, G10/G11, T…) goes through the exact line tracker.
 """
 
+import os
+import pickle
 import re
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,15 +27,17 @@ HEAD_BYTES = 64 << 10
 _LAYER = b"\n;LAYER:"
 # Commands that change modes or positions in ways the fast path does not follow. Cura writes
 # commands upper-case at the start of a line; anything else takes the exact path.
-_RARE = re.compile(rb"\n(?:G9[01]|G[23] |G28|M8[23]|T\d|G92 [XYZ])")
+_SPECIAL = re.compile(rb"\n(?:G9[0-2]|G1[01]|G[23] |G28|M8[23]|T\d)")
+_G92_XYZ = re.compile(rb"\nG92 [^\n;]*[XYZ]")
+_FAST_OK = (b"\nG10", b"\nG11", b"\nG92")
 _ZWORD = re.compile(rb" Z(-?\d+\.?\d*)")
 # Cura writes moves as G1 [F] X Y [Z] E: an X Y pair directly followed by E is an extrusion.
 _EXTRUDE = re.compile(rb" Y-?[\d.]+(?: Z-?[\d.]+)? E\d")
 _MARK = re.compile(rb"\n;(TYPE|MESH):([^\r\n]*)")
 _XYE = re.compile(rb"X-?[\d.]+ Y-?[\d.]+(?= (?:Z-?[\d.]+ )?E\d)")
 # Outer walls are a third of a typical file; their extents change little from one layer to the
-# next, so the fast path measures them on every WALL_STRIDE-th layer (and the first and last).
-WALL_STRIDE = 3
+# next, so the fast path measures them once per WALL_STEP of height (and on the first and last layers).
+WALL_STEP = 0.5
 _TIME = re.compile(rb"\n;TIME_ELAPSED:[^\n]*\n")
 
 # Types whose XY extents bound what is printed (inner walls, skin and infill lie inside them).
@@ -92,46 +97,137 @@ class Scan:
                       [b for layer in self.layers for b in layer.walls.values()])
 
 
-def scan_file(path, progress=None):
-    """Scan the G-code file at `path`. Raises GcodeError for files it cannot process."""
+#: Files at least this large are scanned by two processes (this one and a forked child).
+PARALLEL_MIN = 24 << 20
+
+
+def scan_file(path, progress=None, parallel=None):
+    """Scan the G-code file at `path`. Raises GcodeError for files it cannot process.
+
+    `parallel` (default: large files, when this process may fork) scans the second half of the
+    file in a forked child process while this one scans the first half.
+    """
     with open(path, "rb") as handle:
-        return scan_stream(handle, progress=progress)
+        head = handle.read(HEAD_BYTES)
+        size = os.fstat(handle.fileno()).st_size
+        info = _check_header(head, size)
+        if parallel is None:
+            parallel = size >= PARALLEL_MIN and _may_fork()
+        if parallel:
+            split = _split_point(handle, size)
+            if split is not None:
+                result = _scan_parallel(path, handle, info, size, split, progress)
+                if result is not None:
+                    return result
+        scanner = _Scanner(info)
+        _feed(handle, scanner, 0, size, progress, size, final=True)
+        return scanner.result(size)
 
 
 def scan_stream(handle, progress=None):
+    """Scan an open, seekable binary file (one process)."""
     head = handle.read(HEAD_BYTES)
     handle.seek(0, 2)
     size = handle.tell()
-    handle.seek(0)
-    info = _check_header(head, size)
-    scanner = _Scanner(info)
-    # Sections begin at b"\n;LAYER:"; the first section is the start G-code.
-    pending = b"\n"  # a virtual newline so that line-anchored patterns match on the first line
-    pending_offset = -1
+    scanner = _Scanner(_check_header(head, size))
+    _feed(handle, scanner, 0, size, progress, size, final=True)
+    return scanner.result(size)
+
+
+def _feed(handle, scanner, start, stop, progress, size, final):
+    """Feed the sections of bytes [start, stop) to `scanner`; `start` is 0 or a marker's newline."""
+    handle.seek(start)
+    if start == 0:
+        pending = b"\n"  # a virtual newline so that line-anchored patterns match on the first line
+        pending_offset = -1
+    else:
+        pending = b""
+        pending_offset = start
+    remaining = stop - start
     done = 0
     while True:
-        chunk = handle.read(CHUNK)
+        chunk = handle.read(min(CHUNK, remaining)) if remaining > 0 else b""
+        remaining -= len(chunk)
         data = pending + chunk
         if not chunk:
-            scanner.section(data, pending_offset, final=True)
-            break
+            scanner.section(data, pending_offset, final=final)
+            return
         cut = data.rfind(_LAYER)
         if cut <= 0:
             pending = data
             continue
-        # Split at every marker up to the last one; keep the last (incomplete) section pending.
-        start = 0
+        # sections begin at b"\n;LAYER:"; keep the last (perhaps incomplete) one pending
+        at = 0
         while True:
-            nxt = data.find(_LAYER, start + 1)
+            nxt = data.find(_LAYER, at + 1)
             if nxt < 0 or nxt > cut:
                 break
-            scanner.section(data[start:nxt], pending_offset + start, final=False)
-            start = nxt
-        pending = data[start:]
-        pending_offset += start
+            scanner.section(data[at:nxt], pending_offset + at, final=False)
+            at = nxt
+        pending = data[at:]
+        pending_offset += at
         done += len(chunk)
         if progress:
             progress(min(done / max(size, 1), 1.0))
+
+
+def _may_fork():
+    # forking a process that runs other threads can deadlock the child (held locks)
+    return hasattr(os, "fork") and (os.cpu_count() or 1) > 1 and threading.active_count() == 1
+
+
+def _split_point(handle, size):
+    """Offset of the newline of a ;LAYER: marker near the middle of the file, or None."""
+    handle.seek(size // 2)
+    data = handle.read(CHUNK)
+    found = data.find(_LAYER)
+    if found < 0:
+        return None
+    return size // 2 + found
+
+
+def _scan_parallel(path, handle, info, size, split, progress):
+    """Scan [0, split) here and [split, size) in a forked child, then join. None if the child failed."""
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child
+        code = 0
+        try:
+            os.close(read_end)
+            child = _Scanner(info)
+            with open(path, "rb") as h:
+                _feed(h, child, split, size, None, size, final=True)
+            payload = pickle.dumps(("ok", child.export()), protocol=pickle.HIGHEST_PROTOCOL)
+        except GcodeError as exc:
+            payload = pickle.dumps(("error", str(exc)))
+        except BaseException as exc:  # anything else: the parent scans alone
+            payload = pickle.dumps(("crash", repr(exc)))
+            code = 1
+        try:
+            with os.fdopen(write_end, "wb") as out:
+                out.write(payload)
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    try:
+        scanner = _Scanner(info)
+        _feed(handle, scanner, 0, split, (lambda f: progress(f * split / size)) if progress else None, split,
+              final=False)
+        with os.fdopen(read_end, "rb") as inp:
+            payload = inp.read()
+    finally:
+        os.waitpid(pid, 0)
+    try:
+        kind, value = pickle.loads(payload)
+    except Exception:
+        return None
+    if kind == "error":
+        raise GcodeError(value)
+    if kind != "ok":
+        return None
+    scanner.join(value, handle, split, size)
+    if progress:
+        progress(1.0)
     return scanner.result(size)
 
 
@@ -189,6 +285,7 @@ class _Scanner:
         self.saw_end = False
         self.processed = info["processed"]
         self.settings = {}
+        self.measured_top = float("-inf")
 
     # -- one section: the start G-code, a layer (from its ;LAYER: line on), or the end
     def section(self, data, offset, final):
@@ -214,11 +311,13 @@ class _Scanner:
             tail = data[end:]
             data = data[:end]
             self.saw_end = True
-        layer = Layer(index=len(self.layers), number=number, group=max(self.groups, 1), end=offset + end)
-        if _RARE.search(data) or not self.state.absolute_xyz:
+        layer = Layer(index=len(self.layers), number=number, group=self.groups, end=offset + end)
+        specials = [(m.start(), m.group()) for m in _SPECIAL.finditer(data)]
+        if (not self.state.absolute_xyz or any(tok not in _FAST_OK for _, tok in specials)
+                or (specials and _G92_XYZ.search(data))):
             self._slow(data, layer)
         else:
-            self._fast(data, layer, final)
+            self._fast(data, layer, final, specials)
         layer.state = self.state.copy()
         self.layers.append(layer)
         if tail:
@@ -256,10 +355,12 @@ class _Scanner:
             layer.samples[mesh] = _thin(np.array(pts, dtype=np.float64))
 
     # -- regex path for plain layers (absolute XYZ, no mode changes)
-    def _fast(self, data, layer, final=False):
+    def _fast(self, data, layer, final, specials):
         start = self.state
-        measure = final or layer.index % WALL_STRIDE == 0
         end = start.copy()
+        fw = [tok for _, tok in specials if tok != b"\nG92"]
+        if fw:
+            end.fw_retracted = fw[-1] == b"\nG10"
         zs = []
         for m in _ZWORD.finditer(data):
             begin = data.rfind(b"\n", 0, m.start()) + 1
@@ -276,7 +377,10 @@ class _Scanner:
         layer.top = top
         if top is not None:
             self.max_z = max(self.max_z, top)
-        # sections by ;MESH: / ;TYPE:
+        measure = final or layer.index < 2 or top is None or top - self.measured_top >= WALL_STEP
+        if measure and top is not None:
+            self.measured_top = top
+        # sections by ;MESH: / ;TYPE: (walls are measured on some layers only)
         marks = list(_MARK.finditer(data))
         mesh, kind = start.mesh, start.type
         cuts = [0] + [m.start() for m in marks] + [len(data)]
@@ -289,7 +393,7 @@ class _Scanner:
                     self._add_mesh(value)
                 else:
                     kind = value
-            if mesh and mesh != "NONMESH" and _EXTRUDE.search(data, cuts[i], cuts[i + 1]):
+            if mesh and mesh != "NONMESH" and mesh not in layer.meshes and _EXTRUDE.search(data, cuts[i], cuts[i + 1]):
                 layer.meshes.add(mesh)
             if measure and (kind == "WALL-OUTER" and mesh and mesh != "NONMESH" or kind in _OUTLINE_TYPES):
                 box, pts = _xy_box(data, cuts[i], cuts[i + 1])
@@ -304,6 +408,52 @@ class _Scanner:
         end.mesh, end.type = mesh, kind
         _end_position(data, start, end)
         self.state = end
+
+    # -- two-process scans
+    def export(self):
+        return {"layers": self.layers, "meshes": self.meshes, "groups": self.groups, "relative_e": self.relative_e,
+                "fw_retraction": self.fw_retraction, "max_z": self.max_z, "saw_end": self.saw_end,
+                "processed": self.processed, "settings": self.settings}
+
+    def join(self, other, handle, split, size):
+        """Append the child's scan of the rest of the file. The child began with an unknown printer
+        state, so its first layers are scanned again here until the states agree."""
+        layers = other["layers"]
+        base_groups = self.groups
+        adopted = None
+        shift = 0.0
+        for i, theirs in enumerate(layers):
+            start = layers[i - 1].end - 1 if i else split
+            last = i == len(layers) - 1
+            stop = size if last else theirs.end - 1
+            _feed(handle, self, start, stop, None, size, final=last)
+            if last:
+                break
+            mine = self.layers[-1]
+            if not mine.state.absolute_e:
+                # relative E: the coordinate is a running sum the child began from 0
+                shift = mine.state.e - theirs.state.e
+                theirs.state = theirs.state.copy(e=mine.state.e)
+            if mine.end == theirs.end and mine.state == theirs.state and mine.top == theirs.top:
+                adopted = i + 1
+                break
+        if adopted is not None:
+            for theirs in layers[adopted:]:
+                theirs.index = len(self.layers)
+                theirs.group += base_groups
+                if shift and not theirs.state.absolute_e:
+                    theirs.state = theirs.state.copy(e=theirs.state.e + shift)
+                self.layers.append(theirs)
+            self.state = layers[-1].state
+            self.settings = other["settings"]
+            self.saw_end = other["saw_end"]
+        for name in other["meshes"]:
+            self._add_mesh(name)
+        self.groups = base_groups + other["groups"]
+        self.relative_e = self.relative_e or other["relative_e"]
+        self.fw_retraction = self.fw_retraction or other["fw_retraction"]
+        self.max_z = max(self.max_z, other["max_z"])
+        self.processed = self.processed or other["processed"]
 
     def _add_mesh(self, name):
         if name and name != "NONMESH" and name not in self.meshes:
@@ -365,9 +515,6 @@ def _end_position(data, start, end):
         value = _last_word(data, axis)
         if value is not None:
             setattr(end, axis[1:].decode().lower(), value)
-    g10, g11 = data.rfind(b"\nG10"), data.rfind(b"\nG11")
-    if g10 >= 0 or g11 >= 0:
-        end.fw_retracted = g10 > g11
     begin, code = _last_e_event(data, len(data))
     if code is None:
         return

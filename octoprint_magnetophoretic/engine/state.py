@@ -4,7 +4,8 @@ The tracker is the slow, exact path of the scanner: it runs over the start G-cod
 G-code and any layer that contains mode changes (G90/G91, M82/M83, G92, G10/G11, T).
 """
 
-from dataclasses import dataclass, replace
+import copy as _copy
+from dataclasses import dataclass
 
 
 @dataclass
@@ -29,7 +30,10 @@ class State:
     type: str = None
 
     def copy(self, **changes):
-        return replace(self, **changes)
+        clone = _copy.copy(self)  # shallow: every field is immutable; dataclasses.replace is 3x slower
+        for key, value in changes.items():
+            setattr(clone, key, value)
+        return clone
 
 
 def split_words(code):

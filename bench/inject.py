@@ -1,0 +1,138 @@
+"""Benchmark of the injection engine on a large real Cura file (not a test).
+
+Builds a design from the shared cow model scaled to 210 mm (cubic cells a few mm under its
+surface, cut out of the body), slices it with CuraEngine at 0.06 mm layers, 35 % infill, 3 walls (>= 50 MB of G-code),
+then, in a fresh child process, times a plain Python binary line copy of the file and
+`inject_file` on it (best of 3 each), and reports MB/s, their ratio and the child's peak RSS.
+
+Targets: ratio <= 2.0, peak RSS <= 150 MB whatever the file size. Cached in .cache/bench/.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "tests"))
+CACHE = os.path.join(ROOT, ".cache", "bench")
+MODEL = os.path.join(os.path.dirname(ROOT), "shared", "models", "cow.obj")
+MIN_SIZE = 50 << 20
+
+
+def build_design():
+    import numpy as np
+    import trimesh
+
+    from geometry.bundle import write_design
+    from geometry.meshes import to_manifold, to_trimesh
+
+    folder = os.path.join(CACHE, "cow")
+    path = os.path.join(folder, "cow.design.json")
+    if os.path.isfile(path):
+        return path
+    mesh = trimesh.load(MODEL, force="mesh", skip_materials=True)
+    mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    mesh.apply_scale(210.0 / mesh.extents.max())
+    mesh.apply_translation(-mesh.bounds[0])
+    body = to_manifold(mesh)
+    import manifold3d as m3
+
+    rng = np.random.default_rng(7)
+    pts, idx = trimesh.sample.sample_surface_even(mesh, 900, seed=7)
+    cells = []
+    for p, n in zip(pts, mesh.face_normals[idx]):
+        centre = p - 4.0 * n
+        cube = m3.Manifold.cube([3.5, 3.5, 3.5], center=True).translate(list(centre))
+        if (cube - body).volume() > 1e-6:
+            continue
+        if any(np.linalg.norm(centre - c) < 6.0 for c, _ in cells):
+            continue
+        cells.append((centre, cube))
+        if len(cells) >= 250:
+            break
+    rng.shuffle(cells)
+    for _, cube in cells:
+        body = body - cube
+    write_design(folder, "cow", to_trimesh(body),
+                 [(i, to_trimesh(cube), (0.0, 0.0, 1.0)) for i, (_, cube) in enumerate(cells)],
+                 parameters={"kind": "benchmark"}, dump=None)
+    return path
+
+
+def slice_design(design_path):
+    import cura
+    from geometry.bundle import load_design
+
+    out = os.path.join(CACHE, "cow.gcode")
+    if os.path.isfile(out) and os.path.getsize(out) >= MIN_SIZE:
+        return out
+    d = load_design(design_path)
+    t = time.time()
+    cura.slice_models([os.path.join(d.folder, d.body_file)], out, layer_height=0.06, infill_sparse_density=35, wall_line_count=3)
+    print("sliced in %.0f s" % (time.time() - t))
+    if os.path.getsize(out) < MIN_SIZE:
+        raise SystemExit("the benchmark G-code is only %.1f MB" % (os.path.getsize(out) / 1e6))
+    return out
+
+
+CHILD = r"""
+import json, os, sys, time
+sys.path.insert(0, %(root)r)
+from geometry.bundle import load_design
+from octoprint_magnetophoretic.engine import inject_file
+from octoprint_magnetophoretic.engine.settings import Settings
+src, design, out = sys.argv[1:4]
+def copy():
+    t = time.perf_counter()
+    with open(src, "rb") as f, open(out + ".copy", "wb") as g:
+        for line in f:
+            g.write(line)
+    return time.perf_counter() - t
+def inject():
+    d = load_design(design)
+    t = time.perf_counter()
+    report = inject_file(src, d, settings, out)
+    return time.perf_counter() - t, report
+settings = Settings.from_mapping({"dump": {"source": "fixed", "x": 5, "y": 5, "z": 10}, "brush": {"x": 215, "y": 215}})
+copies, runs = [], []
+for _ in range(3):
+    copies.append(copy())
+    runs.append(inject())
+os.unlink(out + ".copy")
+best = min(runs, key=lambda r: r[0])
+import resource
+own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+helper = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+print(json.dumps({"copy_s": min(copies), "inject_s": best[0], "totals": best[1]["totals"], "rss": own,
+                  "helper_rss": helper}))
+"""
+
+
+def main():
+    os.makedirs(CACHE, exist_ok=True)
+    design = build_design()
+    src = slice_design(design)
+    size = os.path.getsize(src)
+    out = os.path.join(CACHE, "cow.mag.gcode")
+    proc = subprocess.run([sys.executable, "-c", CHILD % {"root": ROOT}, src, design, out],
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if proc.returncode:
+        raise SystemExit(proc.stderr)
+    r = json.loads(proc.stdout)
+    mb = size / 1e6
+    t = r["totals"]
+    print("file            %.1f MB (%s)" % (mb, os.path.relpath(src, ROOT)))
+    print("line copy       %.2f s  %.0f MB/s" % (r["copy_s"], mb / r["copy_s"]))
+    print("inject          %.2f s  %.0f MB/s  (%d of %d cells, %d blocks)"
+          % (r["inject_s"], mb / r["inject_s"], t["cells_injected"], t["cells"], t["blocks"]))
+    print("ratio           %.2f  (target <= 2.0)" % (r["inject_s"] / r["copy_s"]))
+    print("peak RSS        %.0f MB engine process, %.0f MB its forked scan helper (pages shared until "
+          "written; target <= 150 MB)" % (r["rss"], r["helper_rss"]))
+    os.unlink(out)
+
+
+if __name__ == "__main__":
+    main()
