@@ -128,3 +128,54 @@ def test_crlf_line_endings(curaengine, panel_factory, tmp_path):
     data = open(out, "rb").read()
     assert data.count(b"\n") == data.count(b"\r\n")
     assert report["totals"]["cells_injected"] == 49
+
+
+@pytest.fixture(scope="module")
+def wall_design(tmp_path_factory):
+    """An upright wall whose cells are horizontal cylinders: openings change from layer to layer."""
+    import manifold3d as m3
+
+    from geometry.bundle import write_design
+    from geometry.meshes import to_trimesh
+    from geometry.panel import tray
+
+    width, depth, screen, height = 40.0, 3.0, 0.8, 30.0
+    thickness = depth + 2 * screen
+    plate = m3.Manifold.cube([width, thickness, height])
+    cells = []
+    for i, x in enumerate(range(6, 36, 6)):
+        for j, z in enumerate(range(6, 28, 6)):
+            cyl = m3.Manifold.cylinder(depth, 2.0, 2.0, 48).rotate([-90, 0, 0]).translate([x, screen, z])
+            cells.append(cyl)
+    body = m3.Manifold.batch_boolean([plate] + cells, m3.OpType.Subtract)
+    t, cavity = tray(5.0, -25.0, height)
+    folder = tmp_path_factory.mktemp("wall")
+    return write_design(str(folder), "wall", to_trimesh(body + t),
+                        [(k, to_trimesh(c), (0.0, 1.0, 0.0)) for k, c in enumerate(cells)], dump=cavity,
+                        model_bounds=[[0, 0, 0], [width, thickness, height]])
+
+
+def test_horizontal_cells_are_injected_near_their_top(curaengine, wall_design, tmp_path):
+    src = _slice(curaengine, wall_design, tmp_path)
+    report, _ = _process(src, wall_design, tmp_path)
+    assert report["totals"]["cells_injected"] == 20
+    # each row of cylinders (centre z = 6, 12, 18, 24) is injected in one block, where the chord
+    # across the cylinder still exceeds the needle: 2 * sqrt(2^2 - 1.054^2) -> up to 1.70 mm above the axis
+    assert report["totals"]["blocks"] == 4
+    for cell in report["cells"]:
+        axis_z = 6.0 * (1 + cell["id"] % 4)
+        assert axis_z + 1.2 < cell["z"] - report["registration"]["bottom"] <= axis_z + 1.70 + 0.2
+        assert 0.93 < cell["fill"] < 1.0
+
+
+def test_cells_narrower_than_the_needle_are_reported(curaengine, panel_factory, tmp_path):
+    design = panel_factory(shape="square", size=3.0)  # 3 mm openings
+    src = _slice(curaengine, design, tmp_path)
+    settings = Settings.from_mapping({"injector": {"needle_gauge": 11}})  # 3.05 mm outer diameter
+    out = str(tmp_path / "o.gcode")
+    report = inject_file(src, load_design(design), settings, out)
+    assert report["totals"]["cells_injected"] == 0
+    assert len(report["not_injectable"]) == report["totals"]["cells"]
+    assert "wider than the needle (3.05 mm)" in report["not_injectable"][0]["reason"]
+    assert ";MAGNETOPHORETIC NOT_INJECTABLE cell=0 reason=" in open(out).read()
+    assert ";MAGNETOPHORETIC INJECT" not in open(out).read()
