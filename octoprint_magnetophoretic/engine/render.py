@@ -14,6 +14,10 @@ from .clearance import ClearanceError, Obstacles
 from .state import Tracker
 
 MARK = ";MAGNETOPHORETIC"
+# Comments never reach a host's send hooks (OctoPrint strips them); these @-commands tell the
+# plugin where the needle is. Other hosts and firmware ignore them.
+HOST_NEEDLE_DOWN = "@magnetophoretic needle_down"
+HOST_NEEDLE_UP = "@magnetophoretic needle_up"
 #: Seconds a tool change and each fork snippet line take, for the time estimate.
 TOOL_CHANGE_S = 1.0
 SNIPPET_LINE_S = 0.5
@@ -155,6 +159,7 @@ def render_block(block, state, plan, settings):
     w.snippet(s["injector.fork_down"], state, "fork down")
     w.needle_down = True
     w.emit("%s NEEDLE_DOWN" % MARK)
+    w.emit(HOST_NEEDLE_DOWN)
     # nothing of the block may start below the safe height the fork moves may have left
     w.move(z=max(w.z, z_down), speed=zs, why="rise after fork")
     # purge into the dump area so the liquid retraction starts fresh
@@ -180,6 +185,7 @@ def render_block(block, state, plan, settings):
     w.snippet(s["injector.fork_up"], state, "fork up")
     w.needle_down = False
     w.emit("%s NEEDLE_UP" % MARK)
+    w.emit(HOST_NEEDLE_UP)
     w.move(z=max(w.z, z_up), speed=zs, why="rise after fork")
     if s["injector.cold_extrusion"] == "block":
         w.emit("M302 P0")

@@ -1,0 +1,696 @@
+"""The OctoPrint plugin: a thin shell over the engine (`engine`), the design store (`designs`) and
+the injector's G-code (`injector`).
+
+Uploads and slicing results go through `octoprint.filemanager.preprocessor`: the engine runs
+synchronously in a worker process (`worker`) while the upload request waits, so the file that
+"print after upload" starts is the processed one.
+"""
+
+import json
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import flask
+import octoprint.plugin
+from flask_babel import gettext
+from octoprint.access import ADMIN_GROUP, USER_GROUP
+from octoprint.access.permissions import Permissions
+from octoprint.events import Events
+from octoprint.filemanager import valid_file_type
+from octoprint.filemanager.util import DiskFileWrapper
+
+from . import __version__, injector
+from .designs import DesignStore, mesh_names
+from .engine import settings as engine_settings
+from .engine.settings import TABLE, Settings, SettingsError, flatten, nest
+
+IDENTIFIER = "magnetophoretic"
+PLUGIN_SETTINGS = {
+    "output": {"mode": "beside", "suffix": ".mag", "folder": "originals"},
+    "processing": {"enabled": True, "timeout": 600},
+}
+OUTPUT_MODES = ("beside", "folder")
+FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
+
+
+class MagnetophoreticPlugin(
+    octoprint.plugin.StartupPlugin,
+    octoprint.plugin.SettingsPlugin,
+    octoprint.plugin.TemplatePlugin,
+    octoprint.plugin.AssetPlugin,
+    octoprint.plugin.SimpleApiPlugin,
+    octoprint.plugin.BlueprintPlugin,
+    octoprint.plugin.EventHandlerPlugin,
+):
+    def __init__(self):
+        self._store = None
+        self._state_lock = threading.RLock()
+        self._state = {"injector_mode": False, "needle_down": False, "tool": 0}
+        self._printing_processed = False
+        self._select_after = {}
+
+    ##~~ StartupPlugin
+
+    def on_after_startup(self):
+        self._store = DesignStore(self.get_plugin_data_folder())
+        self._load_state()
+        self._logger.info("Magnetophoretic %s ready; designs: %s", __version__, ", ".join(self._store.ids()) or "none")
+
+    ##~~ SettingsPlugin
+
+    def get_settings_version(self):
+        return engine_settings.SETTINGS_VERSION
+
+    def get_settings_defaults(self):
+        defaults = nest({s.key: s.default for s in TABLE})
+        defaults.update(json.loads(json.dumps(PLUGIN_SETTINGS)))
+        return defaults
+
+    def on_settings_migrate(self, target, current):
+        # version 1 is the first release: nothing to carry forward yet, but stale keys are dropped
+        if current is None or current < target:
+            stored = self._settings.get([], merged=False, asdict=True) or {}
+            known = {s.key for s in TABLE} | set(flatten(PLUGIN_SETTINGS))
+            for key in flatten(stored):
+                if key not in known and not key.startswith("_"):
+                    self._settings.remove(key.split("."))
+
+    def on_settings_save(self, data):
+        # validate the merged result before anything is stored; a bad value keeps the old one
+        errors = self.validate(data)
+        if errors:
+            self._notify("error", gettext("Settings not saved: %(reason)s", reason=errors[0]))
+            return {}
+        if not self._can_edit_hardware() and any(k in flatten(data) for k in BY_HARDWARE):
+            self._notify("error", gettext("You may not change the injector hardware settings."))
+            return {}
+        return octoprint.plugin.SettingsPlugin.on_settings_save(self, data)
+
+    def validate(self, data):
+        """Error messages for merging `data` into the current settings (empty: valid)."""
+        merged = self.engine_settings_flat()
+        plugin = self._plugin_flat()
+        for key, value in flatten(data or {}).items():
+            if key in engine_settings.BY_KEY:
+                merged[key] = value
+            elif key in plugin:
+                plugin[key] = value
+            else:
+                return ["unknown setting %r" % key]
+        try:
+            Settings(merged)
+        except SettingsError as exc:
+            return [str(exc)]
+        if plugin["output.mode"] not in OUTPUT_MODES:
+            return ["output.mode must be one of %s" % ", ".join(OUTPUT_MODES)]
+        if not str(plugin["output.suffix"]).strip() or any(c in str(plugin["output.suffix"]) for c in "/\\"):
+            return ["output.suffix must be a non-empty name part without slashes"]
+        try:
+            timeout = float(plugin["processing.timeout"])
+        except (TypeError, ValueError):
+            return ["processing.timeout must be a number of seconds"]
+        if not 10 <= timeout <= 7200:
+            return ["processing.timeout must be between 10 and 7200 s"]
+        return []
+
+    def engine_settings_flat(self):
+        flat = {}
+        for spec in TABLE:
+            value = self._settings.get(spec.key.split("."))
+            flat[spec.key] = spec.default if value is None else value
+        return flat
+
+    def engine_settings(self):
+        return Settings(self.engine_settings_flat())
+
+    def _plugin_flat(self):
+        return {k: self._settings.get(k.split(".")) for k in flatten(PLUGIN_SETTINGS)}
+
+    ##~~ TemplatePlugin
+
+    def get_template_configs(self):
+        return [
+            {"type": "settings", "custom_bindings": True},
+            {"type": "sidebar", "name": gettext("Injector"), "icon": "tint", "custom_bindings": True},
+        ]
+
+    def is_template_autoescaped(self):
+        return True
+
+    def get_template_vars(self):
+        groups = []
+        for spec in TABLE:
+            if not groups or groups[-1]["name"] != spec.group:
+                groups.append({"name": spec.group, "settings": []})
+            groups[-1]["settings"].append(spec)
+        return {"groups": groups, "gauges": sorted(_gauges().items()), "version": __version__}
+
+    ##~~ AssetPlugin
+
+    def get_assets(self):
+        return {"js": ["js/magnetophoretic.js"], "css": ["css/magnetophoretic.css"]}
+
+    ##~~ SimpleApiPlugin
+
+    def is_api_protected(self):
+        return True
+
+    def get_api_commands(self):
+        return {
+            "injector_mode": ["enabled"],
+            "prime": ["volume_ul"],
+            "retract": ["volume_ul"],
+            "needle": ["down"],
+            "test_inject": ["volume_ul"],
+            "fix_profile": [],
+            "validate_settings": ["settings"],
+            "associate": ["path"],
+            "delete_design": ["design"],
+            "process": ["path"],
+        }
+
+    def on_api_get(self, request):
+        if not Permissions.STATUS.can():
+            flask.abort(403)
+        return flask.jsonify(self._status())
+
+    def on_api_command(self, command, data):
+        if command == "validate_settings":
+            if not Permissions.SETTINGS.can():
+                flask.abort(403)
+            errors = self.validate(data.get("settings"))
+            return flask.jsonify({"ok": not errors, "errors": errors})
+        if command in ("injector_mode", "prime", "retract", "needle", "test_inject"):
+            if not PERM_INJECTOR.can():
+                flask.abort(403)
+            return self._injector_command(command, data)
+        if command == "fix_profile":
+            if not Permissions.SETTINGS.can():
+                flask.abort(403)
+            return flask.jsonify(self._fix_profile())
+        if command == "associate":
+            if not Permissions.FILES_UPLOAD.can():
+                flask.abort(403)
+            path = self._storage_path(data.get("path"))
+            try:
+                self._store.associate(path, data.get("design"))
+            except ValueError as exc:
+                flask.abort(400, description=str(exc))
+            return flask.jsonify({"ok": True})
+        if command == "delete_design":
+            if not Permissions.FILES_DELETE.can():
+                flask.abort(403)
+            try:
+                self._store.delete(str(data.get("design")))
+            except ValueError as exc:
+                flask.abort(404, description=str(exc))
+            return flask.jsonify({"ok": True})
+        if command == "process":
+            if not Permissions.FILES_UPLOAD.can():
+                flask.abort(403)
+            path = self._storage_path(data.get("path"))
+            result = self._process_stored(path, data.get("design"))
+            return flask.jsonify(result)
+        flask.abort(400)
+
+    ##~~ BlueprintPlugin: design bundle upload
+
+    def is_blueprint_protected(self):
+        return True
+
+    def is_blueprint_csrf_protected(self):
+        return True
+
+    @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["POST"])
+    def upload_design(self):
+        if not Permissions.FILES_UPLOAD.can():
+            flask.abort(403)
+        files = {}
+        total = 0
+        # OctoPrint's upload handler has streamed each part to a temporary file and passes
+        # <field>.name / <field>.path (it rejects clients that send such fields themselves)
+        name_suffix = "." + self._settings.global_get(["server", "uploads", "nameSuffix"])
+        path_suffix = "." + self._settings.global_get(["server", "uploads", "pathSuffix"])
+        values = flask.request.values
+        for key in list(values.keys()):
+            if not key.endswith(path_suffix):
+                continue
+            field = key[: -len(path_suffix)]
+            name = values.get(field + name_suffix) or field
+            tmp = values[key]
+            total += os.path.getsize(tmp)
+            if total > MAX_UPLOAD:
+                flask.abort(413, description="the design bundle is larger than %d MB" % (MAX_UPLOAD >> 20))
+            with open(tmp, "rb") as handle:
+                files[os.path.basename(name)] = handle.read()
+        if not files:
+            flask.abort(400, description="no file in the upload")
+        try:
+            design_id = self._store.add_bundle(files)
+        except ValueError as exc:
+            flask.abort(400, description=str(exc))
+        self._notify("designs", gettext("Design %(name)s stored", name=design_id))
+        return flask.jsonify({"ok": True, "design": design_id, "designs": self._store.summary()})
+
+    @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["GET"])
+    def list_designs(self):
+        if not Permissions.FILES_LIST.can():
+            flask.abort(403)
+        return flask.jsonify({"designs": self._store.summary()})
+
+    ##~~ EventHandlerPlugin
+
+    def on_event(self, event, payload):
+        if event == Events.PRINT_STARTED:
+            path = (payload or {}).get("path") or ""
+            self._printing_processed = self._is_processed(payload)
+            if self._printing_processed:
+                problem = self._profile_problem()
+                if problem:
+                    self._notify("error", problem)
+                if self._state["needle_down"]:
+                    self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
+                                                  "injector panel, then resume."))
+                    self._printer.pause_print()
+            elif self._store and self._design_for(path):
+                self._notify("warning", gettext("%(file)s belongs to a design but has not been processed: it "
+                                                "prints without injections.", file=path))
+        elif event in (Events.PRINT_DONE, Events.PRINT_FAILED, Events.PRINT_CANCELLED):
+            self._printing_processed = False
+        elif event == Events.FILE_SELECTED:
+            target = self._select_after.pop((payload or {}).get("path"), None)
+            if target and self._printer.is_ready():
+                self._printer.select_file(self._file_manager.path_on_disk("local", target), False, False)
+
+    ##~~ hooks
+
+    def hook_preprocessor(self, path, file_object, links=None, printer_profile=None, allow_overwrite=False,
+                          *args, **kwargs):
+        """Uploads and slicer output: store the original unchanged and the processed file beside it
+        (or the processed file in its place, the original moved to a folder)."""
+        if not valid_file_type(path, type="gcode") or self._store is None:
+            return file_object
+        if not self._settings.get_boolean(["processing", "enabled"]):
+            return file_object
+        try:
+            return self._preprocess(path, file_object, links)
+        except Exception:
+            self._logger.exception("Processing %s failed; stored unchanged", path)
+            self._notify("error", gettext("Processing %(file)s failed; it was stored unchanged.", file=path))
+            return file_object
+
+    def hook_scripts(self, comm, script_type, script_name, *args, **kwargs):
+        if script_type != "gcode" or self._store is None:
+            return None
+        s = self.engine_settings()
+        with self._state_lock:
+            down, tool = self._state["needle_down"], self._state["tool"]
+        if script_name == "beforePrintStarted" and self._printing_processed_pending():
+            return injector.print_start(s), None
+        if script_name == "afterPrintCancelled" and (self._printing_processed or down or tool):
+            lines = injector.safe_stop(s, down, tool)
+            self._set_state(needle_down=False, tool=0, injector_mode=False)
+            return lines, None
+        if script_name == "afterPrintPaused" and down:
+            return injector.pause(s, down), None
+        if script_name == "beforePrintResumed" and down:
+            return injector.resume(s, down), None
+        return None
+
+    def hook_atcommand(self, comm, phase, command, parameters, tags=None, *args, **kwargs):
+        if command != IDENTIFIER:
+            return
+        word = (parameters or "").strip()
+        if word == "needle_down":
+            self._set_state(needle_down=True)
+        elif word == "needle_up":
+            self._set_state(needle_down=False)
+
+    def hook_sent(self, comm, phase, cmd, cmd_type, gcode, subcode=None, tags=None, *args, **kwargs):
+        if gcode and gcode.startswith("T") and gcode[1:].isdigit():
+            self._set_state(tool=int(gcode[1:]), save=False)
+
+    def hook_received(self, comm, line, *args, **kwargs):
+        lower = line.lower()
+        if "prevented" in lower and any(t in lower for t in FIRMWARE_TROUBLE):
+            if self._printer.is_printing():
+                self._printer.pause_print()
+            self._notify("error", gettext("The printer refused a move (%(line)s): the print was paused. Check "
+                                          "M302 / EXTRUDE_MAXLENGTH and the settings.", line=line.strip()))
+        return line
+
+    def hook_bodysize(self, current_max_body_sizes, *args, **kwargs):
+        return [("POST", r"/designs", MAX_UPLOAD)]
+
+    def hook_permissions(self, *args, **kwargs):
+        return [
+            {"key": "INJECTOR", "name": "Control the injector", "description": gettext(
+                "Switch injector mode, move the syringe and the needle"), "roles": ["control"],
+             "dangerous": True, "default_groups": [ADMIN_GROUP]},
+            {"key": "HARDWARE", "name": "Edit injector hardware settings", "description": gettext(
+                "Change syringe, needle, offsets and fork settings"), "roles": ["settings"],
+             "dangerous": True, "default_groups": [ADMIN_GROUP]},
+        ]
+
+    ##~~ processing
+
+    def _preprocess(self, path, file_object, links):
+        data_dir = self.get_plugin_data_folder()
+        fd, original = tempfile.mkstemp(prefix="upload-", suffix=".gcode", dir=data_dir)
+        with os.fdopen(fd, "wb") as out:
+            stream = file_object.stream()
+            try:
+                while True:
+                    chunk = stream.read(1 << 20)
+                    if not chunk:
+                        break
+                    out.write(chunk)
+            finally:
+                stream.close()
+        keep = DiskFileWrapper(file_object.filename, original, move=True)
+        with open(original, "rb") as handle:
+            if b";MAGNETOPHORETIC PROCESSED" in handle.read(64 << 10):
+                return keep  # already processed: never twice
+        design_id, how = self._store.match(path, original)
+        if design_id is None:
+            return keep
+        sliced = bool(links) and any(kind == "model" for kind, _ in links)
+        processed = original + ".mag"
+        result = self._run_engine(original, self._store._json(design_id), processed, path)
+        if not result.get("ok"):
+            level = "warning" if result.get("kind") == "foreign" else "error"
+            self._notify(level, gettext("%(file)s was stored unprocessed: %(reason)s", file=path,
+                                        reason=result.get("error", "?")))
+            _unlink(processed)
+            return keep
+        report = result["report"]
+        mode = self._settings.get(["output", "mode"])
+        if sliced or mode == "folder":
+            # the processed file takes the name; the original is kept in the originals folder
+            if not sliced:
+                folder = self._settings.get(["output", "folder"]) or "originals"
+                target = self._file_manager.join_path("local", folder, os.path.basename(path))
+                self._file_manager.add_folder("local", folder, ignore_existing=True)
+                self._file_manager.add_file("local", target, keep, allow_overwrite=True)
+            self._after_processing(path, report, design_id, print_it=False)
+            return DiskFileWrapper(file_object.filename, processed, move=True)
+        target = self.processed_name(path)
+        self._file_manager.add_file("local", target, DiskFileWrapper(os.path.basename(target), processed, move=True),
+                                    allow_overwrite=True)
+        self._after_processing(target, report, design_id, print_it=self._upload_asked("print"), original=path)
+        return keep
+
+    def processed_name(self, path):
+        suffix = self._settings.get(["output", "suffix"]) or ".mag"
+        folder, name = os.path.split(path)
+        stem, ext = os.path.splitext(name)
+        return self._file_manager.join_path("local", folder, stem + suffix + (ext or ".gcode")) if folder \
+            else stem + suffix + (ext or ".gcode")
+
+    def _after_processing(self, target, report, design_id, print_it, original=None):
+        t = report["totals"]
+        meta = {"design": design_id, "version": __version__, "cells_injected": t["cells_injected"],
+                "cells_not_injectable": t["cells_not_injectable"], "blocks": t["blocks"],
+                "liquid_ml": t["liquid_ml"], "added_time_s": t["added_time_s"], "refills": t["refills"],
+                "plan": [[b["layer"], b["cells"]] for b in report["blocks"]]}
+        self._file_manager.set_additional_metadata("local", target, IDENTIFIER, meta, overwrite=True)
+        self._notify("processed", gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid",
+                                          file=target, cells=t["cells_injected"], blocks=t["blocks"],
+                                          ml=t["liquid_ml"]), path=target, report=t)
+        if print_it and self._printer.is_ready():
+            self._printer.select_file(self._file_manager.path_on_disk("local", target), False, True)
+        elif original and self._upload_asked("select"):
+            self._select_after[original] = target
+
+    def _run_engine(self, src, design_json, out, label):
+        job = {"src": src, "design": design_json, "out": out, "settings": self.engine_settings().as_nested()}
+        timeout = float(self._settings.get(["processing", "timeout"]) or 600)
+        env = dict(os.environ)
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+        proc = subprocess.Popen([sys.executable, "-m", "octoprint_magnetophoretic.worker"], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
+        timer = threading.Timer(timeout, proc.kill)
+        timer.start()
+        result = None
+        try:
+            proc.stdin.write(json.dumps(job))
+            proc.stdin.close()
+            for line in proc.stdout:
+                try:
+                    msg = json.loads(line)
+                except ValueError:
+                    continue
+                if "progress" in msg:
+                    self._plugin_manager.send_plugin_message(IDENTIFIER, {"type": "progress", "path": label,
+                                                                          "progress": msg["progress"]})
+                else:
+                    result = msg
+            proc.wait()
+        finally:
+            timer.cancel()
+        if result is None:
+            err = proc.stderr.read()[-500:] if proc.stderr else ""
+            reason = "it took longer than %d s" % timeout if proc.returncode in (-9,) else \
+                "the engine stopped (exit %s) %s" % (proc.returncode, err.strip().splitlines()[-1:] or "")
+            return {"ok": False, "error": reason, "kind": "internal"}
+        return result
+
+    def _process_stored(self, path, design_id=None):
+        if not self._file_manager.file_exists("local", path) or not valid_file_type(path, type="gcode"):
+            flask.abort(404, description="no such G-code file")
+        disk = self._file_manager.path_on_disk("local", path)
+        if design_id is None:
+            design_id, _ = self._store.match(path, disk)
+        if design_id is None or design_id not in self._store.ids():
+            flask.abort(400, description="no design belongs to %s; associate one" % path)
+        fd, tmp = tempfile.mkstemp(prefix="process-", suffix=".gcode", dir=self.get_plugin_data_folder())
+        os.close(fd)
+        result = self._run_engine(disk, self._store._json(design_id), tmp, path)
+        if not result.get("ok"):
+            _unlink(tmp)
+            return result
+        target = self.processed_name(path)
+        self._file_manager.add_file("local", target, DiskFileWrapper(os.path.basename(target), tmp, move=True),
+                                    allow_overwrite=True)
+        self._after_processing(target, result["report"], design_id, print_it=False)
+        return {"ok": True, "path": target, "totals": result["report"]["totals"]}
+
+    ##~~ injector mode
+
+    def _injector_command(self, command, data):
+        if self._printer.is_printing() or self._printer.is_paused():
+            flask.abort(409, description=gettext("The injector cannot be moved by hand while printing."))
+        if not self._printer.is_operational():
+            flask.abort(409, description=gettext("The printer is not connected."))
+        s = self.engine_settings()
+        if command == "injector_mode":
+            on = bool(data.get("enabled"))
+            if on:
+                problem = self._profile_problem()
+                if problem:
+                    flask.abort(409, description=problem)
+            self._send(injector.mode_on(s) if on else injector.mode_off(s))
+            self._set_state(injector_mode=on, tool=s["injector.tool"] if on else 0)
+        elif command == "needle":
+            down = bool(data.get("down"))
+            if down == self._state["needle_down"]:
+                flask.abort(409, description=gettext("The needle is already %(where)s.",
+                                                     where=gettext("down") if down else gettext("up")))
+            self._send(injector.needle(s, down))
+            self._set_state(needle_down=down)
+        else:
+            if not self._state["injector_mode"]:
+                flask.abort(409, description=gettext("Switch injector mode on first."))
+            try:
+                volume = float(data.get("volume_ul"))
+            except (TypeError, ValueError):
+                flask.abort(400, description="volume_ul must be a number")
+            if not 0 < volume <= 5000:
+                flask.abort(400, description="volume_ul must be between 0 and 5000 µl")
+            if command == "prime":
+                self._send(injector.dispense(s, volume))
+            elif command == "retract":
+                self._send(injector.dispense(s, -volume))
+            else:
+                if not self._state["needle_down"]:
+                    flask.abort(409, description=gettext("Lower the needle first."))
+                self._send(injector.test_inject(s, volume))
+        return flask.jsonify(self._status())
+
+    def _send(self, lines):
+        self._printer.commands(lines, tags={"plugin:" + IDENTIFIER})
+
+    def _status(self):
+        with self._state_lock:
+            state = dict(self._state)
+        state.update({"profile_problem": self._profile_problem(), "designs": self._store.summary() if self._store else [],
+                      "printing": self._printer.is_printing() or self._printer.is_paused(),
+                      "operational": self._printer.is_operational(), "version": __version__,
+                      "permissions": {"injector": PERM_INJECTOR.can(), "hardware": self._can_edit_hardware()}})
+        return state
+
+    def _set_state(self, save=True, **changes):
+        with self._state_lock:
+            self._state.update(changes)
+            state = dict(self._state)
+        if save:
+            self._save_state()
+        self._plugin_manager.send_plugin_message(IDENTIFIER, {"type": "state", "state": state})
+
+    def _load_state(self):
+        try:
+            with open(os.path.join(self.get_plugin_data_folder(), "state.json"), encoding="utf-8") as handle:
+                saved = json.load(handle)
+            # the bistable mount keeps its position through a reboot: the needle state is kept
+            self._state["needle_down"] = bool(saved.get("needle_down"))
+        except (OSError, ValueError):
+            pass
+
+    def _save_state(self):
+        path = os.path.join(self.get_plugin_data_folder(), "state.json")
+        with open(path + ".tmp", "w", encoding="utf-8") as handle:
+            json.dump({"needle_down": self._state["needle_down"]}, handle)
+        os.replace(path + ".tmp", path)
+
+    ##~~ printer profile
+
+    def _profile_problem(self):
+        profile = self._printer_profile_manager.get_current_or_default()
+        count = int(profile.get("extruder", {}).get("count", 1))
+        tool = self.engine_settings()["injector.tool"]
+        if count <= tool:
+            return gettext("The printer profile '%(name)s' has %(count)d extruder(s): OctoPrint drops T%(tool)d, so "
+                           "the injector would never move. Set it to %(need)d extruders (shared nozzle).",
+                           name=profile.get("name", "?"), count=count, tool=tool, need=tool + 1)
+        return None
+
+    def _fix_profile(self):
+        profile = self._printer_profile_manager.get_current_or_default()
+        tool = self.engine_settings()["injector.tool"]
+        extruder = dict(profile.get("extruder", {}))
+        extruder["count"] = max(int(extruder.get("count", 1)), tool + 1)
+        extruder["sharedNozzle"] = True
+        offsets = list(extruder.get("offsets") or [[0.0, 0.0]])
+        while len(offsets) < extruder["count"]:
+            offsets.append([0.0, 0.0])
+        extruder["offsets"] = offsets
+        profile = dict(profile, extruder=extruder)
+        self._printer_profile_manager.save(profile, allow_overwrite=True, make_default=False)
+        return {"ok": True, "profile": profile.get("id"), "extruders": extruder["count"]}
+
+    ##~~ helpers
+
+    def _can_edit_hardware(self):
+        try:
+            return PERM_HARDWARE.can()
+        except Exception:
+            return False
+
+    def _storage_path(self, path):
+        """The storage path of an existing local file named in a request; 400/404 otherwise.
+
+        OctoPrint's storage refuses paths that leave the uploads folder (ValueError)."""
+        if not isinstance(path, str) or not path or "\0" in path:
+            flask.abort(400, description="a file path is needed")
+        try:
+            storage = self._file_manager.path_in_storage("local", self._file_manager.path_on_disk("local", path))
+        except Exception:
+            flask.abort(400, description="invalid path")
+        if not self._file_manager.file_exists("local", storage):
+            flask.abort(404, description="no such file")
+        return storage
+
+    def _design_for(self, path):
+        try:
+            disk = self._file_manager.path_on_disk("local", path)
+            return self._store.match(path, disk)[0] if os.path.isfile(disk) else None
+        except Exception:
+            return None
+
+    def _is_processed(self, payload):
+        path = (payload or {}).get("path")
+        if not path or (payload or {}).get("origin") != "local":
+            return False
+        meta = self._file_manager.get_additional_metadata("local", path, IDENTIFIER)
+        if meta:
+            return True
+        try:
+            with open(self._file_manager.path_on_disk("local", path), "rb") as handle:
+                return b";MAGNETOPHORETIC PROCESSED" in handle.read(64 << 10)
+        except OSError:
+            return False
+
+    def _printing_processed_pending(self):
+        job = self._printer.get_current_job() or {}
+        file = job.get("file") or {}
+        return self._is_processed({"path": file.get("path"), "origin": file.get("origin")})
+
+    def _upload_asked(self, flag):
+        try:
+            if not flask.has_request_context():
+                return False
+            value = flask.request.values.get(flag, "")
+            allowed = Permissions.PRINT.can() if flag == "print" else Permissions.FILES_SELECT.can()
+            return value in ("true", "True", "yes", "1", "on") and allowed
+        except Exception:
+            return False
+
+    def _notify(self, level, text, **extra):
+        message = {"type": "notify", "level": level, "text": text}
+        message.update(extra)
+        self._plugin_manager.send_plugin_message(IDENTIFIER, message)
+        (self._logger.warning if level in ("error", "warning") else self._logger.info)(text)
+
+
+MAX_UPLOAD = 200 << 20
+BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin")}
+PERM_INJECTOR = None
+PERM_HARDWARE = None
+
+
+class _LazyPermission:
+    """Our permissions exist once OctoPrint registered them (after the permissions hook ran)."""
+
+    def __init__(self, key):
+        self.key = key
+
+    def can(self):
+        perm = getattr(Permissions, "PLUGIN_%s_%s" % (IDENTIFIER.upper(), self.key), None)
+        return bool(perm and perm.can())
+
+
+PERM_INJECTOR = _LazyPermission("INJECTOR")
+PERM_HARDWARE = _LazyPermission("HARDWARE")
+
+
+def _gauges():
+    from geometry.needle import GAUGES
+
+    return GAUGES
+
+
+def _unlink(path):
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
+def load(namespace):
+    plugin = MagnetophoreticPlugin()
+    namespace["__plugin_implementation__"] = plugin
+    namespace["__plugin_hooks__"] = {
+        "octoprint.filemanager.preprocessor": (plugin.hook_preprocessor, 10),
+        "octoprint.comm.protocol.scripts": plugin.hook_scripts,
+        "octoprint.comm.protocol.atcommand.sending": plugin.hook_atcommand,
+        "octoprint.comm.protocol.gcode.sent": plugin.hook_sent,
+        "octoprint.comm.protocol.gcode.received": plugin.hook_received,
+        "octoprint.access.permissions": plugin.hook_permissions,
+        "octoprint.server.http.bodysize": plugin.hook_bodysize,
+    }

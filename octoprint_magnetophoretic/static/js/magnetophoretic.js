@@ -1,0 +1,170 @@
+/*
+ * Magnetophoretic: settings tab and injector panel.
+ */
+$(function () {
+    var API = "plugin/magnetophoretic";
+
+    function MagnetophoreticViewModel(parameters) {
+        var self = this;
+        self.settingsViewModel = parameters[0];
+        self.loginState = parameters[1];
+        self.printerState = parameters[2];
+
+        self.settings = function () {
+            return self.settingsViewModel.settings.plugins.magnetophoretic;
+        };
+        self.injectorMode = ko.observable(false);
+        self.needleDown = ko.observable(false);
+        self.printing = ko.observable(false);
+        self.operational = ko.observable(false);
+        self.profileProblem = ko.observable(null);
+        self.designs = ko.observableArray([]);
+        self.errors = ko.observableArray([]);
+        self.canInject = ko.observable(false);
+        self.canEditHardware = ko.observable(false);
+        self.volume = ko.observable(50);
+        self.progressPath = ko.observable("");
+        self.progressPercent = ko.observable(0);
+
+        self.canAct = ko.pureComputed(function () {
+            return self.canInject() && self.operational() && !self.printing();
+        });
+
+        // steps/ml helper: steps per turn * microsteps / pitch = steps per mm of plunger;
+        // a mm of plunger moves pi d^2 / 4 mm^3 = µl
+        self.helperSteps = ko.observable(200);
+        self.helperMicro = ko.observable(16);
+        self.helperPitch = ko.observable(8);
+        self.helperBarrel = ko.observable(21.7);
+        self.helperResult = ko.pureComputed(function () {
+            var perMm = parseFloat(self.helperSteps()) * parseFloat(self.helperMicro()) / parseFloat(self.helperPitch());
+            var ulPerMm = Math.PI * Math.pow(parseFloat(self.helperBarrel()), 2) / 4.0;
+            var value = perMm / (ulPerMm / 1000.0);
+            return isFinite(value) && value > 0 ? value.toFixed(1) : "–";
+        });
+        self.applyHelper = function () {
+            var value = parseFloat(self.helperResult());
+            if (isFinite(value)) {
+                self.settings().syringe.steps_per_ml(value);
+            }
+        };
+
+        var HARDWARE = ["injector", "syringe", "dump", "brush", "marlin"];
+        self.editable = function (key) {
+            return HARDWARE.indexOf(key.split(".")[0]) < 0 || self.canEditHardware();
+        };
+
+        self.applyStatus = function (status) {
+            self.injectorMode(!!status.injector_mode);
+            self.needleDown(!!status.needle_down);
+            if (status.printing !== undefined) self.printing(!!status.printing);
+            if (status.operational !== undefined) self.operational(!!status.operational);
+            if (status.profile_problem !== undefined) self.profileProblem(status.profile_problem);
+            if (status.designs !== undefined) self.designs(status.designs);
+            if (status.permissions) {
+                self.canInject(!!status.permissions.injector);
+                self.canEditHardware(!!status.permissions.hardware);
+            }
+        };
+
+        self.requestStatus = function () {
+            if (!self.loginState.isUser()) return;
+            OctoPrint.get(OctoPrint.getSimpleApiUrl("magnetophoretic")).done(self.applyStatus);
+        };
+
+        self.command = function (command, data) {
+            return OctoPrint.simpleApiCommand("magnetophoretic", command, data || {})
+                .done(function (response) {
+                    if (response && response.injector_mode !== undefined) self.applyStatus(response);
+                })
+                .fail(function (xhr) {
+                    self.notify("error", (xhr.responseJSON && xhr.responseJSON.error) || xhr.statusText);
+                });
+        };
+
+        self.toggleMode = function () {
+            self.command("injector_mode", {enabled: !self.injectorMode()});
+        };
+        self.toggleNeedle = function () {
+            self.command("needle", {down: !self.needleDown()});
+        };
+        self.prime = function () {
+            self.command("prime", {volume_ul: parseFloat(self.volume())});
+        };
+        self.retract = function () {
+            self.command("retract", {volume_ul: parseFloat(self.volume())});
+        };
+        self.testInject = function () {
+            self.command("test_inject", {volume_ul: parseFloat(self.volume())});
+        };
+        self.fixProfile = function () {
+            self.command("fix_profile").done(self.requestStatus);
+        };
+
+        self.deleteDesign = function (design) {
+            self.command("delete_design", {design: design.id}).done(self.requestStatus);
+        };
+        self.uploadDesign = function () {
+            var input = document.getElementById("magnetophoretic-design-upload");
+            if (!input.files.length) return;
+            var form = new FormData();
+            for (var i = 0; i < input.files.length; i++) form.append("file", input.files[i]);
+            OctoPrint.postFormData(API + "/designs", form)
+                .done(function (response) {
+                    self.designs(response.designs);
+                    input.value = "";
+                })
+                .fail(function (xhr) {
+                    self.notify("error", (xhr.responseJSON && xhr.responseJSON.error) || xhr.statusText);
+                });
+        };
+
+        self.validate = function () {
+            var data = ko.mapping.toJS(self.settings());
+            return self.command("validate_settings", {settings: data}).done(function (response) {
+                self.errors(response.errors || []);
+            });
+        };
+
+        self.notify = function (level, text) {
+            new PNotify({
+                title: gettext("Magnetophoretic"),
+                text: text,
+                type: level === "warning" ? "notice" : level,
+                hide: level !== "error"
+            });
+        };
+
+        self.onBeforeBinding = self.requestStatus;
+        self.onUserLoggedIn = self.requestStatus;
+        self.onSettingsShown = function () {
+            self.errors([]);
+            self.requestStatus();
+        };
+        self.onSettingsBeforeSave = self.validate;
+        self.fromCurrentData = function (data) {
+            if (data && data.state && data.state.flags) {
+                self.printing(!!(data.state.flags.printing || data.state.flags.paused));
+                self.operational(!!data.state.flags.operational);
+            }
+        };
+        self.onDataUpdaterPluginMessage = function (plugin, data) {
+            if (plugin !== "magnetophoretic") return;
+            if (data.type === "state") {
+                self.applyStatus(data.state);
+            } else if (data.type === "progress") {
+                self.progressPath(data.progress < 1 ? data.path : "");
+                self.progressPercent(Math.round(100 * data.progress));
+            } else if (data.type === "notify" || data.type === "processed" || data.type === "designs") {
+                self.notify(data.level || "success", data.text);
+                if (data.type === "designs") self.requestStatus();
+            }
+        };
+    }
+
+    OCTOPRINT_VIEWMODELS.push({
+        construct: MagnetophoreticViewModel,
+        dependencies: ["settingsViewModel", "loginStateViewModel", "printerStateViewModel"],
+        elements: ["#magnetophoretic_settings", "#magnetophoretic_injector"]
+    });
+});

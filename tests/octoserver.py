@@ -1,0 +1,174 @@
+"""A real `octoprint serve` on 127.0.0.1 with a temporary basedir, the plugin and the bundled
+Virtual Printer, for the plugin's tests."""
+
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+
+import requests
+import yaml
+
+API_KEY = "magnetophoretic_test_key_0123456789"
+USER_KEY = "magnetophoretic_user_key_0123456789"
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    def __init__(self, basedir, extruders=2):
+        self.basedir = str(basedir)
+        self.port = free_port()
+        self.url = "http://127.0.0.1:%d" % self.port
+        self.proc = None
+        self.extruders = extruders
+
+    # -- lifecycle
+    def write_config(self):
+        os.makedirs(self.basedir, exist_ok=True)
+        config = {
+            "server": {"firstRun": False, "onlineCheck": {"enabled": False}, "pluginBlacklist": {"enabled": False},
+                       "seenWizards": {"corewizard": 4, "backup": None, "tracking": None, "file_check": 1}},
+            "devel": {"enableRateLimiter": False},
+            "plugins": {
+                "_disabled": ["discovery", "announcements", "softwareupdate", "tracking", "pluginmanager",
+                              "achievements", "firmware_check", "health_check"],
+                "tracking": {"enabled": False},
+                "virtual_printer": {"enabled": True, "numExtruders": self.extruders, "sharedNozzle": True,
+                                    "okAfterResend": False, "simulateReset": False},
+            },
+            "serial": {"log": True, "logPositionOnCancel": False},
+            "api": {"allowCrossOrigin": False},
+        }
+        with open(os.path.join(self.basedir, "config.yaml"), "w") as f:
+            yaml.safe_dump(config, f)
+        users = {
+            "admin": {"password": None, "active": True, "apikey": API_KEY, "groups": ["admins", "users"],
+                      "permissions": [], "settings": {}, "roles": ["user", "admin"]},
+            "maker": {"password": None, "active": True, "apikey": USER_KEY, "groups": ["users"], "permissions": [],
+                      "settings": {}, "roles": ["user"]},
+        }
+        subprocess.run([sys.executable, "-m", "octoprint", "--basedir", self.basedir, "user", "add", "admin",
+                        "--password", "test", "--admin"], check=True, stdout=subprocess.DEVNULL,
+                       stderr=subprocess.DEVNULL)
+        subprocess.run([sys.executable, "-m", "octoprint", "--basedir", self.basedir, "user", "add", "maker",
+                        "--password", "test"], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        path = os.path.join(self.basedir, "users.yaml")
+        with open(path) as f:
+            data = yaml.safe_load(f)
+        for name, extra in users.items():
+            data[name]["apikey"] = extra["apikey"]
+            data[name]["groups"] = extra["groups"]
+        with open(path, "w") as f:
+            yaml.safe_dump(data, f)
+        # printer profile: two extruders (the injector is T1), as the plugin asks for
+        profiles = os.path.join(self.basedir, "printerProfiles")
+        os.makedirs(profiles, exist_ok=True)
+
+    def start(self, timeout=90):
+        self.write_config()
+        log = open(os.path.join(self.basedir, "serve.log"), "wb")
+        self.proc = subprocess.Popen([sys.executable, "-m", "octoprint", "serve", "--host", "127.0.0.1", "--port",
+                                      str(self.port), "--basedir", self.basedir, "--iknowwhatimdoing"],
+                                     stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError("octoprint exited: " + self.log_tail())
+            try:
+                if requests.get(self.url + "/online.txt", timeout=2).status_code == 200:
+                    break
+            except requests.RequestException:
+                pass
+            time.sleep(0.5)
+        else:
+            raise RuntimeError("octoprint did not come up: " + self.log_tail())
+        # the REST API is usable once the plugin answers
+        while time.time() < deadline:
+            r = self.get("/api/plugin/magnetophoretic")
+            if r.status_code == 200:
+                return self
+            time.sleep(0.5)
+        raise RuntimeError("the plugin did not load: %s" % self.log_tail())
+
+    def stop(self):
+        if self.proc and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+    def log_tail(self, n=4000):
+        parts = []
+        for name in ("serve.log", "logs/octoprint.log"):
+            path = os.path.join(self.basedir, name)
+            if os.path.isfile(path):
+                with open(path, "rb") as f:
+                    parts.append(f.read()[-n:].decode("utf-8", "replace"))
+        return "\n".join(parts)
+
+    # -- REST
+    def headers(self, key=API_KEY):
+        return {"X-Api-Key": key} if key else {}
+
+    def get(self, path, key=API_KEY, **kw):
+        return requests.get(self.url + path, headers=self.headers(key), timeout=60, **kw)
+
+    def post(self, path, json=None, key=API_KEY, **kw):
+        return requests.post(self.url + path, json=json, headers=self.headers(key), timeout=300, **kw)
+
+    def command(self, command, key=API_KEY, **data):
+        return self.post("/api/plugin/magnetophoretic", json=dict(data, command=command), key=key)
+
+    def connect(self):
+        r = self.post("/api/connection", json={"command": "connect", "port": "VIRTUAL", "baudrate": 115200,
+                                                "printerProfile": "_default", "autoconnect": False})
+        assert r.status_code == 204, r.text
+        self.wait(lambda: self.get("/api/connection").json()["current"]["state"] == "Operational", 30)
+
+    def wait(self, predicate, timeout=30, step=0.25):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if predicate():
+                return True
+            time.sleep(step)
+        raise AssertionError("timed out waiting for the server")
+
+    def upload(self, path, name=None, select=False, print_=False, key=API_KEY):
+        with open(path, "rb") as f:
+            files = {"file": (name or os.path.basename(path), f, "application/octet-stream")}
+            data = {"select": "true" if select else "false", "print": "true" if print_ else "false"}
+            return requests.post(self.url + "/api/files/local", files=files, data=data, headers=self.headers(key),
+                                 timeout=600)
+
+    def upload_design(self, design_json):
+        folder = os.path.dirname(design_json)
+        names = [f for f in os.listdir(folder) if f.endswith((".design.json", ".body.stl", ".cells.3mf"))]
+        files = [("file%d" % i, (n, open(os.path.join(folder, n), "rb"))) for i, n in enumerate(names)]
+        try:
+            return requests.post(self.url + "/plugin/magnetophoretic/designs", files=files,
+                                 headers=self.headers(), timeout=120)
+        finally:
+            for _, (_, f) in files:
+                f.close()
+
+    def uploads(self, *parts):
+        return os.path.join(self.basedir, "uploads", *parts)
+
+    def serial_log(self):
+        path = os.path.join(self.basedir, "logs", "plugin_virtual_printer_serial.log")
+        if not os.path.isfile(path):
+            path = os.path.join(self.basedir, "logs", "serial.log")
+        with open(path, "rb") as f:
+            return f.read().decode("utf-8", "replace")
+
+
+def copy_tree(src, dst):
+    shutil.copytree(src, dst, dirs_exist_ok=True)
