@@ -89,7 +89,11 @@ class MagnetophoreticPlugin(
         if not self._can_edit_hardware() and any(k in flatten(data) for k in BY_HARDWARE):
             self._notify("error", gettext("You may not change the injector hardware settings."))
             return {}
-        return octoprint.plugin.SettingsPlugin.on_settings_save(self, data)
+        # store typed values (the browser sends numbers as text)
+        typed = {}
+        for key, value in flatten(data).items():
+            typed[key] = engine_settings.coerce(key, value) if key in engine_settings.BY_KEY else value
+        return octoprint.plugin.SettingsPlugin.on_settings_save(self, nest(typed))
 
     def validate(self, data):
         """Error messages for merging `data` into the current settings (empty: valid)."""

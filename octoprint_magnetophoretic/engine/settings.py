@@ -32,6 +32,10 @@ class Setting:
     def group(self):
         return self.key.split(".", 1)[0]
 
+    @property
+    def label(self):
+        return LABELS.get(self.key, self.key)
+
 
 _FORK = "G0 X230 Y205 F6000\nG0 Y218 F1200\nG0 Y205 F6000"
 
@@ -115,6 +119,54 @@ TABLE = (
     Setting("marlin.extrude_maxlength", 200.0, "float", 1, 100000, "E units", N_(
         "Longest E move the firmware accepts (EXTRUDE_MAXLENGTH); longer moves are split.")),
 )
+
+LABELS = {
+    "injector.tool": N_("Injector tool"),
+    "injector.needle_gauge": N_("Needle gauge"),
+    "injector.tip_offset_x": N_("Needle tip offset X"),
+    "injector.tip_offset_y": N_("Needle tip offset Y"),
+    "injector.tip_drop": N_("Needle drop"),
+    "injector.clearance": N_("Injection clearance"),
+    "injector.travel_clearance": N_("Travel clearance"),
+    "injector.travel_speed": N_("Travel speed"),
+    "injector.z_speed": N_("Z speed"),
+    "injector.fork_down": N_("Fork moves: needle down"),
+    "injector.fork_up": N_("Fork moves: needle up"),
+    "injector.no_move_tool_change": N_("Tool change without moves"),
+    "injector.cold_extrusion": N_("Cold extrusion"),
+    "syringe.steps_per_ml": N_("Syringe steps per ml"),
+    "syringe.e_steps_mode": N_("E steps mode"),
+    "syringe.firmware_steps_per_unit": N_("Firmware steps per E unit"),
+    "syringe.capacity_ml": N_("Syringe capacity"),
+    "syringe.initial_ml": N_("Liquid at print start"),
+    "syringe.reserve_ml": N_("Reserve"),
+    "syringe.inject_speed": N_("Injection flow"),
+    "syringe.retract_ul": N_("Liquid retraction"),
+    "syringe.retract_speed": N_("Retraction flow"),
+    "syringe.purge_ul": N_("Liquid purge"),
+    "syringe.dwell_ms": N_("Dwell after injection"),
+    "syringe.refill_command": N_("Refill pause command"),
+    "syringe.park_x": N_("Refill park X"),
+    "syringe.park_y": N_("Refill park Y"),
+    "filament.over_retract": N_("Filament over-retract"),
+    "filament.retract_speed": N_("Filament retraction speed"),
+    "filament.purge": N_("Filament purge"),
+    "filament.purge_speed": N_("Filament purge speed"),
+    "dump.source": N_("Dump area"),
+    "dump.x": N_("Dump X"),
+    "dump.y": N_("Dump Y"),
+    "dump.z": N_("Dump Z"),
+    "dump.clearance": N_("Dump clearance"),
+    "brush.x": N_("Brush X"),
+    "brush.y": N_("Brush Y"),
+    "brush.z": N_("Brush Z"),
+    "brush.wipes": N_("Wipes"),
+    "brush.wipe_length": N_("Wipe length"),
+    "brush.wipe_speed": N_("Wipe speed"),
+    "planning.min_fill": N_("Minimum fill"),
+    "planning.registration_tolerance": N_("Registration tolerance"),
+    "marlin.extrude_maxlength": N_("Longest E move"),
+}
 
 BY_KEY = {s.key: s for s in TABLE}
 
@@ -204,6 +256,11 @@ def load_file(path):
     if not isinstance(data, dict):
         raise SettingsError("settings file %s must hold a mapping of settings" % path)
     return Settings.from_mapping(data)
+
+
+def coerce(key, value):
+    """`value` as the type of setting `key`, within its bounds, or SettingsError."""
+    return _coerce(key, value)
 
 
 def _coerce(key, value):
