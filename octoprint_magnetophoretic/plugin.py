@@ -24,7 +24,7 @@ from octoprint.events import Events
 from octoprint.filemanager import valid_file_type
 from octoprint.filemanager.util import DiskFileWrapper
 
-from . import __version__, injector
+from . import __version__, injector, slicer
 from .designs import DesignStore, mesh_names
 from .engine import settings as engine_settings
 from .engine.settings import TABLE, Settings, SettingsError, flatten, nest
@@ -33,6 +33,7 @@ IDENTIFIER = "magnetophoretic"
 PLUGIN_SETTINGS = {
     "output": {"mode": "beside", "suffix": ".mag", "folder": "originals"},
     "processing": {"enabled": True, "timeout": 600},
+    "slicer": {"curaengine": "", "definitions": ""},
 }
 OUTPUT_MODES = ("beside", "folder")
 FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
@@ -46,6 +47,7 @@ class MagnetophoreticPlugin(
     octoprint.plugin.SimpleApiPlugin,
     octoprint.plugin.BlueprintPlugin,
     octoprint.plugin.EventHandlerPlugin,
+    octoprint.plugin.SlicerPlugin,
 ):
     def __init__(self):
         self._store = None
@@ -53,6 +55,8 @@ class MagnetophoreticPlugin(
         self._state = {"injector_mode": False, "needle_down": False, "tool": 0}
         self._printing_processed = False
         self._select_after = {}
+        self._slicing = {}
+        self._pending_meta = {}
 
     ##~~ StartupPlugin
 
@@ -286,10 +290,90 @@ class MagnetophoreticPlugin(
                                                 "prints without injections.", file=path))
         elif event in (Events.PRINT_DONE, Events.PRINT_FAILED, Events.PRINT_CANCELLED):
             self._printing_processed = False
+        elif event == Events.FILE_ADDED:
+            meta = self._pending_meta.pop((payload or {}).get("path"), None)
+            if meta and (payload or {}).get("storage") == "local":
+                self._file_manager.set_additional_metadata("local", payload["path"], IDENTIFIER, meta, overwrite=True)
         elif event == Events.FILE_SELECTED:
             target = self._select_after.pop((payload or {}).get("path"), None)
             if target and self._printer.is_ready():
                 self._printer.select_file(self._file_manager.path_on_disk("local", target), False, False)
+
+    ##~~ SlicerPlugin: CuraEngine with the paper's adjustments
+
+    def _engine_paths(self):
+        return (slicer.find_engine(self._settings.get(["slicer", "curaengine"])),
+                slicer.find_definitions(self._settings.get(["slicer", "definitions"])))
+
+    def is_slicer_configured(self):
+        engine, definitions = self._engine_paths()
+        return bool(engine and definitions)
+
+    def get_slicer_properties(self):
+        return {"type": SLICER, "name": "CuraEngine (magnetophoretic)", "same_device": True,
+                "progress_report": True, "source_file_types": ["stl"], "destination_extensions": ["gcode"]}
+
+    def get_slicer_default_profile(self):
+        from octoprint.slicing import SlicingProfile
+
+        return SlicingProfile(SLICER, "_default", dict(slicer.DEFAULT_PROFILE), display_name="Magnetophoretic",
+                              description="Ender 3 Pro, 0.2 mm, 55 % speed, bridges on", default=True)
+
+    def get_slicer_profile(self, path):
+        from octoprint.slicing import SlicingProfile
+
+        with open(path, "r", encoding="utf-8") as f:
+            data = json.load(f)
+        profile = dict(slicer.DEFAULT_PROFILE)
+        profile.update(data.get("data", {}))
+        return SlicingProfile(SLICER, os.path.splitext(os.path.basename(path))[0], profile,
+                              display_name=data.get("display_name"), description=data.get("description"))
+
+    def save_slicer_profile(self, path, profile, allow_overwrite=True, overrides=None):
+        if os.path.exists(path) and not allow_overwrite:
+            from octoprint.slicing.exceptions import ProfileAlreadyExists
+
+            raise ProfileAlreadyExists(SLICER, profile.name)
+        data = dict(profile.data)
+        data.update(overrides or {})
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump({"data": data, "display_name": profile.display_name, "description": profile.description}, f)
+
+    def do_slice(self, model_path, printer_profile, machinecode_path=None, profile_path=None, position=None,
+                 on_progress=None, on_progress_args=None, on_progress_kwargs=None):
+        from octoprint.slicing.exceptions import SlicingCancelled
+
+        engine, definitions = self._engine_paths()
+        if not engine or not definitions:
+            return False, "CuraEngine or Cura's printer definitions are not installed"
+        profile = self.get_slicer_profile(profile_path).data if profile_path else dict(slicer.DEFAULT_PROFILE)
+        out = machinecode_path or os.path.splitext(model_path)[0] + ".gcode"
+        try:
+            cmd = slicer.command(engine, definitions, profile, model_path, out)
+        except ValueError as exc:
+            return False, str(exc)
+
+        def progress(fraction):
+            if on_progress:
+                kwargs = dict(on_progress_kwargs or {}, _progress=fraction)
+                on_progress(*(on_progress_args or ()), **kwargs)
+
+        def register(proc):
+            self._slicing[out] = proc
+
+        code, log = slicer.run(cmd, definitions, progress, register)
+        proc = self._slicing.pop(out, None)
+        if getattr(proc, "cancelled", False):
+            raise SlicingCancelled()
+        if code != 0 or not os.path.isfile(out):
+            return False, "CuraEngine failed (%s): %s" % (code, log.splitlines()[-1:] or "")
+        return True, {"analysis": {}}
+
+    def cancel_slicing(self, machinecode_path):
+        proc = self._slicing.get(machinecode_path)
+        if proc is not None:
+            proc.cancelled = True
+            proc.terminate()
 
     ##~~ hooks
 
@@ -401,7 +485,7 @@ class MagnetophoreticPlugin(
                 target = self._file_manager.join_path("local", folder, os.path.basename(path))
                 self._file_manager.add_folder("local", folder, ignore_existing=True)
                 self._file_manager.add_file("local", target, keep, allow_overwrite=True)
-            self._after_processing(path, report, design_id, print_it=False)
+            self._after_processing(path, report, design_id, print_it=False, stored_later=True)
             return DiskFileWrapper(file_object.filename, processed, move=True)
         target = self.processed_name(path)
         self._file_manager.add_file("local", target, DiskFileWrapper(os.path.basename(target), processed, move=True),
@@ -416,13 +500,16 @@ class MagnetophoreticPlugin(
         return self._file_manager.join_path("local", folder, stem + suffix + (ext or ".gcode")) if folder \
             else stem + suffix + (ext or ".gcode")
 
-    def _after_processing(self, target, report, design_id, print_it, original=None):
+    def _after_processing(self, target, report, design_id, print_it, original=None, stored_later=False):
         t = report["totals"]
         meta = {"design": design_id, "version": __version__, "cells_injected": t["cells_injected"],
                 "cells_not_injectable": t["cells_not_injectable"], "blocks": t["blocks"],
                 "liquid_ml": t["liquid_ml"], "added_time_s": t["added_time_s"], "refills": t["refills"],
                 "plan": [[b["layer"], b["cells"]] for b in report["blocks"]]}
-        self._file_manager.set_additional_metadata("local", target, IDENTIFIER, meta, overwrite=True)
+        if self._file_manager.file_exists("local", target) and not stored_later:
+            self._file_manager.set_additional_metadata("local", target, IDENTIFIER, meta, overwrite=True)
+        else:  # the file is stored once the preprocessor returns: FileAdded sets the metadata
+            self._pending_meta[target] = meta
         self._notify("processed", gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid",
                                           file=target, cells=t["cells_injected"], blocks=t["blocks"],
                                           ml=t["liquid_ml"]), path=target, report=t)
@@ -653,6 +740,7 @@ class MagnetophoreticPlugin(
 
 
 MAX_UPLOAD = 200 << 20
+SLICER = "magnetophoretic_cura"
 BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin")}
 PERM_INJECTOR = None
 PERM_HARDWARE = None

@@ -1,6 +1,7 @@
 """The plugin in a real `octoprint serve` with the Virtual Printer, over the REST API."""
 
 import os
+import re
 import time
 
 import pytest
@@ -151,3 +152,45 @@ def test_print_after_upload_prints_the_processed_file_and_cancel_is_safe(ready, 
     assert after.index("G0 Y218 F1200") < after.index("T0 S1") < after.index("M302 P0")
     status = ready.get("/api/plugin/magnetophoretic").json()
     assert status["needle_down"] is False
+
+
+def test_slicing_in_octoprint_processes_the_result(ready, small_design):
+    from geometry.bundle import load_design
+
+    d = load_design(small_design)
+    with open(os.path.join(d.folder, d.body_file), "rb") as f:
+        import requests
+
+        r = requests.post(ready.url + "/api/files/local", files={"file": (d.body_file, f)},
+                          headers=ready.headers(), timeout=60)
+    assert r.status_code == 201, r.text
+    slicers = ready.get("/api/slicing").json()
+    assert slicers["magnetophoretic_cura"]["configured"] is True
+    r = ready.post("/api/files/local/" + d.body_file, json={"command": "slice", "slicer": "magnetophoretic_cura",
+                                                            "gcode": "sliced.gcode", "profile": "_default"})
+    assert r.status_code == 202, r.text
+    ready.wait(lambda: os.path.exists(ready.uploads("sliced.gcode")), 180)
+    ready.wait(lambda: ";MAGNETOPHORETIC INJECT" in open(ready.uploads("sliced.gcode")).read(), 60)
+    text = open(ready.uploads("sliced.gcode")).read()
+    assert text.count(";MAGNETOPHORETIC INJECT") == 4
+    # the paper's adjustment: infill at 55 % of the machine's default print speed
+    from octoprint_magnetophoretic import slicer
+
+    speed = slicer.machine_speed(slicer.find_definitions(), "creality_ender3pro") * 0.55 * 60  # 50 mm/s * 55 %
+    feeds = {float(f) for f in re.findall(r"^G1 F([\d.]+) X[-\d.]+ Y[-\d.]+ E", text, re.M)}
+    assert feeds and max(feeds) <= speed + 1e-6
+    assert round(speed / 2, 3) in feeds  # walls and skin at half speed, as Cura's Creality profile has it
+    ready.wait(lambda: "magnetophoretic" in ready.get("/api/files/local/sliced.gcode").json(), 30)
+    meta = ready.get("/api/files/local/sliced.gcode").json()
+    assert meta["magnetophoretic"]["cells_injected"] == 4
+
+
+def test_firmware_refusal_pauses_the_print(ready, sliced):
+    r = ready.upload(sliced, name="refuse.gcode", print_=True)
+    assert r.status_code == 201
+    ready.wait(lambda: _job(ready)["state"] == "Printing", 60)
+    r = ready.post("/api/printer/command", json={"commands": ["!!DEBUG:send echo: cold extrusion prevented"]})
+    assert r.status_code == 204
+    ready.wait(lambda: _job(ready)["state"] in ("Paused", "Pausing"), 30)
+    ready.post("/api/job", json={"command": "cancel"})
+    ready.wait(lambda: _job(ready)["state"] in ("Operational", "Cancelled"), 60)
