@@ -285,9 +285,7 @@ class MagnetophoreticPlugin(
                     self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
                                                   "injector panel, then resume."))
                     self._printer.pause_print()
-            elif self._store and self._design_for(path):
-                self._notify("warning", gettext("%(file)s belongs to a design but has not been processed: it "
-                                                "prints without injections.", file=path))
+
         elif event in (Events.PRINT_DONE, Events.PRINT_FAILED, Events.PRINT_CANCELLED):
             self._printing_processed = False
         elif event == Events.FILE_ADDED:
@@ -398,8 +396,17 @@ class MagnetophoreticPlugin(
         s = self.engine_settings()
         with self._state_lock:
             down, tool = self._state["needle_down"], self._state["tool"]
-        if script_name == "beforePrintStarted" and self._printing_processed_pending():
-            return injector.print_start(s), None
+        if script_name == "beforePrintStarted":
+            job = (self._printer.get_current_job() or {}).get("file") or {}
+            if self._printing_processed_pending():
+                return injector.print_start(s), None
+            if job.get("origin") == "local" and job.get("path") and self._design_for(job["path"]):
+                # ask before hours are spent on a display without liquid: pause (once OctoPrint has
+                # left its "Starting" state, which would undo an earlier pause), the UI asks
+                timer = threading.Timer(1.0, self._hold_unprocessed, [job["path"]])
+                timer.daemon = True
+                timer.start()
+                return None
         if script_name == "afterPrintCancelled" and (self._printing_processed or down or tool):
             lines = injector.safe_stop(s, down, tool)
             self._set_state(needle_down=False, tool=0, injector_mode=False)
@@ -409,6 +416,17 @@ class MagnetophoreticPlugin(
         if script_name == "beforePrintResumed" and down:
             return injector.resume(s, down), None
         return None
+
+    def _hold_unprocessed(self, path, tries=20):
+        if self._printer.is_printing():
+            self._printer.pause_print()
+            self._notify("ask_unprocessed", gettext("%(file)s belongs to a design but has not been processed: "
+                                                    "it would print without injections. The print is paused.",
+                                                    file=path), path=path)
+        elif tries and not self._printer.is_paused():
+            timer = threading.Timer(0.5, self._hold_unprocessed, [path, tries - 1])
+            timer.daemon = True
+            timer.start()
 
     def hook_atcommand(self, comm, phase, command, parameters, tags=None, *args, **kwargs):
         if command != IDENTIFIER:

@@ -194,3 +194,35 @@ def test_firmware_refusal_pauses_the_print(ready, sliced):
     ready.wait(lambda: _job(ready)["state"] in ("Paused", "Pausing"), 30)
     ready.post("/api/job", json={"command": "cancel"})
     ready.wait(lambda: _job(ready)["state"] in ("Operational", "Cancelled"), 60)
+
+
+def test_unprocessed_design_gcode_is_paused_at_start(ready, sliced):
+    r = ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"processing": {"enabled": False}}}})
+    assert r.status_code == 200
+    try:
+        r = ready.upload(sliced, name="raw.gcode", print_=True)
+        assert r.status_code == 201
+        assert not os.path.exists(ready.uploads("raw.mag.gcode"))
+        ready.wait(lambda: _job(ready)["state"] in ("Paused", "Pausing"), 60)
+        assert _job(ready)["job"]["file"]["name"] == "raw.gcode"
+        ready.post("/api/job", json={"command": "cancel"})
+        ready.wait(lambda: _job(ready)["state"] in ("Operational", "Cancelled"), 60)
+    finally:
+        ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"processing": {"enabled": True}}}})
+
+
+def test_association_by_hand_and_manual_processing(ready, sliced, tmp_path):
+    # a body renamed in the slicer: ;MESH: no longer names the design's body
+    renamed = tmp_path / "renamed.gcode"
+    renamed.write_bytes(open(sliced, "rb").read().replace(b"tiny.body.stl", b"my plate.stl"))
+    r = ready.upload(str(renamed))
+    assert r.status_code == 201
+    assert not os.path.exists(ready.uploads("renamed.mag.gcode"))
+    assert ready.command("associate", path="renamed.gcode", design="nope").status_code == 400
+    r = ready.command("associate", path="renamed.gcode", design="tiny")
+    assert r.status_code == 200
+    r = ready.command("process", path="renamed.gcode")
+    assert r.status_code == 200 and r.json()["ok"], r.text
+    assert r.json()["path"] == "renamed.mag.gcode"
+    assert open(ready.uploads("renamed.mag.gcode")).read().count(";MAGNETOPHORETIC INJECT") == 4
+    assert open(ready.uploads("renamed.gcode"), "rb").read() == renamed.read_bytes()

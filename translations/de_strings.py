@@ -158,4 +158,12 @@ DE = {
     "Prime": "Vorfüllen",
     "Retract": "Zurückziehen",
     "Test inject": "Testinjektion",
+    "%(file)s belongs to a design but has not been processed: it would print without injections. The print is paused.": "%(file)s gehört zu einem Design, wurde aber nicht verarbeitet: Es würde ohne Injektionen gedruckt. Der Druck ist pausiert.",
+    "Unprocessed design G-code": "Unverarbeiteter Design-G-Code",
+    "Print without injections": "Ohne Injektionen drucken",
+    "Cancel the print": "Druck abbrechen",
+    "G-code file": "G-Code-Datei",
+    "belongs to": "gehört zu",
+    "Associate and process": "Zuordnen und verarbeiten",
+    "For G-code whose body name does not match a design (renamed in the slicer).": "Für G-Code, dessen Körpername zu keinem Design passt (im Slicer umbenannt).",
 }

@@ -119,6 +119,21 @@ $(function () {
                 });
         };
 
+        self.associatePath = ko.observable("");
+        self.associateDesign = ko.observable();
+        self.associate = function () {
+            var path = self.associatePath(), design = self.associateDesign();
+            self.command("associate", {path: path, design: design}).done(function () {
+                self.command("process", {path: path, design: design}).done(function (response) {
+                    if (response.ok) {
+                        self.notify("success", response.path);
+                    } else {
+                        self.notify("error", response.error);
+                    }
+                });
+            });
+        };
+
         self.validate = function () {
             var data = ko.mapping.toJS(self.settings());
             return self.command("validate_settings", {settings: data}).done(function (response) {
@@ -155,6 +170,28 @@ $(function () {
             } else if (data.type === "progress") {
                 self.progressPath(data.progress < 1 ? data.path : "");
                 self.progressPercent(Math.round(100 * data.progress));
+            } else if (data.type === "ask_unprocessed") {
+                new PNotify({
+                    title: gettext("Unprocessed design G-code"),
+                    text: data.text,
+                    type: "notice",
+                    hide: false,
+                    confirm: {
+                        confirm: true,
+                        buttons: [
+                            {text: gettext("Print without injections"), click: function (notice) {
+                                OctoPrint.job.resume();
+                                notice.remove();
+                            }},
+                            {text: gettext("Cancel the print"), addClass: "btn-danger", click: function (notice) {
+                                OctoPrint.job.cancel();
+                                notice.remove();
+                            }}
+                        ]
+                    },
+                    buttons: {closer: false, sticker: false},
+                    history: {history: false}
+                });
             } else if (data.type === "notify" || data.type === "processed" || data.type === "designs") {
                 self.notify(data.level || "success", data.text);
                 if (data.type === "designs") self.requestStatus();
