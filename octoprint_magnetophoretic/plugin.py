@@ -57,6 +57,7 @@ class MagnetophoreticPlugin(
         self._select_after = {}
         self._slicing = {}
         self._pending_meta = {}
+        self._own_adds = set()  # paths this plugin is adding itself: never processed again
 
     ##~~ StartupPlugin
 
@@ -188,43 +189,43 @@ class MagnetophoreticPlugin(
         return flask.jsonify(self._status())
 
     def on_api_command(self, command, data):
-        if command == "validate_settings":
-            if not Permissions.SETTINGS.can():
-                flask.abort(403)
-            errors = self.validate(data.get("settings"))
-            return flask.jsonify({"ok": not errors, "errors": errors})
-        if command in ("injector_mode", "prime", "retract", "needle", "test_inject"):
-            if not PERM_INJECTOR.can():
-                flask.abort(403)
-            return self._injector_command(command, data)
-        if command == "fix_profile":
-            if not Permissions.SETTINGS.can():
-                flask.abort(403)
-            return flask.jsonify(self._fix_profile())
-        if command == "associate":
-            if not Permissions.FILES_UPLOAD.can():
-                flask.abort(403)
-            path = self._storage_path(data.get("path"))
-            try:
-                self._store.associate(path, data.get("design"))
-            except ValueError as exc:
-                flask.abort(400, description=str(exc))
-            return flask.jsonify({"ok": True})
-        if command == "delete_design":
-            if not Permissions.FILES_DELETE.can():
-                flask.abort(403)
-            try:
-                self._store.delete(str(data.get("design")))
-            except ValueError as exc:
-                flask.abort(404, description=str(exc))
-            return flask.jsonify({"ok": True})
-        if command == "process":
-            if not Permissions.FILES_UPLOAD.can():
-                flask.abort(403)
-            path = self._storage_path(data.get("path"))
-            result = self._process_stored(path, data.get("design"))
-            return flask.jsonify(result)
-        flask.abort(400)
+        permission, handler = {
+            "validate_settings": (Permissions.SETTINGS, self._cmd_validate),
+            "injector_mode": (PERM_INJECTOR, self._injector_command),
+            "prime": (PERM_INJECTOR, self._injector_command),
+            "retract": (PERM_INJECTOR, self._injector_command),
+            "needle": (PERM_INJECTOR, self._injector_command),
+            "test_inject": (PERM_INJECTOR, self._injector_command),
+            "fix_profile": (Permissions.SETTINGS, lambda c, d: flask.jsonify(self._fix_profile())),
+            "associate": (Permissions.FILES_UPLOAD, self._cmd_associate),
+            "delete_design": (Permissions.FILES_DELETE, self._cmd_delete_design),
+            "process": (Permissions.FILES_UPLOAD, self._cmd_process),
+        }[command]
+        if not permission.can():
+            flask.abort(403)
+        return handler(command, data)
+
+    def _cmd_validate(self, command, data):
+        errors = self.validate(data.get("settings"))
+        return flask.jsonify({"ok": not errors, "errors": errors})
+
+    def _cmd_associate(self, command, data):
+        path = self._storage_path(data.get("path"))
+        try:
+            self._store.associate(path, data.get("design"))
+        except ValueError as exc:
+            flask.abort(400, description=str(exc))
+        return flask.jsonify({"ok": True})
+
+    def _cmd_delete_design(self, command, data):
+        try:
+            self._store.delete(str(data.get("design")))
+        except ValueError as exc:
+            flask.abort(404, description=str(exc))
+        return flask.jsonify({"ok": True})
+
+    def _cmd_process(self, command, data):
+        return flask.jsonify(self._process_stored(self._storage_path(data.get("path")), data.get("design")))
 
     ##~~ BlueprintPlugin: design bundle upload
 
@@ -379,7 +380,7 @@ class MagnetophoreticPlugin(
                           *args, **kwargs):
         """Uploads and slicer output: store the original unchanged and the processed file beside it
         (or the processed file in its place, the original moved to a folder)."""
-        if not valid_file_type(path, type="gcode") or self._store is None:
+        if not valid_file_type(path, type="gcode") or self._store is None or path in self._own_adds:
             return file_object
         if not self._settings.get_boolean(["processing", "enabled"]):
             return file_object
@@ -502,14 +503,20 @@ class MagnetophoreticPlugin(
                 folder = self._settings.get(["output", "folder"]) or "originals"
                 target = self._file_manager.join_path("local", folder, os.path.basename(path))
                 self._file_manager.add_folder("local", folder, ignore_existing=True)
-                self._file_manager.add_file("local", target, keep, allow_overwrite=True)
+                self._add_own(target, keep)
             self._after_processing(path, report, design_id, print_it=False, stored_later=True)
             return DiskFileWrapper(file_object.filename, processed, move=True)
         target = self.processed_name(path)
-        self._file_manager.add_file("local", target, DiskFileWrapper(os.path.basename(target), processed, move=True),
-                                    allow_overwrite=True)
+        self._add_own(target, DiskFileWrapper(os.path.basename(target), processed, move=True))
         self._after_processing(target, report, design_id, print_it=self._upload_asked("print"), original=path)
         return keep
+
+    def _add_own(self, target, wrapper):
+        self._own_adds.add(target)
+        try:
+            self._file_manager.add_file("local", target, wrapper, allow_overwrite=True)
+        finally:
+            self._own_adds.discard(target)
 
     def processed_name(self, path):
         suffix = self._settings.get(["output", "suffix"]) or ".mag"
@@ -585,8 +592,7 @@ class MagnetophoreticPlugin(
             _unlink(tmp)
             return result
         target = self.processed_name(path)
-        self._file_manager.add_file("local", target, DiskFileWrapper(os.path.basename(target), tmp, move=True),
-                                    allow_overwrite=True)
+        self._add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
         self._after_processing(target, result["report"], design_id, print_it=False)
         return {"ok": True, "path": target, "totals": result["report"]["totals"]}
 

@@ -41,3 +41,14 @@ def panel_factory(tmp_path_factory):
         return cache[key]
 
     return build
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """A real `octoprint serve` with the plugin and the Virtual Printer, one per test module."""
+    from octoserver import Server
+
+    srv = Server(tmp_path_factory.mktemp("octoprint"))
+    srv.start()
+    yield srv
+    srv.stop()

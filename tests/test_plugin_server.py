@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from octoserver import API_KEY, USER_KEY, Server
+from octoserver import USER_KEY
 
 
 @pytest.fixture(scope="module")
@@ -24,14 +24,6 @@ def sliced(curaengine, small_design, tmp_path_factory):
     out = tmp_path_factory.mktemp("gcode") / "tiny.gcode"
     return curaengine.slice_models([os.path.join(d.folder, d.body_file)], str(out), speed_print=120,
                                    speed_travel=250, infill_sparse_density=10)
-
-
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    srv = Server(tmp_path_factory.mktemp("octoprint"))
-    srv.start()
-    yield srv
-    srv.stop()
 
 
 @pytest.fixture(scope="module")
@@ -226,3 +218,16 @@ def test_association_by_hand_and_manual_processing(ready, sliced, tmp_path):
     assert r.json()["path"] == "renamed.mag.gcode"
     assert open(ready.uploads("renamed.mag.gcode")).read().count(";MAGNETOPHORETIC INJECT") == 4
     assert open(ready.uploads("renamed.gcode"), "rb").read() == renamed.read_bytes()
+
+
+def test_folder_mode_moves_the_original_and_keeps_the_name_for_the_processed_file(ready, sliced):
+    r = ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"output": {"mode": "folder"}}}})
+    assert r.status_code == 200
+    try:
+        r = ready.upload(sliced, name="inplace.gcode")
+        assert r.status_code == 201
+        assert open(ready.uploads("inplace.gcode")).read().count(";MAGNETOPHORETIC INJECT") == 4
+        assert open(ready.uploads("originals", "inplace.gcode"), "rb").read() == open(sliced, "rb").read()
+        assert not os.path.exists(ready.uploads("inplace.mag.gcode"))
+    finally:
+        ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"output": {"mode": "beside"}}}})
