@@ -1,0 +1,215 @@
+"""Load a model file and make it a closed solid in printer millimetres, saying what was repaired.
+
+Real input is dirty: scans with holes (the Stanford bunny has five in its base), duplicate
+vertices, several bodies, flipped faces. What can be repaired is, and each repair is reported;
+what cannot is refused with the reason.
+"""
+
+import numpy as np
+
+from .meshes import to_manifold, to_trimesh
+
+FORMATS = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
+#: Inputs with more faces than this are refused (memory and time on a Raspberry Pi).
+MAX_FACES = 3_000_000
+#: Longest hole boundary (edges) closed by a fan; larger openings are refused.
+MAX_HOLE_EDGES = 2000
+
+
+class ModelError(ValueError):
+    """A model file cannot be made into a printable solid; the message says why."""
+
+
+def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=True):
+    """Load, repair and place a model.
+
+    Parameters
+    ----------
+    path : str
+      STL, OBJ, PLY, 3MF, OFF or glTF file; units are taken as mm.
+    scale : float
+      Uniform scale applied first (e.g. 25.4 for inches).
+    size : float or None
+      If given, scale so that the largest extent is `size` mm (after `scale`).
+    rotate : (3,) float or None
+      Rotation about X, Y, Z in degrees, applied in that order.
+    up : 'z' or 'y'
+      The model's up axis; 'y' (common in scans) is turned to z.
+    place_on_bed : bool
+      Move the bottom to z = 0 and centre X and Y on 0.
+
+    Returns
+    -------
+    mesh : trimesh.Trimesh
+      Closed, consistently wound, outward-facing solid, mm.
+    repairs : list of str
+      What was done to the input.
+    """
+    import trimesh
+
+    lower = str(path).lower()
+    if not lower.endswith(FORMATS):
+        raise ModelError("%s is not a model file (%s)" % (path, ", ".join(FORMATS)))
+    try:
+        loaded = trimesh.load(path, force="mesh", skip_materials=True, process=False)
+    except ImportError:
+        # trimesh's OBJ reader wants Pillow for textured files; the geometry is all we need
+        if not lower.endswith(".obj"):
+            raise
+        loaded = _read_obj(path)
+    except Exception as exc:  # the loaders raise many kinds of errors on broken files
+        raise ModelError("cannot read %s: %s" % (path, exc)) from None
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ModelError("%s holds no triangles (a point cloud or an empty file)" % path)
+    if len(loaded.faces) > MAX_FACES:
+        raise ModelError("%s has %d triangles, more than %d: simplify it first" % (path, len(loaded.faces), MAX_FACES))
+    mesh, repairs = repair(loaded)
+    transform = np.eye(4)
+    if up == "y":
+        transform = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]) @ transform
+    elif up != "z":
+        raise ModelError("up must be 'z' or 'y', not %r" % up)
+    if rotate is not None:
+        for axis, angle in zip(np.eye(3), rotate):
+            transform = trimesh.transformations.rotation_matrix(np.radians(angle), axis) @ transform
+    mesh.apply_transform(transform)
+    if not np.isfinite(scale) or scale <= 0:
+        raise ModelError("scale must be a positive number, not %r" % scale)
+    factor = scale
+    if size is not None:
+        extent = mesh.extents.max() * scale
+        if not extent > 0:
+            raise ModelError("the model has no extent")
+        factor = scale * float(size) / extent
+    if factor != 1.0:
+        mesh.apply_scale(factor)
+        repairs.append("scaled by %.4g" % factor)
+    if place_on_bed:
+        lo, hi = mesh.bounds
+        mesh.apply_translation([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
+    return mesh, repairs
+
+
+def repair(mesh):
+    """(closed solid, repairs) from a trimesh.Trimesh, or ModelError."""
+    import trimesh
+
+    repairs = []
+    mesh = mesh.copy()
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ModelError("the model has vertices at infinity or NaN")
+    before_v = len(mesh.vertices)
+    mesh.merge_vertices()
+    if len(mesh.vertices) < before_v:
+        repairs.append("merged %d duplicate vertices" % (before_v - len(mesh.vertices)))
+    before_f = len(mesh.faces)
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.update_faces(mesh.unique_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) < before_f:
+        repairs.append("removed %d degenerate or duplicate triangles" % (before_f - len(mesh.faces)))
+    if len(mesh.faces) < 4:
+        raise ModelError("the model has fewer than 4 usable triangles")
+    if not mesh.is_watertight:
+        filled = _fill_holes(mesh)
+        if filled:
+            repairs.append("closed %d hole%s" % (filled, "" if filled == 1 else "s"))
+    if not mesh.is_watertight:
+        raise ModelError("the model has open edges that are not simple holes (non-manifold or torn surface); "
+                         "repair it in a mesh editor")
+    if not mesh.is_winding_consistent:
+        trimesh.repair.fix_winding(mesh)
+        repairs.append("made the triangle winding consistent")
+    if mesh.volume < 0:
+        mesh.invert()
+        repairs.append("turned the inside-out surface outward")
+    bodies = mesh.split(only_watertight=False)
+    if len(bodies) > 1:
+        solids = []
+        for body in bodies:
+            if body.volume < 0:
+                body.invert()
+            try:
+                solids.append(to_manifold(body))
+            except ValueError:
+                raise ModelError("one of the model's %d bodies is not a closed solid" % len(bodies)) from None
+        import manifold3d
+
+        union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
+        mesh = to_trimesh(union)
+        repairs.append("united %d bodies into %d" % (len(bodies), len(union.decompose())))
+    else:
+        try:
+            to_manifold(mesh)
+        except ValueError as exc:
+            raise ModelError("the repaired model is still not a closed solid: %s" % exc) from None
+    if mesh.volume <= 0:
+        raise ModelError("the model encloses no volume")
+    return mesh, repairs
+
+
+def _read_obj(path):
+    """Vertices and faces of an OBJ file (polygons fanned into triangles), nothing else."""
+    import trimesh
+
+    verts, faces = [], []
+    with open(path, "r", encoding="utf-8", errors="replace") as handle:
+        for line in handle:
+            if line.startswith("v "):
+                verts.append([float(v) for v in line.split()[1:4]])
+            elif line.startswith("f "):
+                idx = [int(part.split("/")[0]) for part in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+                faces += [[idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1)]
+    if not verts or not faces:
+        raise ModelError("%s holds no triangles" % path)
+    return trimesh.Trimesh(np.array(verts), np.array(faces), process=False)
+
+
+def _fill_holes(mesh):
+    """Close every boundary loop with a fan around its centroid; return the count closed."""
+    import trimesh
+
+    edges = mesh.edges_sorted
+    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    boundary = unique[counts == 1]
+    if len(boundary) == 0:
+        return 0
+    if np.any(counts > 2):
+        return 0  # non-manifold edges: not a hole problem
+    # directed boundary edges, oriented as in their face, form loops
+    directed = mesh.edges[np.isin(mesh.edges_sorted.view([("a", np.int64), ("b", np.int64)]).ravel(),
+                                  boundary.astype(np.int64).view([("a", np.int64), ("b", np.int64)]).ravel())]
+    nxt = {}
+    for a, b in directed:
+        if a in nxt:
+            return 0  # a vertex where two holes touch: not simple
+        nxt[a] = b
+    loops = []
+    seen = set()
+    for start in list(nxt):
+        if start in seen:
+            continue
+        loop = [start]
+        seen.add(start)
+        v = nxt[start]
+        while v != start:
+            if v in seen or v not in nxt or len(loop) > MAX_HOLE_EDGES:
+                return 0
+            loop.append(v)
+            seen.add(v)
+            v = nxt[v]
+        loops.append(loop)
+    verts = [mesh.vertices]
+    faces = [mesh.faces]
+    n = len(mesh.vertices)
+    for loop in loops:
+        centre = mesh.vertices[loop].mean(axis=0)
+        verts.append(centre[None, :])
+        ring = np.array(loop)
+        # the fan runs against the boundary's direction so the new triangles match the winding
+        faces.append(np.column_stack([np.roll(ring, -1), ring, np.full(len(ring), n)]))
+        n += 1
+    closed = trimesh.Trimesh(np.vstack(verts), np.vstack(faces), process=False)
+    mesh.vertices, mesh.faces = closed.vertices, closed.faces
+    return len(loops)

@@ -1,0 +1,63 @@
+"""Loading and repairing real models (the shared test meshes) and refusing broken input."""
+
+import os
+
+import pytest
+
+from geometry.load import ModelError, load_model
+from geometry.meshes import to_manifold
+
+MODELS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "shared",
+                      "models")
+
+
+def model(name):
+    path = os.path.join(MODELS, name)
+    if not os.path.isfile(path):
+        if os.environ.get("CI"):
+            pytest.fail("the shared models are missing: %s" % path)
+        pytest.skip("shared models not present")
+    return path
+
+
+def test_bunny_holes_are_closed_and_it_is_placed_on_the_bed():
+    mesh, repairs = load_model(model("stanford-bunny.obj"), size=60.0, up="y")
+    assert "closed 5 holes" in repairs
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert max(mesh.extents) == pytest.approx(60.0)
+    assert mesh.bounds[0][2] == pytest.approx(0.0)
+    assert abs(mesh.bounds.mean(axis=0)[0]) < 1e-6
+    # the paper's bunny at 60 mm: about 43 cm³ once closed
+    assert 42000 < mesh.volume < 44500
+    to_manifold(mesh)
+
+
+@pytest.mark.parametrize("name", ["cow.obj", "fandisk.obj", "rocker-arm.obj", "homer.obj", "spot.obj"])
+def test_closed_models_load_as_solids(name):
+    mesh, _ = load_model(model(name), size=50.0)
+    assert mesh.is_watertight and mesh.volume > 0
+    to_manifold(mesh)
+
+
+def test_teapot_with_several_open_bodies_is_repaired():
+    mesh, repairs = load_model(model("teapot.obj"), size=60.0)
+    assert any(r.startswith("closed") for r in repairs) and any(r.startswith("united") for r in repairs)
+    assert mesh.is_watertight and mesh.volume > 0
+
+
+def test_torn_surface_is_refused_with_the_reason():
+    with pytest.raises(ModelError, match="not simple holes"):
+        load_model(model("suzanne.obj"))
+
+
+@pytest.mark.parametrize("content,suffix,message", [
+    (b"", ".stl", "cannot read|no triangles"),
+    (b"solid x\nendsolid x\n", ".stl", "no triangles|cannot read"),
+    (b"hello", ".txt", "not a model file"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\n", ".obj", "no triangles"),
+])
+def test_bad_files(tmp_path, content, suffix, message):
+    path = tmp_path / ("bad" + suffix)
+    path.write_bytes(content)
+    with pytest.raises(ModelError, match=message):
+        load_model(str(path))
