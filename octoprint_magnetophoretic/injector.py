@@ -2,7 +2,7 @@
 the safe stop on cancel, pause and errors. Pure functions of the settings and the known state.
 """
 
-from .engine.render import num
+from .engine.render import num, split_e
 
 
 def _units(settings, ul):
@@ -110,11 +110,7 @@ def resume(settings, needle_down):
 
 
 def _split(settings, units, feed):
-    limit = settings["marlin.extrude_maxlength"]
-    if abs(units) < 1e-9:
-        return []
-    pieces = max(1, int(-(-abs(units) // limit)))
-    return ["G1 E%s F%s" % (num(units / pieces, 5), feed) for _ in range(pieces)]
+    return ["G1 E%s F%s" % (num(step, 5), feed) for step in split_e(units, settings["marlin.extrude_maxlength"])]
 
 
 def _snippet(text):

@@ -27,6 +27,14 @@ class RenderError(ValueError):
     """A block cannot be written safely with these settings."""
 
 
+def split_e(units, limit):
+    """`units` of E as equal moves of at most `limit` each (the firmware's EXTRUDE_MAXLENGTH)."""
+    if abs(units) < 1e-9:
+        return []
+    pieces = max(1, int(math.ceil(abs(units) / limit - 1e-9)))
+    return [units / pieces] * pieces
+
+
 def num(value, places=3):
     """Fixed-point text without trailing zeros: 1.50000 -> '1.5', -0.0 -> '0'."""
     text = ("%.*f" % (places, value)).rstrip("0").rstrip(".")
@@ -71,12 +79,7 @@ class _Writer:
 
     def extrude(self, units, speed_units_s, comment=""):
         """Relative E move (M83 active) of `units`, split to the firmware's per-move limit."""
-        limit = self.s["marlin.extrude_maxlength"]
-        if abs(units) < 1e-9:
-            return
-        pieces = max(1, int(math.ceil(abs(units) / limit - 1e-9)))
-        step = units / pieces
-        for i in range(pieces):
+        for i, step in enumerate(split_e(units, self.s["marlin.extrude_maxlength"])):
             self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""))
         self.seconds += abs(units) / speed_units_s
 
