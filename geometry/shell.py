@@ -1,0 +1,128 @@
+"""The paper's shell: offsets of the model surface M by signed-distance level sets.
+
+M' = M offset outward by the cell depth (the cells lie between M and M'); the printed wall spans
+from M offset inward by the screen to M' offset outward by the screen, and the inside is hollow.
+Offsets come from one signed-distance grid and manifold3d's level set, so they stay valid in
+concave and high-curvature regions where moving vertices along normals self-intersects.
+"""
+
+import array
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .meshes import _require_manifold, to_trimesh
+from .sdf import SignedDistance
+
+
+@dataclass
+class Shell:
+    wall: object            # manifold3d.Manifold: the printed wall, from M - screen to M' + screen
+    outer: object           # manifold3d.Manifold: M', M offset by the cell depth
+    deviation: dict         # {"wall", "outer"}: worst |distance - requested| of the output vertices, mm
+    grid: float             # grid spacing, mm
+
+
+class _Grid:
+    """Signed distance on manifold's body-centred cubic sampling of a box (doubled indices)."""
+
+    def __init__(self, sd, lo, counts, h, band):
+        self.lo = np.asarray(lo, dtype=np.float64)
+        self.h = float(h)
+        self.counts = np.asarray(counts)
+        self.size = 2 * self.counts + 3           # doubled index -1 .. 2n+1, stored shifted by +1
+        values = np.full(tuple(self.size), np.nan, dtype=np.float32)
+        for parity in (0, 1):
+            # parity 0: corners i = 0..n (doubled 2i); parity 1: centres i = -1..n (doubled 2i+1)
+            axes = [np.arange(0, 2 * n + 1, 2) if parity == 0 else np.arange(-1, 2 * n + 2, 2) for n in self.counts]
+            shape = tuple(len(a) for a in axes)
+            coords = [self.lo[k] + axes[k] * self.h / 2.0 for k in range(3)]
+            pts = np.stack(np.meshgrid(*coords, indexing="ij"), axis=-1).reshape(-1, 3)
+            vals = _band_sdf(sd, pts, shape, band)
+            ix = np.ix_(axes[0] + 1, axes[1] + 1, axes[2] + 1)
+            values[ix] = vals.reshape(shape)
+        values[np.isnan(values)] = -band  # never sampled by manifold
+        self.values = values
+
+    def function(self, transform):
+        """A scalar callback for manifold's level set: transform(signed distance) at (x, y, z)."""
+        flat = array.array("f", self.values.ravel().tobytes())
+        sy, sz = int(self.size[1]), int(self.size[2])
+        ox, oy, oz = (float(v) for v in self.lo)
+        s = 2.0 / self.h
+
+        def f(x, y, z):
+            i = int(round((x - ox) * s)) + 1
+            j = int(round((y - oy) * s)) + 1
+            k = int(round((z - oz) * s)) + 1
+            return transform(flat[(i * sy + j) * sz + k])
+
+        return f
+
+    def bounds(self):
+        hi = self.lo + (self.counts + 1e-6) * self.h  # manifold: spacing = extent / floor(extent / edge)
+        return [*self.lo, *hi]
+
+
+def _band_sdf(sd, pts, shape, band):
+    """Signed distance within `band` of the surface; outside it only the sign, as +-band.
+
+    Points beyond the band form connected regions that lie wholly inside or outside the model
+    (the band separates them); one exact query per region gives its sign.
+    """
+    near_d, _ = sd.tree.query(pts, k=1, distance_upper_bound=band)
+    near = np.isfinite(near_d)
+    out = np.empty(len(pts), dtype=np.float64)
+    out[near] = sd(pts[near])
+    far = ~near.reshape(shape)
+    labels, count = ndimage.label(far)
+    if count:
+        flat = labels.ravel()
+        first = np.full(count + 1, -1, dtype=np.int64)
+        order = np.nonzero(flat)[0]
+        first[flat[order[::-1]]] = order[::-1]  # first index of each label
+        reps = first[1:]
+        signs = np.sign(sd(pts[reps], k=16))
+        out[~near] = signs[flat[~near] - 1] * band
+    return out
+
+
+def make_shell(mesh, depth, screen, grid=0.7, tolerance=-1):
+    """Build the shell of a closed mesh (trimesh.Trimesh, mm).
+
+    Parameters
+    ----------
+    depth : float
+      Cell depth H_cell, mm: M' = M offset outward by `depth`.
+    screen : float
+      Screen thickness H_os, mm, on both sides of the cells.
+    grid : float
+      Spacing of the signed-distance grid, mm (accuracy and time grow as it shrinks).
+    """
+    m3 = _require_manifold()
+    sd = SignedDistance(mesh)
+    pad = depth + screen + 2 * grid
+    lo = mesh.bounds[0] - pad
+    counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
+    g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid)
+    bounds = g.bounds()
+    outer = m3.Manifold.level_set(g.function(lambda v: v + depth), bounds, grid, 0.0, tolerance)
+    wall = m3.Manifold.level_set(g.function(lambda v: min(v + depth + screen, screen - v)), bounds, grid, 0.0,
+                                 tolerance)
+    for name, solid in (("outer offset", outer), ("wall", wall)):
+        if solid.status() != m3.Error.NoError or solid.is_empty():
+            raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
+    dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _deviation(sd, wall, [-(depth + screen), screen])}
+    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid)
+
+
+def _deviation(sd, solid, levels):
+    verts = np.asarray(solid.to_mesh().vert_properties, dtype=np.float64)[:, :3]
+    d = sd(verts)
+    err = np.min(np.abs(d[:, None] - np.asarray(levels)[None, :]), axis=1)
+    return {"max": float(err.max()), "p99": float(np.quantile(err, 0.99)), "mean": float(err.mean())}
+
+
+def as_trimesh(solid):
+    return to_trimesh(solid)
