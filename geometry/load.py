@@ -148,6 +148,41 @@ def repair(mesh):
     return mesh, repairs
 
 
+def _flat_patch(vertices, ring):
+    """Triangles (k, 3) closing the boundary loop `ring` without new vertices: a constrained
+    Delaunay triangulation in the loop's best-fit plane, or None where the projected loop is not a
+    simple polygon (then a fan closes it)."""
+    import shapely
+
+    pts = vertices[ring]
+    centre = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centre)
+    uv = (pts - centre) @ vt[:2].T
+    poly = shapely.Polygon(uv)
+    if not poly.is_valid or poly.area <= 0:
+        return None
+    tris = shapely.constrained_delaunay_triangles(poly)
+    lookup = {(round(x, 9), round(y, 9)): i for i, (x, y) in enumerate(uv)}
+    out = []
+    for t in tris.geoms:
+        coords = np.asarray(t.exterior.coords)[:3]
+        try:
+            idx = [lookup[(round(x, 9), round(y, 9))] for x, y in coords]
+        except KeyError:
+            return None
+        out.append(idx)
+    if len(out) != len(ring) - 2:
+        return None
+    out = np.array(out)
+    # orient every triangle against the boundary's direction (the loop runs with the surface's winding)
+    ring_area = shapely.Polygon(uv).exterior.is_ccw
+    res = []
+    for a, b, c in out:
+        tri_ccw = shapely.Polygon(uv[[a, b, c]]).exterior.is_ccw
+        res.append((ring[a], ring[c], ring[b]) if tri_ccw == ring_area else (ring[a], ring[b], ring[c]))
+    return np.array(res, dtype=np.int64)
+
+
 def _read_obj(path):
     """Vertices and faces of an OBJ file (polygons fanned into triangles), nothing else."""
     import trimesh
@@ -204,9 +239,13 @@ def _fill_holes(mesh):
     faces = [mesh.faces]
     n = len(mesh.vertices)
     for loop in loops:
+        ring = np.array(loop)
+        patch = _flat_patch(mesh.vertices, ring)
+        if patch is not None:
+            faces.append(patch)
+            continue
         centre = mesh.vertices[loop].mean(axis=0)
         verts.append(centre[None, :])
-        ring = np.array(loop)
         # the fan runs against the boundary's direction so the new triangles match the winding
         faces.append(np.column_stack([np.roll(ring, -1), ring, np.full(len(ring), n)]))
         n += 1

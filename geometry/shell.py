@@ -45,18 +45,18 @@ class _Grid:
         values[np.isnan(values)] = -band  # never sampled by manifold
         self.values = values
 
-    def function(self, transform):
-        """A scalar callback for manifold's level set: transform(signed distance) at (x, y, z)."""
-        flat = array.array("f", self.values.ravel().tobytes())
+    def function(self, values):
+        """A scalar callback for manifold's level set that looks `values` (shaped like
+        self.values) up at (x, y, z): manifold only asks at its own grid points."""
+        flat = array.array("f", np.ascontiguousarray(values, dtype=np.float32).ravel().tobytes())
         sy, sz = int(self.size[1]), int(self.size[2])
-        ox, oy, oz = (float(v) for v in self.lo)
+        syz = sy * sz
         s = 2.0 / self.h
+        # +1 shifts doubled index -1 to 0; +0.5 rounds (every coordinate is within 1e-9 of a node)
+        ox, oy, oz = (float(v) * s - 1.5 for v in self.lo)
 
         def f(x, y, z):
-            i = int(round((x - ox) * s)) + 1
-            j = int(round((y - oy) * s)) + 1
-            k = int(round((z - oz) * s)) + 1
-            return transform(flat[(i * sy + j) * sz + k])
+            return flat[int(x * s - ox) * syz + int(y * s - oy) * sz + int(z * s - oz)]
 
         return f
 
@@ -107,8 +107,9 @@ def make_shell(mesh, depth, screen, grid=0.7, tolerance=-1):
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid)
     bounds = g.bounds()
-    outer = m3.Manifold.level_set(g.function(lambda v: v + depth), bounds, grid, 0.0, tolerance)
-    wall = m3.Manifold.level_set(g.function(lambda v: min(v + depth + screen, screen - v)), bounds, grid, 0.0,
+    v = g.values
+    outer = m3.Manifold.level_set(g.function(v + depth), bounds, grid, 0.0, tolerance)
+    wall = m3.Manifold.level_set(g.function(np.minimum(v + depth + screen, screen - v)), bounds, grid, 0.0,
                                  tolerance)
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
