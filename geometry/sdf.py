@@ -12,7 +12,7 @@ import numpy as np
 SAMPLE_SPACING = 0.5
 #: Nearest samples whose triangles are tried per point.
 CANDIDATES = 8
-CHUNK = 200_000
+CHUNK = 25_000  # points per batch: k candidates each keep ~20 float arrays alive
 
 
 class SignedDistance:
