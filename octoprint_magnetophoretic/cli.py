@@ -1,6 +1,7 @@
 """The `magnetophoretic` command: the engine and the design back end without OctoPrint.
 
     magnetophoretic inject GCODE --design DESIGN -o OUT [--settings FILE] [--report REPORT.json]
+    magnetophoretic design MODEL -o OUTDIR [--size 60 --up y --shape hexagon --cell-size 4 ...]
     magnetophoretic panel -o OUTDIR [--width 40 --height 40 --shape square --size 4 ...]
     magnetophoretic settings            # every setting with its default, unit and help, as YAML
 
@@ -25,6 +26,24 @@ def main(argv=None):
     p.add_argument("--report", help="write a JSON report here")
     p.add_argument("-q", "--quiet", action="store_true")
 
+    p = sub.add_parser("design", help="make a display design from a model (STL, OBJ, PLY, 3MF)")
+    p.add_argument("model")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--name", help="base name of the files (default: the model's)")
+    p.add_argument("--scale", type=float, default=1.0, help="uniform scale first (25.4 for inches)")
+    p.add_argument("--size", type=float, help="scale so the largest extent is this many mm")
+    p.add_argument("--up", default="z", choices=("z", "y"), help="the model's up axis")
+    p.add_argument("--rotate", type=float, nargs=3, metavar=("X", "Y", "Z"), help="rotation in degrees")
+    p.add_argument("--shape", default="hexagon", choices=("circle", "square", "hexagon"))
+    p.add_argument("--cell-size", type=float, default=4.0, help="diameter / side / across corners, mm")
+    p.add_argument("--gap", type=float, default=1.0)
+    p.add_argument("--depth", type=float, default=4.0)
+    p.add_argument("--screen", type=float, default=0.6)
+    p.add_argument("--needle-gauge", type=int, default=14)
+    p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm (finer: slower, more exact)")
+    p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
+    p.add_argument("--no-dump-tray", action="store_true")
+
     p = sub.add_parser("panel", help="make a flat test panel design (the paper's 40 x 40 mm samples)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--name", default="panel")
@@ -43,7 +62,7 @@ def main(argv=None):
 
     args = parser.parse_args(argv)
     try:
-        return {"inject": _inject, "panel": _panel, "settings": _settings}[args.command](args)
+        return {"inject": _inject, "design": _design, "panel": _panel, "settings": _settings}[args.command](args)
     except KeyboardInterrupt:
         _fail("interrupted")
     except (ValueError, OSError, ImportError) as exc:
@@ -78,6 +97,39 @@ def _inject(args):
         print("  cell %d: %s" % (item["id"], item["reason"]))
     for warning in report["warnings"]:
         print("warning: %s" % warning)
+    return 0
+
+
+def _design(args):
+    import time
+
+    from geometry.bundle import write_design
+    from geometry.design import make_design
+    from geometry.load import load_model
+
+    start = time.time()
+
+    def say(stage):
+        sys.stderr.write("%6.1f s  %s\n" % (time.time() - start, stage))
+        sys.stderr.flush()
+
+    say("loading %s" % args.model)
+    mesh, repairs = load_model(args.model, scale=args.scale, size=args.size, rotate=args.rotate, up=args.up)
+    for repair in repairs:
+        say("  " + repair)
+    body, cells, info = make_design(mesh, shape=args.shape, size=args.cell_size, gap=args.gap, depth=args.depth,
+                                    screen=args.screen, needle_gauge=args.needle_gauge, grid=args.grid,
+                                    access=args.access, dump_tray=not args.no_dump_tray, progress=say)
+    name = args.name or os.path.splitext(os.path.basename(args.model))[0]
+    params = {"kind": "design", "model": os.path.basename(args.model), "shape": args.shape, "size": args.cell_size,
+              "gap": args.gap, "depth": args.depth, "screen": args.screen, "needle_gauge": args.needle_gauge,
+              "grid": args.grid, "access": args.access, "repairs": repairs, "shell_deviation": info["shell"],
+              "fixes": info["fixes"], "dropped": info["dropped"], "checks": info["checks"]}
+    path = write_design(args.output, name, body, cells, parameters=params, dump=info["dump"],
+                        model_bounds=info["model_bounds"])
+    say("done")
+    print("%d cells (%d shrunk, %d dropped); body %d triangles; worst offset deviation %.2f mm; design %s"
+          % (len(cells), info["fixes"], info["dropped"], len(body.faces), info["shell"]["wall"]["max"], path))
     return 0
 
 

@@ -69,3 +69,20 @@ def test_settings_command_lists_every_key():
     assert p.returncode == 0
     for spec in TABLE:
         assert "\n%s: " % spec.key in "\n" + p.stdout
+
+
+def test_design_command_writes_a_bundle_from_a_model(tmp_path):
+    import trimesh
+
+    model = tmp_path / "tube.stl"
+    trimesh.creation.cylinder(radius=10.0, height=14.0, sections=48).export(str(model))
+    p = run("design", str(model), "-o", str(tmp_path / "out"), "--shape", "circle", "--cell-size", "4",
+            "--depth", "3")
+    assert p.returncode == 0, p.stderr
+    assert "cells" in p.stdout and "shell" in p.stderr  # progress of the long steps on stderr
+    names = sorted(os.listdir(tmp_path / "out"))
+    assert names == ["tube.body.stl", "tube.cells.3mf", "tube.design.json"]
+    design = json.loads((tmp_path / "out" / "tube.design.json").read_text())
+    assert design["counts"]["cells"] > 20 and design["dump"] is not None
+    p = run("design", str(tmp_path / "missing.stl"), "-o", str(tmp_path / "x"))
+    assert p.returncode == 2 and "cannot read" in p.stderr

@@ -1,0 +1,253 @@
+"""A model -> a printable magnetophoretic body with closed cells (first version).
+
+Steps: the shell (`shell`); cell centres spread evenly over M (Poisson-disk sampling); per cell a
+convex solid from the cross-section on M' (outer end) to a tapered copy on M (inner end), clipped
+to the layer between M and M'; pairs closer than the minimum wall are resolved by shrinking (then
+dropping) a cell; the body is the wall minus the cells, checked by its volume.
+"""
+
+import math
+
+import numpy as np
+
+from . import cells as cellgeom
+from .meshes import _require_manifold, to_trimesh
+from .shell import make_shell
+
+#: Inner end of a cell relative to its outer end (cells converge on convex regions).
+TAPER = 0.6
+#: Shrink steps applied to a cell too close to its neighbours before it is dropped.
+SHRINK = (0.9, 0.8, 0.7)
+TILE = 20.0
+
+
+def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
+                min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None):
+    """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
+
+    Returns
+    -------
+    body : trimesh.Trimesh
+    cells : list of (id, trimesh.Trimesh, axis (3,))
+    info : dict with 'shell' (deviations), 'fixes', 'dropped', 'checks', 'dump', 'model_bounds'
+    """
+    m3 = _require_manifold()
+    say = progress or (lambda text: None)
+    cellgeom.check_bounds(shape, size, depth, screen, gap, needle_gauge)
+    from .meshes import to_manifold
+
+    say("shell")
+    shell = make_shell(mesh, depth=depth, screen=screen, grid=grid)
+    say("cells")
+    model = to_manifold(mesh)
+    layer = shell.outer - model  # where cells may be: between M and M'
+    spacing = _across(shape, size) + gap
+    centres, normals = _spread(mesh, spacing, seed)
+    tiles = _tiles(layer, TILE)
+    solids, axes, fixes, dropped = [], [], 0, 0
+    for c, n in zip(centres, normals):
+        cell = _cell(shape, size, c, n, depth, layer, tiles)
+        if cell is None or cell.volume() <= 1e-6:
+            dropped += 1
+            continue
+        solids.append((c, n, cell))
+    # neighbours closer than the minimum wall: shrink the later cell about its axis, then drop it
+    kept = []
+    solids_kept = {}
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(np.array([c for c, _, _ in solids]))
+    radius = 2.0 * spacing + min_wall
+    for i, (c, n, cell) in enumerate(solids):
+        near = [j for j in tree.query_ball_point(c, radius) if j < i]
+        for step in (1.0,) + SHRINK:
+            candidate = cell if step == 1.0 else _cell(shape, size * step, c, n, depth, layer, tiles)
+            if candidate is None:
+                break
+            if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
+                   for kept_cell in (solids_kept.get(j) for j in near)):
+                if step != 1.0:
+                    fixes += 1
+                cell = candidate
+                break
+        else:
+            cell = None
+        if cell is None or cell.volume() <= 1e-6:
+            dropped += 1
+            solids_kept[i] = None
+            continue
+        solids_kept[i] = cell
+        kept.append((c, n, cell))
+    wall = shell.wall
+    if access > 0:
+        # an opening through the base into the hollow, for the erasing magnet; cells it would cut go
+        hole = _access_hole(shell, model, access)
+        if hole is not None:
+            wall = wall - hole
+            before = len(kept)
+            kept = [(c, n, cell) for c, n, cell in kept if (cell ^ hole).volume() <= 1e-9]
+            dropped += before - len(kept)
+    say("body")
+    cells = [cell for _, _, cell in kept]
+    body = m3.Manifold.batch_boolean([wall] + cells, m3.OpType.Subtract)
+    expected = wall.volume() - sum(c.volume() for c in cells)
+    checks = {"volume_error_mm3": float(body.volume() - expected), "status": body.status().name,
+              "cavities": len(cells)}
+    # stand the body on the bed (the outer screen reaches below the model)
+    bb = body.bounding_box()
+    shift = [0.0, 0.0, -bb[2]]
+    body = body.translate(shift)
+    cells = [c.translate(shift) for c in cells]
+    model_bounds = np.array([bb[:3], bb[3:]]) + np.array(shift)
+    dump = None
+    if dump_tray:
+        from .panel import TRAY_GAP, TRAY_SIZE, tray
+
+        height = float(model_bounds[1][2])
+        t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE, height)
+        body = body + t
+    out = [(i, to_trimesh(cell), tuple(float(v) for v in n)) for i, ((c, n, _), cell) in enumerate(zip(kept, cells))]
+    info = {"shell": shell.deviation, "fixes": fixes, "dropped": dropped, "checks": checks, "grid": grid,
+            "dump": dump, "model_bounds": model_bounds.tolist()}
+    return to_trimesh(body), out, info
+
+
+def _access_hole(shell, model, diameter):
+    """A vertical cylinder from below the body into the model's inside, at the widest point of the
+    model's footprint, or None when the model has no room for it."""
+    import shapely
+
+    from .meshes import section_polygons
+
+    m3 = _require_manifold()
+    bb = model.bounding_box()
+    section = section_polygons(model, bb[2] + 0.3)
+    if section.is_empty:
+        return None
+    inner = section.buffer(-(shell.grid + 1.0))  # stay clear of the screen
+    if inner.is_empty:
+        return None
+    line = shapely.maximum_inscribed_circle(inner if inner.geom_type == "Polygon" else max(inner.geoms, key=lambda g: g.area), 0.05)
+    (cx, cy), _ = line.coords
+    r = min(diameter / 2.0, line.length)
+    if r < 1.0:
+        return None
+    low = shell.wall.bounding_box()[2] - 1.0
+    return m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low])
+
+
+def _across(shape, size):
+    """Width of a cell across its widest direction, mm."""
+    return float(size)
+
+
+def _spread(mesh, spacing, seed, iterations=12):
+    """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
+
+    Random sequential selection from dense samples, then a few rounds of repulsion between
+    neighbours closer than `spacing`, each point kept on the surface by snapping it to the
+    nearest dense sample (an even spread close to the paper's isotropic remeshing).
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
+    dense_n = mesh.face_normals[faces]
+    dense_tree = cKDTree(dense)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(dense))
+    chosen = []
+    taken = cKDTree(dense[:1])
+    grid = {}
+    r0 = 0.8 * spacing
+    cell = r0
+    for i in order:
+        p = dense[i]
+        key = tuple((p // cell).astype(int))
+        ok = True
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dz in (-1, 0, 1):
+                    for j in grid.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
+                        if np.sum((dense[j] - p) ** 2) < r0 * r0:
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            grid.setdefault(key, []).append(i)
+            chosen.append(i)
+    pts = dense[np.array(chosen)]
+    nrm = dense_n[np.array(chosen)]
+    for _ in range(iterations):
+        tree = cKDTree(pts)
+        pairs = tree.query_pairs(spacing, output_type="ndarray")
+        if len(pairs) == 0:
+            break
+        d = pts[pairs[:, 0]] - pts[pairs[:, 1]]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+        push = (d / dist[:, None]) * ((spacing - dist) / 2.0)[:, None] * 0.5
+        move = np.zeros_like(pts)
+        np.add.at(move, pairs[:, 0], push)
+        np.add.at(move, pairs[:, 1], -push)
+        move -= np.einsum("ij,ij->i", move, nrm)[:, None] * nrm  # stay in the tangent plane
+        _, idx = dense_tree.query(pts + move)
+        pts, nrm = dense[idx], dense_n[idx]
+    del taken
+    return pts, nrm
+
+
+def _frame(n):
+    """Two unit vectors spanning the plane normal to `n`, oriented by the world Z (or X)."""
+    ref = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(ref, n)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n, u)
+
+
+def _cell(shape, size, c, n, depth, layer, tiles):
+    """The convex cell at foot point `c` (on M) along normal `n`, clipped to `layer`."""
+    m3 = _require_manifold()
+    outline = np.asarray(cellgeom.outline(shape, size, (0.0, 0.0), segments=24).exterior.coords)[:-1]
+    u, v = _frame(n)
+    ring = outline[:, :1] * u + outline[:, 1:2] * v
+    outer = c + n * (depth + 0.5) + ring          # past M' so the clip makes the outer face
+    inner = c - n * 0.5 + ring * TAPER            # past M likewise
+    hull = m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
+    region = _tile_for(tiles, hull, layer)
+    cell = hull ^ region
+    parts = cell.decompose()
+    if not parts:
+        return None
+    # keep the piece around the axis (a clip can cut off slivers elsewhere)
+    return max(parts, key=lambda p: p.volume())
+
+
+def _tiles(layer, size):
+    m3 = _require_manifold()
+    bb = layer.bounding_box()
+    lo, hi = np.array(bb[:3]), np.array(bb[3:])
+    tiles = {}
+    counts = np.maximum(1, np.ceil((hi - lo) / size)).astype(int)
+    for i in range(counts[0]):
+        for j in range(counts[1]):
+            for k in range(counts[2]):
+                a = lo + np.array([i, j, k]) * size - 8.0
+                box = m3.Manifold.cube([size + 16.0] * 3).translate(list(a))
+                piece = layer ^ box
+                if not piece.is_empty():
+                    tiles[(i, j, k)] = (lo + np.array([i, j, k]) * size, piece)
+    return tiles
+
+
+def _tile_for(tiles, hull, layer):
+    bb = hull.bounding_box()
+    lo, hi = np.array(bb[:3]), np.array(bb[3:])
+    for start, piece in tiles.values():
+        if np.all(lo >= start - 8.0) and np.all(hi <= start + TILE + 8.0):
+            return piece
+    return layer

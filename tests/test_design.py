@@ -1,0 +1,70 @@
+"""Designs from models: closed cavities, volumes that add up, and the whole path to injected G-code."""
+
+import os
+
+import numpy as np
+import pytest
+import trimesh
+
+from check import check_processed
+from geometry.bundle import load_design, write_design
+from geometry.design import make_design
+from geometry.meshes import to_manifold
+from octoprint_magnetophoretic.engine import inject_file
+from octoprint_magnetophoretic.engine.settings import Settings
+
+
+@pytest.fixture(scope="module")
+def cup(tmp_path_factory):
+    mesh = trimesh.creation.cylinder(radius=12.0, height=20.0, sections=64)
+    mesh.apply_translation([0, 0, 10])
+    body, cells, info = make_design(mesh, shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6, grid=1.0)
+    folder = tmp_path_factory.mktemp("cup")
+    path = write_design(str(folder), "cup", body, cells, dump=info["dump"], model_bounds=info["model_bounds"])
+    return body, cells, info, path
+
+
+def test_every_cell_is_a_closed_cavity_of_the_body(cup):
+    body, cells, info, _ = cup
+    assert body.is_watertight and len(cells) > 40
+    assert info["checks"]["status"] == "NoError"
+    assert abs(info["checks"]["volume_error_mm3"]) < 1e-6
+    solid = to_manifold(body)
+    for _, cell, axis in cells:
+        c = to_manifold(cell)
+        assert (c ^ solid).volume() < 1e-6  # inside no material
+        assert abs(np.linalg.norm(axis) - 1.0) < 1e-6
+    assert body.bounds[0][2] == pytest.approx(0.0)
+
+
+def test_cells_keep_the_minimum_wall(cup):
+    _, cells, _, _ = cup
+    solids = [to_manifold(c) for _, c, _ in cells]
+    centres = np.array([c.centroid for _, c, _ in cells])
+    for i in range(len(solids)):
+        for j in range(i + 1, len(solids)):
+            if np.linalg.norm(centres[i] - centres[j]) < 12.0:
+                assert solids[i].min_gap(solids[j], 0.4) >= 0.4 - 1e-6
+
+
+def test_design_to_injected_gcode(curaengine, cup, tmp_path):
+    _, cells, _, path = cup
+    d = load_design(path)
+    src = curaengine.slice_models([os.path.join(d.folder, d.body_file)], str(tmp_path / "cup.gcode"))
+    out = str(tmp_path / "cup.mag.gcode")
+    settings = Settings()
+    report = inject_file(src, d, settings, out)
+    assert report["totals"]["cells_injected"] >= 0.9 * len(cells)
+    check_processed(src, out, path, settings, report)
+
+
+def test_out_of_bounds_parameters_are_refused():
+    mesh = trimesh.creation.box([20, 20, 20])
+    from geometry.cells import CellBoundsError
+
+    with pytest.raises(CellBoundsError, match="wider than 6.5 mm"):
+        make_design(mesh, shape="circle", size=7.0)
+    with pytest.raises(CellBoundsError, match="screen"):
+        make_design(mesh, screen=0.3)
+    with pytest.raises(CellBoundsError, match="depth"):
+        make_design(mesh, depth=6.0)
