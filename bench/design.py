@@ -1,40 +1,73 @@
-"""Benchmark of the design back end on the 60 mm Stanford bunny (not a test).
+"""Benchmark of the design back end (not a test).
 
-Stages measured so far: load and repair, the shell (M' and the wall) at two grid spacings.
-Prints wall time, peak RSS growth, the worst offset deviation and the wall's triangle count.
-Targets for the whole pipeline (issue): <= 10 s and <= 600 MB, worst screen >= 0.55 mm.
+The 60 mm Stanford bunny (z up, base on the bed) with 4 mm hexagons, 1 mm gap, 4 mm depth,
+0.6 mm screens, and two more shared models: wall time per stage and in total, peak RSS, cells,
+cells shrunk or dropped, the injectable share with a 14 Ga needle on 0.2 mm layers, the worst
+offset deviation, pairs closer than the minimum wall, and the body's triangle count and STL size.
+Targets (issue): <= 10 s and <= 600 MB for the bunny, worst screen >= 0.55 mm, <= 200k triangles.
 """
 
+import io
 import os
 import resource
 import sys
 import time
 
+import numpy as np
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
-MODEL = os.path.join(os.path.dirname(ROOT), "shared", "models", "stanford-bunny.obj")
+MODELS = os.path.join(os.path.dirname(ROOT), "shared", "models")
+CASES = [("stanford-bunny.obj", "y", 60.0), ("cow.obj", "z", 60.0), ("rocker-arm.obj", "z", 60.0)]
 
 
 def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def main():
-    from geometry.load import load_model
-    from geometry.shell import make_shell
+def run(name, up, size):
+    from scipy.spatial import cKDTree
 
-    t = time.perf_counter()
-    mesh, repairs = load_model(MODEL, size=60.0, up="y")
-    print("load + repair   %5.2f s  peak RSS %4.0f MB  (%s; %d triangles)" % (time.perf_counter() - t, rss_mb(),
-                                                                            ", ".join(repairs), len(mesh.faces)))
-    for grid in (1.0, 0.7):
-        t = time.perf_counter()
-        shell = make_shell(mesh, depth=4.0, screen=0.6, grid=grid)
-        dt = time.perf_counter() - t
-        dev = shell.deviation
-        print("shell grid %.1f  %5.2f s  peak RSS %4.0f MB  worst deviation M' %.3f mm, wall %.3f mm (p99 %.3f); "
-              "wall %d triangles" % (grid, dt, rss_mb(), dev["outer"]["max"], dev["wall"]["max"], dev["wall"]["p99"],
-                                     shell.wall.num_tri()))
+    from geometry import needle
+    from geometry.design import make_design
+    from geometry.injection import Injection, find_injection
+    from geometry.load import load_model
+    from geometry.meshes import to_manifold
+
+    marks = [("start", time.perf_counter())]
+
+    def say(stage):
+        marks.append((stage, time.perf_counter()))  # `stage` begins now
+
+    mesh, _ = load_model(os.path.join(MODELS, name), size=size, up=up)
+    say("shell")
+    body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
+                                    progress=lambda stage: None if stage == "shell" else say(stage))
+    say("end")
+    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "body": "body boolean+tray"}
+    per_stage = ["%s %.1f s" % (names[a], tb - ta) for (a, ta), (_, tb) in zip(marks, marks[1:])]
+    total = marks[-1][1] - marks[0][1]
+    solids = [to_manifold(c) for _, c, _ in cells]
+    tops = np.concatenate([[0.3], 0.3 + 0.2 * np.arange(1, int(body.bounds[1][2] / 0.2) + 2)])
+    layers = np.column_stack([tops, np.r_[0.3, np.full(len(tops) - 1, 0.2)]])
+    od = needle.outer_diameter(14)
+    injectable = sum(isinstance(find_injection(s, layers, od, 0.8), Injection) for s in solids)
+    centres = np.array([c.centroid for _, c, _ in cells])
+    close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
+    stl = io.BytesIO()
+    body.export(stl, file_type="stl")
+    print("%-18s total %5.1f s (%s); peak RSS %4.0f MB" % (name, total, ", ".join(per_stage), rss_mb()))
+    print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
+          % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
+             close))
+    print("%18s worst offset deviation %.3f mm (wall), %.3f mm (M'); volume check %.2g mm3; body %d triangles, "
+          "%.1f MB STL" % ("", info["shell"]["wall"]["max"], info["shell"]["outer"]["max"],
+                           info["checks"]["volume_error_mm3"], len(body.faces), len(stl.getvalue()) / 1e6))
+
+
+def main():
+    for name, up, size in CASES:
+        run(name, up, size)
 
 
 if __name__ == "__main__":

@@ -107,8 +107,15 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE, height)
         body = body + t
     out = [(i, to_trimesh(cell), tuple(float(v) for v in n)) for i, ((c, n, _), cell) in enumerate(zip(kept, cells))]
+    warnings = []
+    worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
+    if worst > screen / 2.0:
+        # either the grid is too coarse or the model's surface passes through itself, which flips
+        # the distance's sign near the buried part
+        warnings.append("the shell deviates up to %.2f mm from the requested offsets (99 %% within %.2f mm): use a "
+                        "finer grid, or repair self-intersections of the model" % (worst, shell.deviation["wall"]["p99"]))
     info = {"shell": shell.deviation, "fixes": fixes, "dropped": dropped, "checks": checks, "grid": grid,
-            "dump": dump, "model_bounds": model_bounds.tolist()}
+            "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": warnings}
     return to_trimesh(body), out, info
 
 

@@ -108,14 +108,28 @@ def make_shell(mesh, depth, screen, grid=0.7, tolerance=-1):
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid)
     bounds = g.bounds()
     v = g.values
-    outer = m3.Manifold.level_set(g.function(v + depth), bounds, grid, 0.0, tolerance)
-    wall = m3.Manifold.level_set(g.function(np.minimum(v + depth + screen, screen - v)), bounds, grid, 0.0,
-                                 tolerance)
+    # three offsets, each cleaned of spurious voids and crumbs: a model whose surface passes through
+    # itself (a horn buried in a head) has inner walls that flip the distance's sign near them
+    outer = _clean(m3.Manifold.level_set(g.function(v + depth), bounds, grid, 0.0, tolerance))
+    outer_screen = _clean(m3.Manifold.level_set(g.function(v + depth + screen), bounds, grid, 0.0, tolerance))
+    inner = _clean(m3.Manifold.level_set(g.function(v - screen), bounds, grid, 0.0, tolerance))
+    wall = outer_screen - inner
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
             raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
     dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _deviation(sd, wall, [-(depth + screen), screen])}
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid)
+
+
+def _clean(solid, crumb=0.01):
+    """Keep the solid parts of `solid` (volume above `crumb` of the largest); drop voids."""
+    m3 = _require_manifold()
+    parts = [p for p in solid.decompose() if p.volume() > 0]
+    if not parts:
+        return solid
+    largest = max(p.volume() for p in parts)
+    keep = [p for p in parts if p.volume() >= crumb * largest]
+    return m3.Manifold.batch_boolean(keep, m3.OpType.Add) if len(keep) > 1 else keep[0]
 
 
 def _deviation(sd, solid, levels):

@@ -126,8 +126,10 @@ def _design(args):
               "grid": args.grid, "access": args.access, "repairs": repairs, "shell_deviation": info["shell"],
               "fixes": info["fixes"], "dropped": info["dropped"], "checks": info["checks"]}
     path = write_design(args.output, name, body, cells, parameters=params, dump=info["dump"],
-                        model_bounds=info["model_bounds"])
+                        model_bounds=info["model_bounds"], warnings=repairs + info["warnings"])
     say("done")
+    for warning in info["warnings"]:
+        print("warning: %s" % warning)
     print("%d cells (%d shrunk, %d dropped); body %d triangles; worst offset deviation %.2f mm; design %s"
           % (len(cells), info["fixes"], info["dropped"], len(body.faces), info["shell"]["wall"]["max"], path))
     return 0
