@@ -86,3 +86,13 @@ def test_design_command_writes_a_bundle_from_a_model(tmp_path):
     assert design["counts"]["cells"] > 20 and design["dump"] is not None
     p = run("design", str(tmp_path / "missing.stl"), "-o", str(tmp_path / "x"))
     assert p.returncode == 2 and "cannot read" in p.stderr
+
+
+def test_output_is_an_ordinary_file(tmp_path):
+    out = tmp_path / "o.gcode"
+    p = run("inject", os.path.join(SAMPLE, "panel.gcode"), "--design", os.path.join(SAMPLE, "panel.design.json"),
+            "-o", str(out), "-q")
+    assert p.returncode == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)

@@ -80,6 +80,9 @@ def _splice(src, dst, inserts, progress):
                 pos = offset
                 out.write(data)
                 progress(pos / max(size, 1))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; the output is an ordinary file
         os.replace(tmp, dst)
     except BaseException:
         try:
