@@ -68,3 +68,14 @@ def test_out_of_bounds_parameters_are_refused():
         make_design(mesh, screen=0.3)
     with pytest.raises(CellBoundsError, match="depth"):
         make_design(mesh, depth=6.0)
+
+
+def test_same_input_same_cells():
+    mesh = trimesh.creation.cylinder(radius=9.0, height=12.0, sections=48)
+    mesh.apply_translation([0, 0, 6])
+    a = make_design(mesh, shape="hexagon", size=4.0, depth=3.0, access=0.0, dump_tray=False)
+    b = make_design(mesh, shape="hexagon", size=4.0, depth=3.0, access=0.0, dump_tray=False)
+    ca = np.array([c.centroid for _, c, _ in a[1]])
+    cb = np.array([c.centroid for _, c, _ in b[1]])
+    assert len(ca) == len(cb) > 10 and np.allclose(ca, cb)
+    assert a[0].volume == pytest.approx(b[0].volume)
