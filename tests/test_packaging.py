@@ -1,0 +1,32 @@
+"""What pip (and OctoPrint's Plugin Manager, which uses pip) installs from an archive of the repo."""
+
+import os
+import subprocess
+import sys
+import zipfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_wheel_holds_the_plugin_and_its_assets(tmp_path):
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w",
+                    str(tmp_path), ROOT], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wheel = [f for f in os.listdir(tmp_path) if f.endswith(".whl")][0]
+    with zipfile.ZipFile(tmp_path / wheel) as z:
+        names = set(z.namelist())
+        entry = next(n for n in names if n.endswith("entry_points.txt"))
+        entry_points = z.read(entry).decode()
+    for path in ("octoprint_magnetophoretic/plugin.py", "octoprint_magnetophoretic/engine/scan.py",
+                 "geometry/design.py", "octoprint_magnetophoretic/templates/magnetophoretic_settings.jinja2",
+                 "octoprint_magnetophoretic/static/js/magnetophoretic.js",
+                 "octoprint_magnetophoretic/translations/de/LC_MESSAGES/messages.mo"):
+        assert path in names, path
+    assert "magnetophoretic = octoprint_magnetophoretic" in entry_points
+    assert "magnetophoretic = octoprint_magnetophoretic.cli:main" in entry_points
+
+
+def test_engine_imports_without_octoprint():
+    code = ("import sys; sys.modules['octoprint'] = None; sys.modules['flask'] = None; "
+            "import octoprint_magnetophoretic.engine, octoprint_magnetophoretic.cli, geometry.design; print('ok')")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.stdout.strip() == "ok", out.stderr
