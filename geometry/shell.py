@@ -68,11 +68,19 @@ class _Grid:
 def _band_sdf(sd, pts, shape, band):
     """Signed distance within `band` of the surface; outside it only the sign, as +-band.
 
-    Points beyond the band form connected regions that lie wholly inside or outside the model
-    (the band separates them); one exact query per region gives its sign.
+    Which points are near comes from a Euclidean distance transform of the grid nodes that hold
+    surface samples (cheap, within a node of the truth); points beyond the band form connected
+    regions that lie wholly inside or outside the model (the band separates them), and one exact
+    query per region gives its sign.
     """
-    near_d, _ = sd.tree.query(pts, k=1, distance_upper_bound=band)
-    near = np.isfinite(near_d)
+    origin = pts[0]
+    h = float(np.max(np.abs(pts[1] - pts[0])))  # the last axis varies fastest: its step is the spacing
+    marks = np.zeros(shape, dtype=bool)
+    idx = np.round((sd.tree.data - origin) / h).astype(np.int64)
+    ok = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
+    marks[tuple(idx[ok].T)] = True
+    approx = ndimage.distance_transform_edt(~marks) * h
+    near = (approx <= band + 1.5 * h).ravel()
     out = np.empty(len(pts), dtype=np.float64)
     out[near] = sd(pts[near])
     far = ~near.reshape(shape)
