@@ -65,7 +65,19 @@ def run(name, up, size):
                            info["checks"]["volume_error_mm3"], len(body.faces), len(stl.getvalue()) / 1e6))
 
 
+def preview_time():
+    from geometry.load import load_model
+    from geometry.preview import preview
+
+    mesh, _ = load_model(os.path.join(MODELS, CASES[0][0]), size=CASES[0][2], up=CASES[0][1])
+    t = time.perf_counter()
+    p = preview(mesh, shape="hexagon", size=4.0, gap=1.0)
+    print("preview (bunny)    %.2f s for %d cell outlines, no booleans (target <= 1 s)"
+          % (time.perf_counter() - t, len(p["centres"])))
+
+
 def main():
+    preview_time()
     for name, up, size in CASES:
         run(name, up, size)
 

@@ -151,7 +151,7 @@ def _across(shape, size):
 def _spread(mesh, spacing, seed, iterations=12):
     """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
 
-    Random sequential selection from dense samples, then a few rounds of repulsion between
+    Poisson-disk selection from dense samples (`_poisson`), then a few rounds of repulsion between
     neighbours closer than `spacing`, each point kept on the surface by snapping it to the
     nearest dense sample (an even spread close to the paper's isotropic remeshing).
     """
@@ -161,35 +161,9 @@ def _spread(mesh, spacing, seed, iterations=12):
     dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
     dense_n = mesh.face_normals[faces]
     dense_tree = cKDTree(dense)
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(dense))
-    chosen = []
-    taken = cKDTree(dense[:1])
-    grid = {}
-    r0 = 0.8 * spacing
-    cell = r0
-    for i in order:
-        p = dense[i]
-        key = tuple((p // cell).astype(int))
-        ok = True
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
-                    for j in grid.get((key[0] + dx, key[1] + dy, key[2] + dz), ()):
-                        if np.sum((dense[j] - p) ** 2) < r0 * r0:
-                            ok = False
-                            break
-                    if not ok:
-                        break
-                if not ok:
-                    break
-            if not ok:
-                break
-        if ok:
-            grid.setdefault(key, []).append(i)
-            chosen.append(i)
-    pts = dense[np.array(chosen)]
-    nrm = dense_n[np.array(chosen)]
+    chosen = _poisson(dense, 0.8 * spacing, np.random.default_rng(seed))
+    pts = dense[chosen]
+    nrm = dense_n[chosen]
     for _ in range(iterations):
         tree = cKDTree(pts)
         pairs = tree.query_pairs(spacing, output_type="ndarray")
@@ -204,8 +178,35 @@ def _spread(mesh, spacing, seed, iterations=12):
         move -= np.einsum("ij,ij->i", move, nrm)[:, None] * nrm  # stay in the tangent plane
         _, idx = dense_tree.query(pts + move)
         pts, nrm = dense[idx], dense_n[idx]
-    del taken
     return pts, nrm
+
+
+def _poisson(points, radius, rng):
+    """Indices of a maximal-ish subset of `points` (n, 3) with no two closer than `radius`.
+
+    Parallel dart throwing on a grid of cells radius/sqrt(3) wide (one point per cell at most):
+    cells of one of the 27 (i, j, k) mod 3 classes are far enough apart to take a point each at
+    once, checked only against the points already taken.
+    """
+    from scipy.spatial import cKDTree
+
+    size = radius / np.sqrt(3.0)
+    keys = np.floor(points / size).astype(np.int64)
+    order = rng.permutation(len(points))
+    taken = np.zeros(0, dtype=np.int64)
+    for _ in range(2):  # a second round fills cells whose first candidate clashed
+        for color in range(27):
+            c = np.array([color // 9, (color // 3) % 3, color % 3])
+            sel = order[np.all(np.mod(keys[order], 3) == c, axis=1)]
+            if len(sel) == 0:
+                continue
+            if len(taken):
+                d, _ = cKDTree(points[taken]).query(points[sel], distance_upper_bound=radius)
+                sel = sel[~np.isfinite(d)]
+            # one candidate per cell: the first in random order
+            _, first = np.unique(keys[sel], axis=0, return_index=True)
+            taken = np.concatenate([taken, sel[first]])
+    return taken
 
 
 def _frame(n):

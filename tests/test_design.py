@@ -79,3 +79,19 @@ def test_same_input_same_cells():
     cb = np.array([c.centroid for _, c, _ in b[1]])
     assert len(ca) == len(cb) > 10 and np.allclose(ca, cb)
     assert a[0].volume == pytest.approx(b[0].volume)
+
+
+def test_preview_outlines_lie_on_the_surface():
+    from geometry.preview import preview
+    from geometry.sdf import SignedDistance
+
+    mesh = trimesh.creation.icosphere(subdivisions=4, radius=15.0)
+    p = preview(mesh, shape="hexagon", size=4.0, gap=1.0)
+    n = len(p["centres"])
+    assert n > 80 and p["outlines"].shape == (n, 6, 3) and len(p["status"]) == n
+    d = SignedDistance(mesh)(p["centres"])
+    assert np.abs(d).max() < 1e-6  # centres are surface points
+    # outlines sit in the tangent plane: their corners are (size/2) from the centre
+    r = np.linalg.norm(p["outlines"] - p["centres"][:, None, :], axis=2)
+    assert np.allclose(r, np.hypot(2.0, 0.05), atol=1e-6)
+    assert set(p["status"]) <= {"ok", "tight"}
