@@ -22,8 +22,12 @@ TILE = 20.0
 
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
-                min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None):
+                min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
+                fine=None):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
+
+    `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
+    (see `place_cells`); the shell covers the whole model either way.
 
     Returns
     -------
@@ -34,6 +38,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     m3 = _require_manifold()
     say = progress or (lambda text: None)
     cellgeom.check_bounds(shape, size, depth, screen, gap, needle_gauge)
+    if fine:
+        cellgeom.check_bounds(fine.get("shape", shape), fine["size"], depth, screen, gap, needle_gauge)
     from .meshes import to_manifold
 
     say("shell")
@@ -41,27 +47,29 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     say("cells")
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
-    spacing = _across(shape, size) + gap
-    centres, normals = _spread(mesh, spacing, seed)
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed)
+    if not placed:
+        raise cellgeom.CellBoundsError("no cell fits the selected region")
+    spacing = max(sz for _, _, _, sz in placed) + gap
     tiles = _tiles(layer, TILE)
-    solids, axes, fixes, dropped = [], [], 0, 0
-    for c, n in zip(centres, normals):
-        cell = _cell(shape, size, c, n, depth, layer, tiles)
+    solids, fixes, dropped = [], 0, 0
+    for c, n, shp, sz in placed:
+        cell = _cell(shp, sz, c, n, depth, layer, tiles)
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
             continue
-        solids.append((c, n, cell))
+        solids.append((c, n, cell, shp, sz))
     # neighbours closer than the minimum wall: shrink the later cell about its axis, then drop it
     kept = []
     solids_kept = {}
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(np.array([c for c, _, _ in solids]))
+    tree = cKDTree(np.array([c for c, _, _, _, _ in solids]))
     radius = 2.0 * spacing + min_wall
-    for i, (c, n, cell) in enumerate(solids):
+    for i, (c, n, cell, shp, sz) in enumerate(solids):
         near = [j for j in tree.query_ball_point(c, radius) if j < i]
         for step in (1.0,) + SHRINK:
-            candidate = cell if step == 1.0 else _cell(shape, size * step, c, n, depth, layer, tiles)
+            candidate = cell if step == 1.0 else _cell(shp, sz * step, c, n, depth, layer, tiles)
             if candidate is None:
                 break
             if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
@@ -143,9 +151,47 @@ def _access_hole(shell, model, diameter):
     return m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low])
 
 
-def _across(shape, size):
-    """Width of a cell across its widest direction, mm."""
-    return float(size)
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0):
+    """Cell centres over the surface: [(centre (3,), normal (3,), shape, size)].
+
+    `region` and `fine` select part of the surface, each by a box {"box": [lo (3,), hi (3,)]} (mm)
+    and/or a direction {"direction": (3,), "angle": degrees} that the surface must face. Cells lie
+    only in `region` (default: everywhere); inside `fine` ({"size": mm, "shape": optional, plus a
+    selection}) they take the finer size, and coarse cells keep clear of them.
+    """
+    coarse_c, coarse_n = _spread(mesh, float(size) + gap, seed)
+    keep = _selects(region, coarse_c, coarse_n)
+    out = []
+    if fine:
+        fshape = fine.get("shape", shape)
+        fsize = float(fine["size"])
+        fine_c, fine_n = _spread(mesh, fsize + gap, seed + 1)
+        fkeep = _selects(region, fine_c, fine_n) & _selects(fine, fine_c, fine_n)
+        fine_c, fine_n = fine_c[fkeep], fine_n[fkeep]
+        out += [(c, n, fshape, fsize) for c, n in zip(fine_c, fine_n)]
+        keep &= ~_selects(fine, coarse_c, coarse_n)
+        if len(fine_c):
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(fine_c).query(coarse_c, distance_upper_bound=(size + fsize) / 2.0 + gap)
+            keep &= ~np.isfinite(d)
+    out += [(c, n, shape, float(size)) for c, n in zip(coarse_c[keep], coarse_n[keep])]
+    return out
+
+
+def _selects(spec, points, normals):
+    """Boolean mask of the points a region spec selects (all without a spec)."""
+    mask = np.ones(len(points), dtype=bool)
+    if not spec:
+        return mask
+    if spec.get("box") is not None:
+        lo, hi = np.asarray(spec["box"], dtype=float).reshape(2, 3)
+        mask &= np.all((points >= lo) & (points <= hi), axis=1)
+    if spec.get("direction") is not None:
+        d = np.asarray(spec["direction"], dtype=float)
+        d = d / np.linalg.norm(d)
+        mask &= normals @ d >= np.cos(np.radians(float(spec.get("angle", 60.0))))
+    return mask
 
 
 def _spread(mesh, spacing, seed, iterations=12):

@@ -43,6 +43,15 @@ def main(argv=None):
     p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm (finer: slower, more exact)")
     p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
     p.add_argument("--no-dump-tray", action="store_true")
+    for prefix, what in (("region", "where cells go (default: everywhere)"),
+                         ("fine", "where cells take --fine-size")):
+        p.add_argument("--%s-box" % prefix, type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                       help="%s: a box in the placed model's mm (centred, bottom at 0)" % what)
+        p.add_argument("--%s-dir" % prefix, type=float, nargs=3, metavar=("X", "Y", "Z"),
+                       help="%s: surfaces facing this direction" % what)
+        p.add_argument("--%s-angle" % prefix, type=float, default=60.0, help="cone half-angle of --%s-dir" % prefix)
+    p.add_argument("--fine-size", type=float, help="cell size inside the fine region, mm")
+    p.add_argument("--fine-shape", choices=("circle", "square", "hexagon"))
 
     p = sub.add_parser("panel", help="make a flat test panel design (the paper's 40 x 40 mm samples)")
     p.add_argument("-o", "--output", required=True, help="output folder")
@@ -117,13 +126,27 @@ def _design(args):
     mesh, repairs = load_model(args.model, scale=args.scale, size=args.size, rotate=args.rotate, up=args.up)
     for repair in repairs:
         say("  " + repair)
+    def selection(prefix):
+        box, direction = getattr(args, prefix + "_box"), getattr(args, prefix + "_dir")
+        if box is None and direction is None:
+            return None
+        return {"box": [box[:3], box[3:]] if box else None, "direction": direction,
+                "angle": getattr(args, prefix + "_angle")}
+
+    region = selection("region")
+    fine = selection("fine")
+    if args.fine_size is not None:
+        fine = dict(fine or {}, size=args.fine_size, shape=args.fine_shape or args.shape)
+    elif fine is not None:
+        raise ValueError("--fine-box / --fine-dir need --fine-size")
     body, cells, info = make_design(mesh, shape=args.shape, size=args.cell_size, gap=args.gap, depth=args.depth,
                                     screen=args.screen, needle_gauge=args.needle_gauge, grid=args.grid,
-                                    access=args.access, dump_tray=not args.no_dump_tray, progress=say)
+                                    access=args.access, dump_tray=not args.no_dump_tray, progress=say,
+                                    region=region, fine=fine if fine and "size" in fine else None)
     name = args.name or os.path.splitext(os.path.basename(args.model))[0]
     params = {"kind": "design", "model": os.path.basename(args.model), "shape": args.shape, "size": args.cell_size,
               "gap": args.gap, "depth": args.depth, "screen": args.screen, "needle_gauge": args.needle_gauge,
-              "grid": args.grid, "access": args.access, "repairs": repairs, "shell_deviation": info["shell"],
+              "grid": args.grid, "access": args.access, "region": region, "fine": fine, "repairs": repairs, "shell_deviation": info["shell"],
               "fixes": info["fixes"], "dropped": info["dropped"], "checks": info["checks"]}
     path = write_design(args.output, name, body, cells, parameters=params, dump=info["dump"],
                         model_bounds=info["model_bounds"], warnings=repairs + info["warnings"])

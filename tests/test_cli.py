@@ -96,3 +96,12 @@ def test_output_is_an_ordinary_file(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert (out.stat().st_mode & 0o777) == (0o666 & ~umask)
+
+
+def test_design_fine_region_needs_a_size(tmp_path):
+    import trimesh
+
+    model = tmp_path / "b.stl"
+    trimesh.creation.box([20, 20, 20]).export(str(model))
+    p = run("design", str(model), "-o", str(tmp_path / "o"), "--fine-box", "-10", "-10", "0", "10", "10", "10")
+    assert p.returncode == 2 and "--fine-size" in p.stderr

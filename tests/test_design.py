@@ -88,10 +88,29 @@ def test_preview_outlines_lie_on_the_surface():
     mesh = trimesh.creation.icosphere(subdivisions=4, radius=15.0)
     p = preview(mesh, shape="hexagon", size=4.0, gap=1.0)
     n = len(p["centres"])
-    assert n > 80 and p["outlines"].shape == (n, 6, 3) and len(p["status"]) == n
+    assert n > 80 and len(p["outlines"]) == n and len(p["status"]) == n
+    assert all(o.shape == (6, 3) for o in p["outlines"])
     d = SignedDistance(mesh)(p["centres"])
     assert np.abs(d).max() < 1e-6  # centres are surface points
     # outlines sit in the tangent plane: their corners are (size/2) from the centre
-    r = np.linalg.norm(p["outlines"] - p["centres"][:, None, :], axis=2)
+    r = np.linalg.norm(np.array(p["outlines"]) - p["centres"][:, None, :], axis=2)
     assert np.allclose(r, np.hypot(2.0, 0.05), atol=1e-6)
     assert set(p["status"]) <= {"ok", "tight"}
+
+
+def test_region_and_finer_cells_inside_it():
+    mesh = trimesh.creation.cylinder(radius=12.0, height=24.0, sections=64)
+    mesh.apply_translation([0, 0, 12])
+    front = {"direction": [0, -1, 0], "angle": 50}
+    fine = {"size": 3.0, "box": [[-20, -20, 12], [20, 0, 30]]}
+    body, cells, info = make_design(mesh, shape="square", size=5.0, gap=1.0, depth=3.0, region=front, fine=fine,
+                                    access=0.0, dump_tray=False)
+    assert len(cells) > 10 and info["checks"]["status"] == "NoError"
+    axes = np.array([a for _, _, a in cells])
+    assert np.all(axes @ np.array([0, -1, 0]) >= np.cos(np.radians(50)) - 1e-9)
+    vols = np.array([c.volume for _, c, _ in cells])
+    z = np.array([c.centroid[2] for _, c, _ in cells])
+    edge = 12.0 + 3.0 + 0.6  # the fine box starts at z = 12 in the model; the body stands 3.6 mm higher
+    high, low = z > edge + 1.5, z < edge - 1.5
+    assert high.any() and low.any()
+    assert vols[high].max() < vols[low].min()  # 3 mm cells above, 5 mm cells below
