@@ -34,15 +34,9 @@ def main(argv=None):
     p.add_argument("--size", type=float, help="scale so the largest extent is this many mm")
     p.add_argument("--up", default="z", choices=("z", "y"), help="the model's up axis")
     p.add_argument("--rotate", type=float, nargs=3, metavar=("X", "Y", "Z"), help="rotation in degrees")
-    p.add_argument("--shape", default="hexagon", choices=("circle", "square", "hexagon"))
-    p.add_argument("--cell-size", type=float, default=4.0, help="diameter / side / across corners, mm")
-    p.add_argument("--gap", type=float, default=1.0)
-    p.add_argument("--depth", type=float, default=4.0)
-    p.add_argument("--screen", type=float, default=0.6)
-    p.add_argument("--needle-gauge", type=int, default=14)
+    _cell_arguments(p, "hexagon", "--cell-size", 4.0)
     p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm (finer: slower, more exact)")
     p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
-    p.add_argument("--no-dump-tray", action="store_true")
     for prefix, what in (("region", "where cells go (default: everywhere)"),
                          ("fine", "where cells take --fine-size")):
         p.add_argument("--%s-box" % prefix, type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
@@ -58,14 +52,8 @@ def main(argv=None):
     p.add_argument("--name", default="panel")
     p.add_argument("--width", type=float, default=40.0)
     p.add_argument("--height", type=float, default=40.0)
-    p.add_argument("--shape", default="square", choices=("circle", "square", "hexagon"))
-    p.add_argument("--size", type=float, default=4.0, help="diameter / side / across corners, mm")
-    p.add_argument("--gap", type=float, default=1.0)
-    p.add_argument("--depth", type=float, default=3.0)
-    p.add_argument("--screen", type=float, default=0.6)
+    _cell_arguments(p, "square", "--size", 3.0)
     p.add_argument("--margin", type=float, default=2.0)
-    p.add_argument("--needle-gauge", type=int, default=14)
-    p.add_argument("--no-dump-tray", action="store_true")
 
     sub.add_parser("settings", help="print every setting with its default")
 
@@ -76,6 +64,17 @@ def main(argv=None):
         _fail("interrupted")
     except (ValueError, OSError, ImportError) as exc:
         _fail(_one_line(exc))
+
+
+def _cell_arguments(p, shape, size_flag, depth):
+    """The cell options `design` and `panel` share (the paper's bounds are checked by geometry)."""
+    p.add_argument("--shape", default=shape, choices=("circle", "square", "hexagon"))
+    p.add_argument(size_flag, type=float, default=4.0, help="diameter / side / across corners, mm")
+    p.add_argument("--gap", type=float, default=1.0)
+    p.add_argument("--depth", type=float, default=depth)
+    p.add_argument("--screen", type=float, default=0.6)
+    p.add_argument("--needle-gauge", type=int, default=14)
+    p.add_argument("--no-dump-tray", action="store_true")
 
 
 def _inject(args):
