@@ -12,7 +12,7 @@ from . import cells as cellgeom
 from .meshes import _require_manifold, prism, to_trimesh
 
 #: Dump tray: outer size, wall and floor thickness, gap to the model (mm).
-TRAY_SIZE = 20.0
+TRAY_SIZE = 30.0  # 26.8 mm square cavity: 0.7 ml per mm of height
 TRAY_WALL = 1.6
 TRAY_FLOOR = 1.0
 TRAY_GAP = 5.0

@@ -98,8 +98,10 @@ def test_firmware_e_steps_mode_and_long_purge_split(curaengine, panel_factory, t
     design = panel_factory(shape="square", size=4.0)
     src = _slice(curaengine, design, tmp_path)
     # 93 shared steps per unit: one E unit is 86 µl; a 9 ml purge is 105 units, over a 40-unit limit
+    # (9 ml is more than the printed tray holds: purge into a fixed container off the print)
     settings = Settings.from_mapping({"syringe": {"e_steps_mode": "firmware", "purge_ul": 9000.0},
-                                      "marlin": {"extrude_maxlength": 40.0}})
+                                      "marlin": {"extrude_maxlength": 40.0},
+                                      "dump": {"source": "fixed", "x": 10.0, "y": 10.0, "z": 10.0}})
     report, out = _process(src, design, tmp_path, settings)
     text = open(out).read()
     assert "M92 T1" not in text
@@ -179,3 +181,15 @@ def test_cells_narrower_than_the_needle_are_reported(curaengine, panel_factory, 
     assert "wider than the needle (3.05 mm)" in report["not_injectable"][0]["reason"]
     assert ";MAGNETOPHORETIC NOT_INJECTABLE cell=0 reason=" in open(out).read()
     assert ";MAGNETOPHORETIC INJECT" not in open(out).read()
+
+
+def test_dump_tray_overflow_is_refused(curaengine, panel_factory, tmp_path):
+    from octoprint_magnetophoretic.engine.plan import PlanError
+
+    design = panel_factory(shape="square", size=4.0)
+    src = _slice(curaengine, design, tmp_path)
+    # the panel's block runs at 3.5 mm: the tray (floor 1 mm) holds 26.8^2 * 2.5 mm ~ 1.8 ml by then
+    settings = Settings.from_mapping({"syringe": {"purge_ul": 2500.0}})
+    with pytest.raises(PlanError, match="dump tray would overflow"):
+        inject_file(src, load_design(design), settings, str(tmp_path / "x.gcode"))
+    assert not os.path.exists(tmp_path / "x.gcode")

@@ -101,6 +101,8 @@ def make_plan(scan, design, settings):
             raise PlanError("the fixed dump position X%.1f Y%.1f lies over the print (X%.0f..%.0f, Y%.0f..%.0f): move "
                             "it off the print area" % (dump_tip + footprint[0::2] + footprint[1::2]))
     blocks = _blocks(scan, targets, dump_tip, settings)
+    if tray is not None:
+        _check_tray(blocks, design.dump, reg.offset, settings["syringe.purge_ul"])
     return Plan(blocks=blocks, targets=targets, skipped=skipped, registration=reg, footprint=footprint,
                 dump_tip=dump_tip, dump_z=dump_z, tray=tray, tray_top=tray_top, warnings=warnings)
 
@@ -133,6 +135,23 @@ def _blocks(scan, targets, start, settings):
                             syringe_before=left))
         left -= need
     return blocks
+
+
+def _check_tray(blocks, dump, offset, purge):
+    """Refuse a plan whose purges would overflow the printed dump tray: the liquid that can stay in it
+    at a block is its cavity's area times the height printed so far above its floor."""
+    lo = np.asarray(dump["min"], dtype=float) + offset
+    hi = np.asarray(dump["max"], dtype=float) + offset
+    area = (hi[0] - lo[0]) * (hi[1] - lo[1])
+    total = 0.0
+    for block in blocks:
+        total += purge
+        room = area * max(0.0, min(block.top, hi[2]) - lo[2])
+        if total > room:
+            raise PlanError("the dump tray would overflow at the block after layer %d: %.1f ml purged by then but "
+                            "only %.1f ml fit below its rim at %.1f mm; lower syringe.purge_ul, or set dump.source "
+                            "to 'fixed' with a larger container" % (block.layer.number, total / 1000.0, room / 1000.0,
+                                                                     block.top))
 
 
 def order_cells(cells, start):
