@@ -6,8 +6,6 @@ to the layer between M and M'; pairs closer than the minimum wall are resolved b
 dropping) a cell; the body is the wall minus the cells, checked by its volume.
 """
 
-import math
-
 import numpy as np
 
 from . import cells as cellgeom
@@ -60,8 +58,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             continue
         solids.append((c, n, cell, shp, sz))
     # neighbours closer than the minimum wall: shrink the later cell about its axis, then drop it
-    kept = []
-    solids_kept = {}
+    solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk), or None if dropped
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.array([c for c, _, _, _, _ in solids]))
@@ -82,10 +79,9 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             cell = None
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
-            solids_kept[i] = None
-            continue
+            cell = None
         solids_kept[i] = cell
-        kept.append((c, n, cell))
+    kept = [(c, n, solids_kept[i]) for i, (c, n, _, _, _) in enumerate(solids) if solids_kept[i] is not None]
     wall = shell.wall
     if access > 0:
         # an opening through the base into the hollow, for the erasing magnet; cells it would cut go

@@ -10,6 +10,7 @@ import numpy as np
 from geometry import needle
 from geometry.injection import Injection, find_injection
 
+from .clearance import MARGIN, _inside
 from .registration import register
 from .scan import GcodeError
 
@@ -97,7 +98,7 @@ def make_plan(scan, design, settings):
     else:
         dump_tip = (settings["dump.x"], settings["dump.y"])
         dump_z = settings["dump.z"]
-        if _near(footprint, dump_tip):
+        if _inside(footprint, dump_tip[0], dump_tip[1], MARGIN):
             raise PlanError("the fixed dump position X%.1f Y%.1f lies over the print (X%.0f..%.0f, Y%.0f..%.0f): move "
                             "it off the print area" % (dump_tip + footprint[0::2] + footprint[1::2]))
     blocks = _blocks(scan, targets, dump_tip, settings)
@@ -188,7 +189,3 @@ def order_cells(cells, start):
                     order[i:j + 1] = order[i:j + 1][::-1]
                     improved = True
     return [cells[route[k - 1]] for k in order]
-
-
-def _near(box, point, margin=3.0):
-    return box[0] - margin <= point[0] <= box[2] + margin and box[1] - margin <= point[1] <= box[3] + margin

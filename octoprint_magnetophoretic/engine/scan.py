@@ -124,16 +124,6 @@ def scan_file(path, progress=None, parallel=None):
         return scanner.result(size)
 
 
-def scan_stream(handle, progress=None):
-    """Scan an open, seekable binary file (one process)."""
-    head = handle.read(HEAD_BYTES)
-    handle.seek(0, 2)
-    size = handle.tell()
-    scanner = _Scanner(_check_header(head, size))
-    _feed(handle, scanner, 0, size, progress, size, final=True)
-    return scanner.result(size)
-
-
 def _feed(handle, scanner, start, stop, progress, size, final):
     """Feed the sections of bytes [start, stop) to `scanner`; `start` is 0 or a marker's newline."""
     handle.seek(start)
