@@ -16,22 +16,30 @@ from .shell import make_shell
 TAPER = 0.6
 #: Shrink steps applied to a cell too close to its neighbours before it is dropped.
 SHRINK = (0.9, 0.8, 0.7)
+#: What a cell too close to an earlier neighbour tries, in order: (size factor, outer-end factor).
+#: Tapering the outer end first: on concave regions the cells' outer ends converge (at M', `depth`
+#: out along diverging normals) while their feet on M are far enough apart.
+OUTER_TAPER = (0.8, 0.6, 0.45)
+STEPS = ((1.0, 1.0),) + tuple((1.0, t) for t in OUTER_TAPER) + tuple((k, OUTER_TAPER[-1]) for k in SHRINK)
 TILE = 20.0
 
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None):
+                fine=None, layer_height=0.2):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
-    (see `place_cells`); the shell covers the whole model either way.
+    (see `place_cells`); the shell covers the whole model either way. A cell too close to a
+    neighbour is tapered at its outer end, then shrunk, but only into a shape that stays injectable
+    with the needle at layers of `layer_height` mm; otherwise it is dropped.
 
     Returns
     -------
     body : trimesh.Trimesh
     cells : list of (id, trimesh.Trimesh, axis (3,))
-    info : dict with 'shell' (deviations), 'fixes', 'dropped', 'checks', 'dump', 'model_bounds'
+    info : dict with 'shell' (deviations), 'fixes' and 'adjusted' (ids of shrunk cells), 'dropped',
+      'checks', 'dump', 'model_bounds', 'warnings'
     """
     m3 = _require_manifold()
     say = progress or (lambda text: None)
@@ -45,43 +53,66 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     say("cells")
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
-    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed)
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
     spacing = max(sz for _, _, _, sz in placed) + gap
     tiles = _tiles(layer, TILE)
-    solids, fixes, dropped = [], 0, 0
+    from . import needle
+    from .injection import find_injection
+
+    # layers as a slicer will print them once the body stands on the bed (its lowest point is the
+    # outer screen's)
+    z0 = shell.wall.bounding_box()[2]
+    tops = z0 + np.arange(1, int((shell.wall.bounding_box()[5] - z0) / layer_height) + 2) * layer_height
+    layers = np.column_stack([tops, np.full(len(tops), layer_height)])
+    od = needle.outer_diameter(needle_gauge)
+
+    def injectable(cell):
+        return hasattr(find_injection(cell, layers, od), "volume")
+
+    solids, fixes, dropped, tapered = [], 0, 0, 0
+    why = {"outside the wall": 0, "too close": 0, "access opening": 0}
     for c, n, shp, sz in placed:
         cell = _cell(shp, sz, c, n, depth, layer, tiles)
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
+            why["outside the wall"] += 1
             continue
         solids.append((c, n, cell, shp, sz))
-    # neighbours closer than the minimum wall: shrink the later cell about its axis, then drop it
+    # neighbours closer than the minimum wall: taper, then shrink the later cell about its axis, then drop it
     solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk), or None if dropped
+    shrunk = set()
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.array([c for c, _, _, _, _ in solids]))
     radius = 2.0 * spacing + min_wall
     for i, (c, n, cell, shp, sz) in enumerate(solids):
         near = [j for j in tree.query_ball_point(c, radius) if j < i]
-        for step in (1.0,) + SHRINK:
-            candidate = cell if step == 1.0 else _cell(shp, sz * step, c, n, depth, layer, tiles)
+        for size_step, outer in STEPS:
+            candidate = cell if (size_step, outer) == STEPS[0] else _cell(shp, sz * size_step, c, n, depth, layer,
+                                                                          tiles, outer)
             if candidate is None:
                 break
             if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
                    for kept_cell in (solids_kept.get(j) for j in near)):
-                if step != 1.0:
+                if (size_step, outer) != STEPS[0]:
+                    if not injectable(candidate):
+                        continue  # a fix that leaves the cell empty is no fix: try the next, or drop it
                     fixes += 1
+                    shrunk.add(i)
+                    tapered += size_step == 1.0
                 cell = candidate
                 break
         else:
             cell = None
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
+            why["too close"] += 1
             cell = None
         solids_kept[i] = cell
-    kept = [(c, n, solids_kept[i]) for i, (c, n, _, _, _) in enumerate(solids) if solids_kept[i] is not None]
+    kept = [(c, n, solids_kept[i], i in shrunk) for i, (c, n, _, _, _) in enumerate(solids)
+            if solids_kept[i] is not None]
     wall = shell.wall
     if access > 0:
         # an opening through the base into the hollow, for the erasing magnet; cells it would cut go
@@ -89,10 +120,11 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         if hole is not None:
             wall = wall - hole
             before = len(kept)
-            kept = [(c, n, cell) for c, n, cell in kept if (cell ^ hole).volume() <= 1e-9]
+            kept = [k for k in kept if (k[2] ^ hole).volume() <= 1e-9]
             dropped += before - len(kept)
+            why["access opening"] += before - len(kept)
     say("body")
-    cells = [cell for _, _, cell in kept]
+    cells = [k[2] for k in kept]
     body = m3.Manifold.batch_boolean([wall] + cells, m3.OpType.Subtract)
     expected = wall.volume() - sum(c.volume() for c in cells)
     checks = {"volume_error_mm3": float(body.volume() - expected), "status": body.status().name,
@@ -110,7 +142,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         height = float(model_bounds[1][2])
         t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE, height)
         body = body + t
-    out = [(i, to_trimesh(cell), tuple(float(v) for v in n)) for i, ((c, n, _), cell) in enumerate(zip(kept, cells))]
+    out = [(i, to_trimesh(cell), tuple(float(v) for v in k[1])) for i, (k, cell) in enumerate(zip(kept, cells))]
+    adjusted = [i for i, k in enumerate(kept) if k[3]]
     warnings = []
     worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
     if worst > screen / 2.0:
@@ -118,8 +151,9 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         # the distance's sign near the buried part
         warnings.append("the shell deviates up to %.2f mm from the requested offsets (99 %% within %.2f mm): use a "
                         "finer grid, or repair self-intersections of the model" % (worst, shell.deviation["wall"]["p99"]))
-    info = {"shell": shell.deviation, "fixes": fixes, "dropped": dropped, "checks": checks, "grid": grid,
-            "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": warnings}
+    info = {"shell": shell.deviation, "fixes": fixes, "tapered": tapered, "adjusted": adjusted, "dropped": dropped,
+            "dropped_why": why, "checks": checks, "grid": grid,
+            "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": warnings, "shift": shift}
     return to_trimesh(body), out, info
 
 
@@ -147,21 +181,22 @@ def _access_hole(shell, model, diameter):
     return m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low])
 
 
-def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0):
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0):
     """Cell centres over the surface: [(centre (3,), normal (3,), shape, size)].
 
     `region` and `fine` select part of the surface, each by a box {"box": [lo (3,), hi (3,)]} (mm)
     and/or a direction {"direction": (3,), "angle": degrees} that the surface must face. Cells lie
     only in `region` (default: everywhere); inside `fine` ({"size": mm, "shape": optional, plus a
-    selection}) they take the finer size, and coarse cells keep clear of them.
+    selection}) they take the finer size, and coarse cells keep clear of them. With `depth` (mm),
+    the cells' outer ends keep their distance too (see `_spread`).
     """
-    coarse_c, coarse_n = _spread(mesh, float(size) + gap, seed)
+    coarse_c, coarse_n = _spread(mesh, float(size) + gap, seed, depth=depth)
     keep = _selects(region, coarse_c, coarse_n)
     out = []
     if fine:
         fshape = fine.get("shape", shape)
         fsize = float(fine["size"])
-        fine_c, fine_n = _spread(mesh, fsize + gap, seed + 1)
+        fine_c, fine_n = _spread(mesh, fsize + gap, seed + 1, depth=depth)
         fkeep = _selects(region, fine_c, fine_n) & _selects(fine, fine_c, fine_n)
         fine_c, fine_n = fine_c[fkeep], fine_n[fkeep]
         out += [(c, n, fshape, fsize) for c, n in zip(fine_c, fine_n)]
@@ -190,37 +225,68 @@ def _selects(spec, points, normals):
     return mask
 
 
-def _spread(mesh, spacing, seed, iterations=12):
+def _spread(mesh, spacing, seed, iterations=16, depth=0.0):
     """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
 
-    Poisson-disk selection from dense samples (`_poisson`), then a few rounds of repulsion between
-    neighbours closer than `spacing`, each point kept on the surface by snapping it to the
-    nearest dense sample (an even spread close to the paper's isotropic remeshing).
+    Poisson-disk selection from dense samples (`_poisson`), then rounds of repulsion between
+    neighbours closer than `spacing`, each point put back on the surface at its closest point
+    (an even spread close to the paper's isotropic remeshing). With `depth`, the cells' outer
+    ends (`depth` out along the normals) must keep `spacing` apart too: in concave regions they
+    converge, so cells there spread wider, and points that cannot are removed.
     """
     import trimesh
     from scipy.spatial import cKDTree
 
+    from .sdf import SignedDistance
+
     dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
-    dense_n = mesh.face_normals[faces]
-    dense_tree = cKDTree(dense)
-    chosen = _poisson(dense, 0.8 * spacing, np.random.default_rng(seed))
+    chosen = _poisson(dense, 0.85 * spacing, np.random.default_rng(seed))
     pts = dense[chosen]
-    nrm = dense_n[chosen]
-    for _ in range(iterations):
-        tree = cKDTree(pts)
-        pairs = tree.query_pairs(spacing, output_type="ndarray")
+    nrm = mesh.face_normals[faces[chosen]]
+    surface = SignedDistance(mesh)
+    for round_ in range(iterations):
+        feet = cKDTree(pts).query_pairs(spacing, output_type="ndarray")
+        pairs = feet
+        if depth > 0:
+            ends = cKDTree(pts + depth * nrm).query_pairs(spacing, output_type="ndarray")
+            pairs = np.unique(np.vstack([feet, ends]), axis=0) if len(ends) else feet
+            if round_ == iterations // 2 and len(ends):
+                # outer ends that repulsion has not separated by now have no room: remove one of each pair
+                gap = np.linalg.norm((pts + depth * nrm)[ends[:, 0]] - (pts + depth * nrm)[ends[:, 1]], axis=1)
+                worst = ends[gap < 0.8 * spacing]
+                drop = _cover(worst, len(pts))
+                if drop.any():
+                    pts, nrm = pts[~drop], nrm[~drop]
+                    continue
         if len(pairs) == 0:
             break
         d = pts[pairs[:, 0]] - pts[pairs[:, 1]]
         dist = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
-        push = (d / dist[:, None]) * ((spacing - dist) / 2.0)[:, None] * 0.5
+        short = spacing - dist
+        if depth > 0:
+            e = (pts + depth * nrm)[pairs[:, 0]] - (pts + depth * nrm)[pairs[:, 1]]
+            short = np.maximum(short, spacing - np.linalg.norm(e, axis=1))
+        push = (d / dist[:, None]) * (np.maximum(short, 0.0) / 2.0)[:, None] * 0.7
         move = np.zeros_like(pts)
         np.add.at(move, pairs[:, 0], push)
         np.add.at(move, pairs[:, 1], -push)
         move -= np.einsum("ij,ij->i", move, nrm)[:, None] * nrm  # stay in the tangent plane
-        _, idx = dense_tree.query(pts + move)
-        pts, nrm = dense[idx], dense_n[idx]
+        pts, face = surface.closest(pts + move)
+        nrm = surface.fn[face]
     return pts, nrm
+
+
+def _cover(pairs, n):
+    """Boolean mask of points to remove so that no pair in `pairs` (m, 2) keeps both (greedy:
+    the point in most pairs first)."""
+    drop = np.zeros(n, dtype=bool)
+    pairs = [tuple(p) for p in pairs]
+    while pairs:
+        count = np.bincount(np.array(pairs).ravel(), minlength=n)
+        k = int(np.argmax(count))
+        drop[k] = True
+        pairs = [p for p in pairs if k not in p]
+    return drop
 
 
 def _poisson(points, radius, rng):
@@ -259,13 +325,14 @@ def _frame(n):
     return u, np.cross(n, u)
 
 
-def _cell(shape, size, c, n, depth, layer, tiles):
-    """The convex cell at foot point `c` (on M) along normal `n`, clipped to `layer`."""
+def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0):
+    """The convex cell at foot point `c` (on M) along normal `n`, clipped to `layer`; its outer end
+    is `outer_scale` times the full cross-section."""
     m3 = _require_manifold()
     outline = np.asarray(cellgeom.outline(shape, size, (0.0, 0.0), segments=24).exterior.coords)[:-1]
     u, v = _frame(n)
     ring = outline[:, :1] * u + outline[:, 1:2] * v
-    outer = c + n * (depth + 0.5) + ring          # past M' so the clip makes the outer face
+    outer = c + n * (depth + 0.5) + ring * outer_scale  # past M' so the clip makes the outer face
     inner = c - n * 0.5 + ring * TAPER            # past M likewise
     hull = m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
     region = _tile_for(tiles, hull, layer)

@@ -13,18 +13,23 @@ from .design import _frame, place_cells
 LIFT = 0.05
 
 
+#: Status names, in the order the editor's legend shows them.
+STATUSES = ("ok", "adjusted", "not_injectable", "too_close")
+
+
 def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL, seed=0, segments=24,
-            region=None, fine=None):
+            region=None, fine=None, depth=4.0, needle_od=None):
     """Cell outlines for `mesh` (trimesh.Trimesh, mm); `region` and `fine` as in `design.place_cells`.
 
     Returns
     -------
     dict
       'centres' (n, 3) and 'normals' (n, 3) float; 'outlines': n arrays (k, 3) float, mm; 'sizes'
-      (n,) float and 'shapes' (n,) str; 'status' (n,) str: 'ok', or 'tight' where a neighbour is
-      closer than the two cells' half sizes plus the minimum wall (`design` will shrink or drop them).
+      (n,) float and 'shapes' (n,) str; 'status' (n,) str, what `design` is expected to do with each
+      cell (see `predict`); 'tops' (n,) float, the height of each cell's top, mm; 'volumes' (n,)
+      float, each kept cell's volume on a flat surface, mm³ (0 for cells expected to be dropped).
     """
-    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed)
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth)
     centres = np.array([c for c, _, _, _ in placed]).reshape(-1, 3)
     normals = np.array([n for _, n, _, _ in placed]).reshape(-1, 3)
     sizes = np.array([sz for _, _, _, sz in placed], dtype=float)
@@ -34,12 +39,68 @@ def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL
         ring = np.asarray(cellgeom.outline(shp, sz, (0.0, 0.0), segments=segments).exterior.coords)[:-1]
         u, v = _frame(n)
         outlines.append(c + n * LIFT + ring[:, :1] * u + ring[:, 1:2] * v)
-    status = np.full(len(placed), "ok", dtype=object)
-    if len(placed) > 1:
-        from scipy.spatial import cKDTree
-
-        d, j = cKDTree(centres).query(centres, k=2)
-        need = np.array([cellgeom.opening(shp, sz) for shp, sz in zip(shapes, sizes)])
-        status[d[:, 1] < (need + need[j[:, 1]]) / 2.0 + min_wall] = "tight"
+    status, scale = predict(centres, shapes, sizes, min_wall, needle_od)
+    # a cell reaches from M out to M' (depth along its normal) and half its size across
+    tops = centres[:, 2] + np.maximum(normals[:, 2], 0.0) * depth + sizes / 2.0 * np.sqrt(
+        np.clip(1.0 - normals[:, 2] ** 2, 0.0, 1.0))
+    volumes = np.array([_volume(shp, sz * k, depth) for shp, sz, k in zip(shapes, sizes, scale)])
     return {"centres": centres, "normals": normals, "outlines": outlines, "sizes": sizes, "shapes": shapes,
-            "status": status.tolist()}
+            "status": status, "tops": tops, "volumes": volumes}
+
+
+def predict(centres, shapes, sizes, min_wall=cellgeom.MIN_WALL, needle_od=None):
+    """What `design` will likely do with each cell, from the distances between cell centres.
+
+    Cells are visited in order, like `design` does; a cell closer to an earlier one than their
+    half widths plus `min_wall` is shrunk by the design's steps ('adjusted') or dropped
+    ('too_close'); a shrunk cell whose opening no longer clears the needle ('not_injectable').
+    Returns (status list, scale (n,) float: 1, a shrink step, or 0 when dropped).
+    """
+    from .design import SHRINK
+
+    n = len(centres)
+    status = ["ok"] * n
+    scale = np.ones(n)
+    if n < 2:
+        return status, scale
+    from scipy.spatial import cKDTree
+
+    # half width: between the inscribed and the circumscribed radius (neighbours turn freely)
+    half = np.array([(cellgeom.opening(shp, sz) + sz) / 4.0 for shp, sz in zip(shapes, sizes)])
+    tree = cKDTree(centres)
+    reach = 2.0 * half.max() + min_wall
+    for i in range(n):
+        near = [j for j in tree.query_ball_point(centres[i], reach) if j < i and scale[j] > 0]
+        if not near:
+            continue
+        d = np.linalg.norm(centres[near] - centres[i], axis=1)
+        others = half[near] * scale[near]
+        for step in (1.0,) + SHRINK:
+            if np.all(d >= others + half[i] * step + min_wall):
+                scale[i] = step
+                break
+        else:
+            scale[i] = 0.0
+        if scale[i] == 0.0:
+            status[i] = "too_close"
+        elif scale[i] < 1.0:
+            od = needle_od or 0.0
+            status[i] = "not_injectable" if cellgeom.opening(shapes[i], sizes[i] * scale[i]) <= od else "adjusted"
+    return status, scale
+
+
+def _volume(shape, size, depth):
+    """Volume of a cell on a flat surface, mm³: the cross-section tapering from full size at M'
+    to `design.TAPER` at M (the frustum `design._cell` cuts from its hull)."""
+    from .design import TAPER
+
+    if size <= 0:
+        return 0.0
+    area = cellgeom.outline(shape, size, segments=48).area
+    # scale runs linearly from TAPER at 0.5 mm inside M to 1 at 0.5 mm outside M'
+    length = depth + 1.0
+    a, b = 0.5 / length, (depth + 0.5) / length
+    k = lambda t: TAPER + (1.0 - TAPER) * t
+    # integral of k(t)^2 over [a, b], times the length
+    integral = ((k(b) ** 3 - k(a) ** 3) / (3.0 * (1.0 - TAPER)))
+    return float(area * integral * length)

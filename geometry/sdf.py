@@ -57,7 +57,8 @@ class SignedDistance:
         # edge pseudonormals: sum of the two faces' normals, per (face, edge k) with edge k = (k, k+1)
         edges = np.stack([self.f, np.roll(self.f, -1, axis=1)], axis=2).reshape(-1, 2)
         key = np.sort(edges, axis=1)
-        _, inv = np.unique(key, axis=0, return_inverse=True)
+        # one int64 per edge: a 1-d unique is ~30x faster than unique rows
+        _, inv = np.unique(key[:, 0] * np.int64(len(self.v)) + key[:, 1], return_inverse=True)
         acc = np.zeros((inv.max() + 1, 3))
         np.add.at(acc, inv, np.repeat(self.fn, 3, axis=0))
         en = acc[inv]
@@ -71,7 +72,13 @@ class SignedDistance:
             out[lo:lo + CHUNK] = self._chunk(points[lo:lo + CHUNK], k)
         return out
 
-    def _chunk(self, p, k):
+    def closest(self, points, k=CANDIDATES):
+        """(q (n, 3), face (n,) int): the closest surface point of each of (n, 3) points and its face."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        q, face, _, _ = self._nearest(points, k)
+        return q, face
+
+    def _nearest(self, p, k):
         _, idx = self.tree.query(p, k=k)
         idx = idx.reshape(len(p), -1)
         faces = self.owner[idx]                                     # (n, k)
@@ -82,9 +89,13 @@ class SignedDistance:
         face = faces[rows, best]
         reg = region.reshape(len(p), -1)[rows, best]
         qb = q.reshape(len(p), -1, 3)[rows, best]
+        return qb, face, reg, d[rows, best]
+
+    def _chunk(self, p, k):
+        qb, face, reg, dist = self._nearest(p, k)
         normal = self._normal(face, reg)
         side = np.einsum("ij,ij->i", p - qb, normal)
-        return np.where(side > 0, -1.0, 1.0) * d[rows, best]
+        return np.where(side > 0, -1.0, 1.0) * dist
 
     def _corners(self, faces):
         t = self.v[self.f[faces]]

@@ -111,9 +111,7 @@ def _inject(args):
 def _design(args):
     import time
 
-    from geometry.bundle import write_design
-    from geometry.design import make_design
-    from geometry.load import load_model
+    from geometry import job
 
     start = time.time()
 
@@ -121,39 +119,27 @@ def _design(args):
         sys.stderr.write("%6.1f s  %s\n" % (time.time() - start, stage))
         sys.stderr.flush()
 
+    raw = {"model_size": args.size or 0, "scale": args.scale, "up": args.up, "rotate": args.rotate,
+           "shape": args.shape, "cell_size": args.cell_size, "gap": args.gap, "depth": args.depth,
+           "screen": args.screen, "access": args.access, "grid": args.grid, "dump_tray": not args.no_dump_tray,
+           "region": args.region_dir or "all", "region_angle": args.region_angle,
+           "region_box": [args.region_box[:3], args.region_box[3:]] if args.region_box else None,
+           "fine_size": args.fine_size or 0, "fine_shape": args.fine_shape, "fine_region": args.fine_dir,
+           "fine_angle": args.fine_angle, "fine_box": [args.fine_box[:3], args.fine_box[3:]] if args.fine_box else None}
+    params = job.check(raw, needle_gauge=args.needle_gauge)
     say("loading %s" % args.model)
-    mesh, repairs = load_model(args.model, scale=args.scale, size=args.size, rotate=args.rotate, up=args.up)
+    mesh, repairs = job.load(args.model, params)
     for repair in repairs:
         say("  " + repair)
-    def selection(prefix):
-        box, direction = getattr(args, prefix + "_box"), getattr(args, prefix + "_dir")
-        if box is None and direction is None:
-            return None
-        return {"box": [box[:3], box[3:]] if box else None, "direction": direction,
-                "angle": getattr(args, prefix + "_angle")}
-
-    region = selection("region")
-    fine = selection("fine")
-    if args.fine_size is not None:
-        fine = dict(fine or {}, size=args.fine_size, shape=args.fine_shape or args.shape)
-    elif fine is not None:
-        raise ValueError("--fine-box / --fine-dir need --fine-size")
-    body, cells, info = make_design(mesh, shape=args.shape, size=args.cell_size, gap=args.gap, depth=args.depth,
-                                    screen=args.screen, needle_gauge=args.needle_gauge, grid=args.grid,
-                                    access=args.access, dump_tray=not args.no_dump_tray, progress=say,
-                                    region=region, fine=fine if fine and "size" in fine else None)
     name = args.name or os.path.splitext(os.path.basename(args.model))[0]
-    params = {"kind": "design", "model": os.path.basename(args.model), "shape": args.shape, "size": args.cell_size,
-              "gap": args.gap, "depth": args.depth, "screen": args.screen, "needle_gauge": args.needle_gauge,
-              "grid": args.grid, "access": args.access, "region": region, "fine": fine, "repairs": repairs, "shell_deviation": info["shell"],
-              "fixes": info["fixes"], "dropped": info["dropped"], "checks": info["checks"]}
-    path = write_design(args.output, name, body, cells, parameters=params, dump=info["dump"],
-                        model_bounds=info["model_bounds"], warnings=repairs + info["warnings"])
+    path, summary = job.run(mesh, params, args.output, name, repairs=repairs, progress=say,
+                            model_name=os.path.basename(args.model))
     say("done")
-    for warning in info["warnings"]:
+    for warning in summary["warnings"]:
         print("warning: %s" % warning)
     print("%d cells (%d shrunk, %d dropped); body %d triangles; worst offset deviation %.2f mm; design %s"
-          % (len(cells), info["fixes"], info["dropped"], len(body.faces), info["shell"]["wall"]["max"], path))
+          % (summary["cells"], summary["adjusted"], summary["dropped"], summary["triangles"],
+             summary["deviation_mm"], path))
     return 0
 
 

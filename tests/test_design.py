@@ -95,7 +95,7 @@ def test_preview_outlines_lie_on_the_surface():
     # outlines sit in the tangent plane: their corners are (size/2) from the centre
     r = np.linalg.norm(np.array(p["outlines"]) - p["centres"][:, None, :], axis=2)
     assert np.allclose(r, np.hypot(2.0, 0.05), atol=1e-6)
-    assert set(p["status"]) <= {"ok", "tight"}
+    assert set(p["status"]) <= {"ok", "adjusted", "not_injectable", "too_close"}
 
 
 def test_region_and_finer_cells_inside_it():
@@ -114,3 +114,60 @@ def test_region_and_finer_cells_inside_it():
     high, low = z > edge + 1.5, z < edge - 1.5
     assert high.any() and low.any()
     assert vols[high].max() < vols[low].min()  # 3 mm cells above, 5 mm cells below
+
+
+def test_cell_outer_ends_keep_apart_in_concave_regions():
+    # the inside of a torus's hole is concave: cells' outer ends converge there
+    from scipy.spatial import cKDTree
+
+    from geometry.design import place_cells
+
+    mesh = trimesh.creation.torus(major_radius=14.0, minor_radius=6.0, major_sections=96, minor_sections=48)
+    spacing, depth = 5.0, 4.0
+
+    def closest_ends(placed):
+        ends = np.array([c + depth * n for c, n, _, _ in placed])
+        return cKDTree(ends).query(ends, k=2)[0][:, 1].min()
+
+    naive = place_cells(mesh, "hexagon", 4.0, 1.0)
+    aware = place_cells(mesh, "hexagon", 4.0, 1.0, depth=depth)
+    assert closest_ends(naive) < 0.8 * spacing  # the problem is real on this shape
+    assert closest_ends(aware) >= 0.8 * spacing - 1e-6
+    feet = np.array([c for c, _, _, _ in aware])
+    assert cKDTree(feet).query(feet, k=2)[0][:, 1].min() > 0.8 * spacing
+    assert len(aware) > 0.7 * len(naive)  # spread wider, not emptied
+
+
+def test_kept_cells_are_injectable_and_fixes_are_reported():
+    from geometry.injection import find_injection
+    from geometry.needle import outer_diameter
+
+    mesh = trimesh.creation.torus(major_radius=14.0, minor_radius=6.0, major_sections=96, minor_sections=48)
+    mesh.apply_translation([0, 0, 6.0])
+    body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=3.0, access=0, dump_tray=False)
+    assert sum(info["dropped_why"].values()) == info["dropped"]
+    assert set(info["adjusted"]) <= {cid for cid, _, _ in cells} and len(info["adjusted"]) <= info["fixes"]
+    top = body.bounds[1][2]
+    layers = np.column_stack([np.arange(0.2, top + 0.2, 0.2), np.full(int(round(top / 0.2)) + 1, 0.2)[:len(np.arange(0.2, top + 0.2, 0.2))]])
+    bad = [cid for cid, m, _ in cells if not hasattr(find_injection(to_manifold(m), layers, outer_diameter(14)), "volume")]
+    assert len(bad) <= 0.05 * len(cells), bad
+
+
+def test_design_parameters_are_checked_with_the_parameter_named():
+    from geometry import job
+    from geometry.cells import CellBoundsError
+
+    assert job.check({})["cell_size"] == 4.0
+    for raw, words in (({"cell_size": 8.0}, "6.5"), ({"depth": 6}, "depth"), ({"screen": 0.3}, "screen"),
+                       ({"shape": "star"}, "shape"), ({"gap": "wide"}, "gap"), ({"colour": 1}, "colour"),
+                       ({"fine_size": 3.0}, "fine region"), ({"fine_region": "+z"}, "fine_size"),
+                       ({"region_box": [[0, 0, 0], [-1, 1, 1]]}, "region_box"), ({"cell_size": float("nan")}, "finite")):
+        with pytest.raises(CellBoundsError, match=words):
+            job.check(raw)
+    lo, hi = job.size_bounds("hexagon", 14)
+    job.check({"shape": "hexagon", "cell_size": lo})
+    job.check({"shape": "hexagon", "cell_size": hi})
+    with pytest.raises(CellBoundsError):
+        job.check({"shape": "hexagon", "cell_size": lo - 0.02})
+    region, fine = job.selections(job.check({"region": "-y", "fine_size": 3.0, "fine_region": "+z"}))
+    assert region["direction"] == (0, -1, 0) and fine["size"] == 3.0 and fine["direction"] == (0, 0, 1)

@@ -1,0 +1,185 @@
+"""One design job, as the CLI and the plugin's editor both run it: parameters in, bundle out.
+
+`PARAMETERS` is the one description of a design's parameters (defaults, the paper's bounds, units,
+a one-line hint); `check` turns what a user typed into typed, bounded values or a CellBoundsError
+that names the parameter; `run` loads the model, builds the design and writes the bundle.
+"""
+
+from dataclasses import dataclass
+
+from . import cells as cellgeom
+from . import needle
+
+#: Facing directions a region can select, as the editor and the CLI name them.
+DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1),
+              "-z": (0, 0, -1)}
+
+
+@dataclass(frozen=True)
+class Param:
+    key: str
+    default: object
+    lo: float = None
+    hi: float = None
+    step: float = None
+    unit: str = ""
+    hint: str = ""
+    choices: tuple = None
+    kind: str = "number"   # number | bool | vector | box | direction (a name or a vector)
+
+
+PARAMETERS = (
+    Param("model_size", 60.0, 10.0, 250.0, 1.0, "mm", "largest extent of the model after scaling (0: as stored)"),
+    Param("scale", 1.0, 0.001, 1000.0, None, "", "uniform scale applied first (25.4 for inches)"),
+    Param("up", "z", choices=("z", "y"), hint="the model's up axis (scans often use y)"),
+    Param("rotate", None, kind="vector", unit="°", hint="rotation about X, Y, Z"),
+    Param("shape", "hexagon", choices=cellgeom.SHAPES, hint="cross-section of the cells"),
+    Param("cell_size", 4.0, 0.5, 20.0, 0.1, "mm", "diameter / side / width across corners"),
+    Param("gap", 1.0, cellgeom.MIN_WALL, 5.0, 0.1, "mm", "wall between neighbouring cells"),
+    Param("depth", 4.0, 1.0, cellgeom.MAX_DEPTH, 0.1, "mm", "how far the powder travels; at most 5 mm"),
+    Param("screen", 0.6, cellgeom.SCREEN_RANGE[0], cellgeom.SCREEN_RANGE[1], 0.05, "mm",
+          "outer and inner screen: 2-3 layers seal the cells and stay clear"),
+    Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)"),
+    Param("region", "all", choices=("all",) + tuple(DIRECTIONS), kind="direction",
+          hint="cells everywhere or on surfaces facing one way"),
+    Param("region_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from that direction"),
+    Param("region_box", None, kind="box", unit="mm", hint="cells only inside this box of the placed model"),
+    Param("fine_size", 0.0, 0.5, 20.0, 0.1, "mm", "smaller cells inside the fine region (0: off)"),
+    Param("fine_shape", None, choices=(None,) + cellgeom.SHAPES, hint="shape of the fine cells (default: the same)"),
+    Param("fine_region", None, choices=(None,) + tuple(DIRECTIONS), kind="direction",
+          hint="surfaces facing this way get the fine cells"),
+    Param("fine_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from the fine direction"),
+    Param("fine_box", None, kind="box", unit="mm", hint="the fine cells inside this box of the placed model"),
+    Param("dump_tray", True, kind="bool", hint="print a tray beside the model for the needle's purges"),
+    Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing (finer: slower, more exact)"),
+)
+BY_KEY = {p.key: p for p in PARAMETERS}
+
+
+def size_bounds(shape, needle_gauge=14):
+    """(smallest, largest) cell size in mm for `shape`: the opening must exceed the needle's outer
+    diameter and the paper's 2.5 mm, and stay within 6.5 mm."""
+    per_mm = cellgeom.opening(shape, 1.0)
+    lo = max(cellgeom.MIN_OPENING, needle.outer_diameter(needle_gauge) + 0.05) / per_mm
+    return round(lo + 0.005, 2), round(cellgeom.MAX_OPENING / per_mm - 0.005, 2)
+
+
+def check(raw, needle_gauge=14):
+    """Typed parameters from `raw` (a mapping; missing keys take defaults).
+
+    Raises cells.CellBoundsError naming the parameter, its value and its bounds.
+    """
+    raw = dict(raw or {})
+    unknown = sorted(set(raw) - set(BY_KEY))
+    if unknown:
+        raise cellgeom.CellBoundsError("unknown design parameter %s" % ", ".join(map(repr, unknown)))
+    out = {p.key: _value(p, raw.get(p.key, p.default)) for p in PARAMETERS}
+    cellgeom.check_bounds(out["shape"], out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
+    if out["fine_size"]:
+        if out["fine_region"] is None and out["fine_box"] is None:
+            raise cellgeom.CellBoundsError("fine_size needs a fine region: fine_region (a direction) or fine_box")
+        cellgeom.check_bounds(out["fine_shape"] or out["shape"], out["fine_size"], out["depth"], out["screen"],
+                              out["gap"], needle_gauge)
+        if out["fine_size"] >= out["cell_size"]:
+            raise cellgeom.CellBoundsError("fine_size %.2f mm must be smaller than cell_size %.2f mm"
+                                           % (out["fine_size"], out["cell_size"]))
+    elif out["fine_region"] is not None or out["fine_box"] is not None:
+        raise cellgeom.CellBoundsError("a fine region (fine_region / fine_box) needs fine_size (--fine-size)")
+    out["needle_gauge"] = int(needle_gauge)
+    return out
+
+
+def _value(p, value):
+    fail = cellgeom.CellBoundsError
+    if p.kind == "bool":
+        if isinstance(value, str):
+            return value.strip().lower() in ("1", "true", "yes", "on")
+        return bool(value)
+    if p.kind in ("vector", "box") or (p.kind == "direction" and isinstance(value, (list, tuple))):
+        if value is None:
+            return None
+        count = 6 if p.kind == "box" else 3
+        try:
+            flat = [float(v) for v in (value[0] + value[1] if p.kind == "box" and len(value) == 2 else value)]
+        except (TypeError, ValueError, IndexError):
+            raise fail("%s must be %d numbers, not %r" % (p.key, count, value)) from None
+        if len(flat) != count or not all(abs(v) < 1e6 for v in flat):
+            raise fail("%s must be %d finite numbers, not %r" % (p.key, count, value))
+        if p.kind == "box":
+            lo, hi = flat[:3], flat[3:]
+            if not all(a < b for a, b in zip(lo, hi)):
+                raise fail("%s must go from its low corner to its high corner: %r" % (p.key, value))
+            return [lo, hi]
+        if p.kind == "direction" and not any(flat):
+            raise fail("%s must not be the zero vector" % p.key)
+        return flat
+    if p.choices:
+        if value not in p.choices:
+            names = ", ".join(str(c) for c in p.choices if c is not None)
+            raise fail("%s must be one of %s, not %r" % (p.key, names, value))
+        return value
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise fail("%s must be a number (%s), not %r" % (p.key, p.unit or "no unit", value)) from None
+    if value != value or abs(value) == float("inf"):
+        raise fail("%s must be a finite number" % p.key)
+    off = p.key in ("model_size", "fine_size") and value == 0
+    if not off and not p.lo <= value <= p.hi:
+        raise fail("%s %.4g %s is outside %.4g..%.4g %s (%s)" % (p.key, value, p.unit, p.lo, p.hi, p.unit, p.hint))
+    return value
+
+
+def selections(params):
+    """(region, fine) as `design.place_cells` takes them, from checked parameters."""
+    def spec(direction, angle, box):
+        if direction in (None, "all") and box is None:
+            return None
+        d = DIRECTIONS.get(direction, direction) if isinstance(direction, str) else direction
+        return {"direction": None if direction in (None, "all") else d, "angle": angle, "box": box}
+
+    region = spec(params["region"], params["region_angle"], params["region_box"])
+    fine = None
+    if params["fine_size"]:
+        fine = dict(spec(params["fine_region"], params["fine_angle"], params["fine_box"]),
+                    size=params["fine_size"], shape=params["fine_shape"] or params["shape"])
+    return region, fine
+
+
+def load(path, params):
+    """(mesh, repairs) of the model at `path`, scaled and placed as `params` say."""
+    from .load import load_model
+
+    return load_model(path, scale=params["scale"], size=params["model_size"] or None, rotate=params["rotate"],
+                      up=params["up"])
+
+
+def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None):
+    """Design `mesh` (loaded by `load`) with checked `params`; write the bundle to `out_dir`.
+
+    Returns (path of the .design.json, summary dict: cells, adjusted, dropped, liquid_ml, triangles,
+    deviation_mm, warnings, repairs, shift (3,): how far the body was moved from the model's frame
+    to stand on the bed, mm).
+    """
+    from .bundle import write_design
+    from .design import make_design
+
+    region, fine = selections(params)
+    body, cells, info = make_design(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"],
+                                    depth=params["depth"], screen=params["screen"],
+                                    needle_gauge=params["needle_gauge"], grid=params["grid"],
+                                    access=params["access"], dump_tray=params["dump_tray"], progress=progress,
+                                    region=region, fine=fine)
+    record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
+                  repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
+                  dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],
+                  placed_shift=[float(v) for v in info["shift"]])
+    if progress:
+        progress("writing")
+    path = write_design(out_dir, name, body, cells, parameters=record, dump=info["dump"],
+                        model_bounds=info["model_bounds"], warnings=list(repairs) + info["warnings"])
+    summary = {"cells": len(cells), "adjusted": info["fixes"], "dropped": info["dropped"],
+               "liquid_ml": round(sum(float(m.volume) for _, m, _ in cells) / 1000.0, 3),
+               "triangles": int(len(body.faces)), "deviation_mm": round(info["shell"]["wall"]["max"], 3),
+               "warnings": info["warnings"], "repairs": list(repairs), "shift": [float(v) for v in info["shift"]]}
+    return path, summary
