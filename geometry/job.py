@@ -70,6 +70,7 @@ def check(raw, needle_gauge=14):
     Raises cells.CellBoundsError naming the parameter, its value and its bounds.
     """
     raw = dict(raw or {})
+    raw.pop("needle_gauge", None)  # checked parameters carry it; the `needle_gauge` argument decides
     unknown = sorted(set(raw) - set(BY_KEY))
     if unknown:
         raise cellgeom.CellBoundsError("unknown design parameter %s" % ", ".join(map(repr, unknown)))

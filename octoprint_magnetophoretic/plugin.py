@@ -24,16 +24,20 @@ from octoprint.events import Events
 from octoprint.filemanager import valid_file_type
 from octoprint.filemanager.util import DiskFileWrapper
 
+from geometry.bundle import DesignError
+
 from . import __version__, injector, slicer
-from .designs import DesignStore, mesh_names
+from .designs import DesignStore, mesh_names, safe_id
+from .editor import Editor, EditorError
 from .engine import settings as engine_settings
-from .engine.settings import TABLE, Settings, SettingsError, flatten, nest
+from .engine.settings import N_, TABLE, Settings, SettingsError, flatten, nest
 
 IDENTIFIER = "magnetophoretic"
 PLUGIN_SETTINGS = {
     "output": {"mode": "beside", "suffix": ".mag", "folder": "originals"},
     "processing": {"enabled": True, "timeout": 600},
     "slicer": {"curaengine": "", "definitions": ""},
+    "editor": {"max_faces": 3000000, "timeout": 1800},
 }
 OUTPUT_MODES = ("beside", "folder")
 FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
@@ -48,6 +52,7 @@ class MagnetophoreticPlugin(
     octoprint.plugin.BlueprintPlugin,
     octoprint.plugin.EventHandlerPlugin,
     octoprint.plugin.SlicerPlugin,
+    octoprint.plugin.ShutdownPlugin,
 ):
     def __init__(self):
         self._store = None
@@ -58,13 +63,20 @@ class MagnetophoreticPlugin(
         self._slicing = {}
         self._pending_meta = {}
         self._own_adds = set()  # paths this plugin is adding itself: never processed again
+        self._editor = None
 
     ##~~ StartupPlugin
 
     def on_after_startup(self):
         self._store = DesignStore(self.get_plugin_data_folder())
+        self._editor = Editor(self.get_plugin_data_folder(), on_update=self._editor_update,
+                              on_finished=self._editor_finished, logger=self._logger)
         self._load_state()
         self._logger.info("Magnetophoretic %s ready; designs: %s", __version__, ", ".join(self._store.ids()) or "none")
+
+    def on_shutdown(self):
+        if self._editor is not None:
+            self._editor.close()
 
     ##~~ SettingsPlugin
 
@@ -125,6 +137,15 @@ class MagnetophoreticPlugin(
             return ["processing.timeout must be a number of seconds"]
         if not 10 <= timeout <= 7200:
             return ["processing.timeout must be between 10 and 7200 s"]
+        try:
+            faces = int(plugin["editor.max_faces"])
+            editor_timeout = float(plugin["editor.timeout"])
+        except (TypeError, ValueError):
+            return ["editor.max_faces and editor.timeout must be numbers"]
+        if not 1000 <= faces <= 20000000:
+            return ["editor.max_faces must be between 1000 and 20000000 triangles"]
+        if not 30 <= editor_timeout <= 14400:
+            return ["editor.timeout must be between 30 and 14400 s"]
         return []
 
     def engine_settings_flat(self):
@@ -144,6 +165,7 @@ class MagnetophoreticPlugin(
 
     def get_template_configs(self):
         return [
+            {"type": "tab", "name": gettext("Magnetophoretic"), "custom_bindings": True},
             {"type": "settings", "custom_bindings": True},
             {"type": "sidebar", "name": gettext("Injector"), "icon": "tint", "custom_bindings": True},
         ]
@@ -157,12 +179,15 @@ class MagnetophoreticPlugin(
             if not groups or groups[-1]["name"] != spec.group:
                 groups.append({"name": spec.group, "settings": []})
             groups[-1]["settings"].append(spec)
-        return {"groups": groups, "gauges": sorted(_gauges().items()), "version": __version__}
+        return {"groups": groups, "gauges": sorted(_gauges().items()), "version": __version__,
+                "editor_fields": [(k, label, hint) for k, (label, hint) in EDITOR_TEXT.items()],
+                "editor_choices": sorted(CHOICE_TEXT.items())}
 
     ##~~ AssetPlugin
 
     def get_assets(self):
-        return {"js": ["js/magnetophoretic.js"], "css": ["css/magnetophoretic.css"]}
+        # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
+        return {"js": ["js/magnetophoretic.js", "js/editor.js"], "css": ["css/magnetophoretic.css"]}
 
     ##~~ SimpleApiPlugin
 
@@ -271,6 +296,197 @@ class MagnetophoreticPlugin(
         if not Permissions.FILES_LIST.can():
             flask.abort(403)
         return flask.jsonify({"designs": self._store.summary()})
+
+    ##~~ BlueprintPlugin: the design editor (tab)
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/parameters", methods=["GET"])
+    def editor_parameters(self):
+        if not Permissions.FILES_LIST.can():
+            flask.abort(403)
+        from geometry import cells as cellgeom
+        from geometry import job, needle
+
+        gauge = self.engine_settings()["injector.needle_gauge"]
+        params = [{"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
+                   "choices": list(p.choices) if p.choices else None, "kind": p.kind} for p in job.PARAMETERS]
+        engine, definitions = self._engine_paths()
+        return flask.jsonify({"parameters": params, "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
+                              "sizes": {shape: job.size_bounds(shape, gauge) for shape in cellgeom.SHAPES},
+                              "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
+                              "slicer_ready": bool(engine and definitions), "formats": list(MODEL_TYPES),
+                              "job": self._editor_job_public()})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/model", methods=["POST"])
+    def editor_model(self):
+        return self._editor_request("model")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/preview", methods=["POST"])
+    def editor_preview(self):
+        return self._editor_request("preview")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/generate", methods=["POST"])
+    def editor_generate(self):
+        if not Permissions.FILES_UPLOAD.can():
+            flask.abort(403)
+        data = flask.request.get_json(silent=True) or {}
+        path, disk = self._model_path(data.get("path"))
+        params = self._editor_params(data.get("params"))
+        try:
+            name = safe_id(data.get("name") or os.path.splitext(os.path.basename(path))[0])
+        except ValueError as exc:
+            flask.abort(400, description=str(exc))
+        try:
+            job = self._editor.start(disk, params, self.engine_settings()["injector.needle_gauge"],
+                                     self._editor_max_faces(), name, os.path.basename(path),
+                                     layer_height=slicer.DEFAULT_PROFILE["layer_height"],
+                                     timeout=float(self._settings.get(["editor", "timeout"]) or 1800))
+        except EditorError as exc:
+            flask.abort(409, description=str(exc))
+        return flask.jsonify(_public(job))
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/job", methods=["GET"])
+    def editor_job(self):
+        if not Permissions.FILES_LIST.can():
+            flask.abort(403)
+        return flask.jsonify({"job": self._editor.job()})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/cancel", methods=["POST"])
+    def editor_cancel(self):
+        if not Permissions.FILES_UPLOAD.can():
+            flask.abort(403)
+        try:
+            self._editor.cancel()
+        except EditorError as exc:
+            flask.abort(409, description=str(exc))
+        return flask.jsonify({"ok": True})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/download/<design_id>/<kind>", methods=["GET"])
+    def editor_download(self, design_id, kind):
+        if not Permissions.FILES_DOWNLOAD.can():
+            flask.abort(403)
+        try:
+            design = self._store.get(design_id)
+        except (ValueError, DesignError) as exc:
+            flask.abort(404, description=str(exc))
+        files = {"body": design.body_file, "cells": design.cells_file,
+                 "design": os.path.basename(self._store._json(design_id))}
+        if kind in files:
+            return flask.send_file(os.path.join(design.folder, files[kind]), as_attachment=True,
+                                   download_name=files[kind])
+        if kind != "bundle":
+            flask.abort(404, description="download one of body, cells, design, bundle")
+        import io
+        import zipfile
+
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+            for name in files.values():
+                z.write(os.path.join(design.folder, name), name)
+        buffer.seek(0)
+        return flask.send_file(buffer, as_attachment=True, download_name=design_id + ".design.zip",
+                               mimetype="application/zip")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/plan", methods=["GET"])
+    def editor_plan(self):
+        """Which cells are injected after which layer, for a processed G-code file."""
+        if not Permissions.FILES_LIST.can():
+            flask.abort(403)
+        path = self._storage_path(flask.request.args.get("path"))
+        meta = self._our_metadata(path)
+        if not meta or "plan" not in meta:
+            flask.abort(404, description="%s has no injection plan: it was not processed" % path)
+        cells = {}
+        try:
+            design = self._store.get(meta.get("design"))
+            cells = {c["id"]: c["centre"] for c in design.cells}
+        except (ValueError, DesignError):
+            pass
+        analysis = (self._file_manager.get_metadata("local", path) or {}).get("analysis") or {}
+        return flask.jsonify({"path": path, "design": meta.get("design"), "plan": meta["plan"],
+                              "totals": {k: meta.get(k) for k in ("cells_injected", "cells_not_injectable",
+                                                                  "blocks", "liquid_ml", "added_time_s",
+                                                                  "refills")},
+                              "centres": cells, "print_time_s": analysis.get("estimatedPrintTime")})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/processed", methods=["GET"])
+    def editor_processed(self):
+        """Local G-code files that carry an injection plan (processed by this plugin)."""
+        if not Permissions.FILES_LIST.can():
+            flask.abort(403)
+        found = []
+
+        def walk(entries):
+            for entry in (entries or {}).values():
+                if entry.get("type") == "folder":
+                    walk(entry.get("children"))
+                elif entry.get("type") == "machinecode":
+                    meta = self._our_metadata(entry["path"])
+                    if meta and "plan" in meta:
+                        found.append(entry["path"])
+
+        walk(self._file_manager.list_files("local", recursive=True).get("local"))
+        return flask.jsonify({"files": sorted(found)})
+
+    def _editor_request(self, op):
+        if not Permissions.FILES_DOWNLOAD.can():
+            flask.abort(403)
+        data = flask.request.get_json(silent=True) or {}
+        _, disk = self._model_path(data.get("path"))
+        params = self._editor_params(data.get("params"))
+        gauge = self.engine_settings()["injector.needle_gauge"]
+        if op == "model":
+            reply = self._editor.model(disk, params, gauge, self._editor_max_faces())
+        else:
+            settings = dict(self.engine_settings().as_nested(), layer_height=slicer.DEFAULT_PROFILE["layer_height"])
+            reply = self._editor.preview(disk, params, gauge, self._editor_max_faces(), settings)
+        if not reply.get("ok"):
+            return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds") else 500)
+        return flask.jsonify(reply)
+
+    def _editor_params(self, raw):
+        """Checked design parameters from a request, or 400 with the reason."""
+        from geometry import job
+        from geometry.cells import CellBoundsError
+
+        if raw is not None and not isinstance(raw, dict):
+            flask.abort(400, description="params must be an object")
+        try:
+            return job.check(raw or {}, needle_gauge=self.engine_settings()["injector.needle_gauge"])
+        except (CellBoundsError, ValueError) as exc:
+            flask.abort(flask.make_response(flask.jsonify({"ok": False, "kind": "bounds", "error": str(exc)}), 400))
+
+    def _model_path(self, path):
+        """(storage path, disk path) of a model file named in a request; 400/404 otherwise."""
+        storage = self._storage_path(path)
+        if os.path.splitext(storage)[1].lower().lstrip(".") not in MODEL_TYPES:
+            flask.abort(400, description="%s is not a model file (%s)" % (storage, ", ".join(MODEL_TYPES)))
+        return storage, self._file_manager.path_on_disk("local", storage)
+
+    def _editor_max_faces(self):
+        try:
+            return int(self._settings.get(["editor", "max_faces"]) or 3000000)
+        except (TypeError, ValueError):
+            return 3000000
+
+    def _editor_job_public(self):
+        return _public(self._editor.job()) if self._editor else None
+
+    def _editor_update(self, job):
+        self._plugin_manager.send_plugin_message(IDENTIFIER, {"type": "editor_job", "job": _public(job)})
+
+    def _editor_finished(self, job, result):
+        """Store a generated design: the bundle in the design store, the body in the file list."""
+        design_id = self._store.add_folder(result["design"])
+        design = self._store.get(design_id)
+        target = design.body_file
+        if self._printer.is_printing() or self._printer.is_paused():
+            current = ((self._printer.get_current_job() or {}).get("file") or {}).get("path")
+            if current == target:
+                raise EditorError("%s is being printed; it cannot be replaced now" % target)
+        self._add_own(target, DiskFileWrapper(target, os.path.join(design.folder, target), move=False))
+        self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
+                                        name=design_id, cells=len(design.cells), file=target))
+        return {"design_id": design_id, "body_path": target, "design": None}
 
     ##~~ EventHandlerPlugin
 
@@ -450,6 +666,9 @@ class MagnetophoreticPlugin(
             self._notify("error", gettext("The printer refused a move (%(line)s): the print was paused. Check "
                                           "M302 / EXTRUDE_MAXLENGTH and the settings.", line=line.strip()))
         return line
+
+    def hook_extension_tree(self, *args, **kwargs):
+        return {"model": {t: [t] for t in MODEL_TYPES if t != "stl"}}
 
     def hook_bodysize(self, current_max_body_sizes, *args, **kwargs):
         return [("POST", r"/designs", MAX_UPLOAD)]
@@ -721,6 +940,14 @@ class MagnetophoreticPlugin(
             flask.abort(404, description="no such file")
         return storage
 
+    def _our_metadata(self, path):
+        """This plugin's metadata of a local file, or None. (OctoPrint 1.11's
+        FileManager.get_additional_metadata drops its result, so the whole record is read.)"""
+        try:
+            return (self._file_manager.get_metadata("local", path) or {}).get(IDENTIFIER)
+        except Exception:
+            return None
+
     def _design_for(self, path):
         try:
             disk = self._file_manager.path_on_disk("local", path)
@@ -732,7 +959,7 @@ class MagnetophoreticPlugin(
         path = (payload or {}).get("path")
         if not path or (payload or {}).get("origin") != "local":
             return False
-        meta = self._file_manager.get_additional_metadata("local", path, IDENTIFIER)
+        meta = self._our_metadata(path)
         if meta:
             return True
         try:
@@ -764,6 +991,31 @@ class MagnetophoreticPlugin(
 
 
 MAX_UPLOAD = 200 << 20
+#: The editor's fields, in the order shown: label and one-line hint (translated in the template).
+EDITOR_TEXT = {
+    "model_size": (N_("Model size"), N_("Largest extent of the model after scaling")),
+    "up": (N_("Up axis"), N_("The model's up axis (scans often use Y)")),
+    "shape": (N_("Cell shape"), N_("Cross-section of the cells")),
+    "cell_size": (N_("Cell size"), N_("Diameter, side or width across corners; the opening must clear the needle "
+                                      "and stay within 6.5 mm")),
+    "gap": (N_("Gap"), N_("Wall between neighbouring cells")),
+    "depth": (N_("Cell depth"), N_("How far the powder travels; at most 5 mm")),
+    "screen": (N_("Screens"), N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
+    "access": (N_("Access opening"), N_("Opening through the base for the erasing magnet (0: none)")),
+    "region": (N_("Region"), N_("Cells everywhere, or only on surfaces facing one way")),
+    "region_angle": (N_("Region angle"), N_("How far a surface may turn from that direction")),
+    "fine_size": (N_("Fine cell size"), N_("Smaller cells in the fine region (0: off)")),
+    "fine_region": (N_("Fine region"), N_("Surfaces facing this way get the fine cells")),
+    "fine_angle": (N_("Fine region angle"), N_("How far a surface may turn from the fine direction")),
+    "dump_tray": (N_("Dump tray"), N_("Print a tray beside the model for the needle's purges")),
+}
+CHOICE_TEXT = {
+    "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
+    "y": N_("Y is up (scans)"), "all": N_("everywhere"), "+x": N_("facing +X"), "-x": N_("facing -X"),
+    "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"), "+z": N_("facing up"), "-z": N_("facing down"),
+}
+#: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).
+MODEL_TYPES = ("stl", "obj", "3mf", "ply")
 SLICER = "magnetophoretic_cura"
 BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin")}
 PERM_INJECTOR = None
@@ -791,6 +1043,19 @@ def _gauges():
     return GAUGES
 
 
+def _public(job):
+    """A job without its (large) result, for polling and socket messages."""
+    if not job:
+        return job
+    out = dict(job)
+    result = out.pop("result", None)
+    if result:
+        out["summary"] = result.get("summary")
+        out["design_id"] = result.get("design_id")
+        out["body_path"] = result.get("body_path")
+    return out
+
+
 def _unlink(path):
     try:
         os.unlink(path)
@@ -809,4 +1074,5 @@ def load(namespace):
         "octoprint.comm.protocol.gcode.received": plugin.hook_received,
         "octoprint.access.permissions": plugin.hook_permissions,
         "octoprint.server.http.bodysize": plugin.hook_bodysize,
+        "octoprint.filemanager.extension_tree": plugin.hook_extension_tree,
     }

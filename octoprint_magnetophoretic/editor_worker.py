@@ -1,0 +1,223 @@
+"""The design editor's work, in child processes so that native code (trimesh, manifold3d, shapely)
+that aborts or runs out of memory ends the child, never the OctoPrint server.
+
+    python -m octoprint_magnetophoretic.editor_worker serve      # previews, kept alive
+    python -m octoprint_magnetophoretic.editor_worker generate   # one design, then exit
+
+`serve` reads one JSON request per line on stdin and answers one JSON line on stdout; it keeps
+the last loaded model, so a parameter change costs only the placement. Requests:
+{"op": "model" | "preview", "path", "params", "gauge", "max_faces", "settings"}.
+
+`generate` reads one JSON job {"path", "params", "gauge", "max_faces", "out", "name", "layer_height"}
+and writes {"stage", "progress"} lines, then {"ok": true, "design", "summary", "cells"} or
+{"ok": false, "error"}.
+"""
+
+import base64
+import json
+import os
+import sys
+
+import numpy as np
+
+#: Share of the generation time each stage takes on the bunny (for the progress bar).
+STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
+
+
+def _b64(array, dtype):
+    return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
+
+
+def _error(exc):
+    from geometry.cells import CellBoundsError
+    from geometry.load import ModelError
+
+    kind = "bounds" if isinstance(exc, CellBoundsError) else "model" if isinstance(exc, ModelError) else "internal"
+    text = " ".join(str(exc).split()) or exc.__class__.__name__
+    if kind == "internal":
+        text = "%s: %s" % (exc.__class__.__name__, text)
+    return {"ok": False, "error": text, "kind": kind}
+
+
+def _check_file(path, max_faces):
+    """Refuse what cannot be a usable model before a loader spends memory on it."""
+    from geometry.load import ModelError
+
+    if not os.path.isfile(path):
+        raise ModelError("the model file is gone")
+    size = os.path.getsize(path)
+    if size == 0:
+        raise ModelError("the model file is empty")
+    if path.lower().endswith(".stl") and size >= 84:
+        with open(path, "rb") as handle:
+            head = handle.read(84)
+        count = int.from_bytes(head[80:84], "little")
+        if not head.lstrip().lower().startswith(b"solid") and size == 84 + 50 * count and count > max_faces:
+            raise ModelError("the model has %d triangles, more than the %d the editor takes (setting "
+                             "editor.max_faces): simplify it first" % (count, max_faces))
+    # about 50 bytes a triangle in a binary STL, more in text formats: a cheap upper bound first
+    if size > 200 * max_faces:
+        raise ModelError("the model file is %.0f MB, too large for %d triangles (setting editor.max_faces)"
+                         % (size / 1e6, max_faces))
+
+
+class Session:
+    """What `serve` keeps between requests: the last model, loaded and placed."""
+
+    def __init__(self):
+        self.key = None
+        self.mesh = None
+        self.repairs = []
+
+    def model(self, req):
+        from geometry import job, load
+
+        params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
+        path = req["path"]
+        max_faces = int(req.get("max_faces") or load.MAX_FACES)
+        _check_file(path, max_faces)
+        st = os.stat(path)
+        key = (path, st.st_mtime_ns, st.st_size, params["model_size"], params["scale"], params["up"],
+               tuple(params["rotate"] or ()))
+        if key != self.key:
+            self.key, self.mesh = None, None
+            old, load.MAX_FACES = load.MAX_FACES, max_faces
+            try:
+                self.mesh, self.repairs = job.load(path, params)
+            finally:
+                load.MAX_FACES = old
+            self.key = key
+        return params
+
+    def handle(self, req):
+        op = req.get("op")
+        if op == "model":
+            self.model(req)
+            m = self.mesh
+            return {"ok": True, "key": "%x" % (hash(self.key) & 0xFFFFFFFF), "faces": int(len(m.faces)),
+                    "bounds": np.asarray(m.bounds).round(3).tolist(), "repairs": self.repairs,
+                    "positions": _b64(m.vertices, "<f4"), "indices": _b64(m.faces, "<u4")}
+        if op == "preview":
+            params = self.model(req)
+            return dict(preview(self.mesh, params, req.get("settings")), ok=True,
+                        key="%x" % (hash(self.key) & 0xFFFFFFFF))
+        if op == "ping":
+            return {"ok": True}
+        return {"ok": False, "error": "unknown request %r" % op, "kind": "internal"}
+
+
+def preview(mesh, params, settings=None):
+    """The preview of `params` on `mesh` as JSON-ready data: outlines (flat float32, base64) with
+    their point counts, a status per cell, and the figures the editor shows beside the view."""
+    from geometry import job, needle
+    from geometry.preview import STATUSES
+    from geometry.preview import preview as outlines
+
+    from .engine.estimate import added_seconds, blocks_for
+    from .engine.mixture import grams
+    from .engine.settings import Settings
+
+    region, fine = job.selections(params)
+    od = needle.outer_diameter(params["needle_gauge"])
+    p = outlines(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"], region=region,
+                 fine=fine, depth=params["depth"], needle_od=od)
+    status = p["status"]
+    kept = [i for i, s in enumerate(status) if s != "too_close"]
+    injected = [i for i in kept if status[i] != "not_injectable"]
+    settings = dict(settings or {})
+    layer = float(settings.pop("layer_height", None) or 0.2)
+    s = Settings.from_mapping(settings)
+    blocks = blocks_for(p["tops"][injected], layer) if injected else 0
+    cell_ml = float(p["volumes"][injected].sum()) / 1000.0
+    purge_ml = blocks * s["syringe.purge_ul"] / 1000.0
+    figures = {"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES},
+               "blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
+               "mixture_g": {k: round(v, 1) for k, v in grams(cell_ml + purge_ml).items()},
+               "added_s": round(added_seconds(blocks, p["volumes"][injected], params["cell_size"] + params["gap"], s))}
+    flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
+    return {"outlines": _b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
+            "figures": figures}
+
+
+def serve():
+    session = Session()
+    for line in sys.stdin:
+        if not line.strip():
+            continue
+        try:
+            reply = session.handle(json.loads(line))
+        except MemoryError:
+            session = Session()
+            reply = {"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"}
+        except Exception as exc:  # reported to the editor, the session goes on
+            reply = _error(exc)
+        sys.stdout.write(json.dumps(reply) + "\n")
+        sys.stdout.flush()
+    return 0
+
+
+def generate():
+    req = json.loads(sys.stdin.read())
+    out = sys.stdout
+
+    def emit(obj):
+        out.write(json.dumps(obj) + "\n")
+        out.flush()
+
+    shares = dict(STAGES)
+
+    def say(stage):
+        emit({"stage": stage, "progress": shares.get(stage.split()[0], None)})
+
+    try:
+        from geometry import job, load, needle
+        from geometry.injection import find_injection
+
+        params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
+        max_faces = int(req.get("max_faces") or load.MAX_FACES)
+        _check_file(req["path"], max_faces)
+        say("load")
+        load.MAX_FACES = max_faces
+        mesh, repairs = job.load(req["path"], params)
+        path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=say,
+                                model_name=req.get("model_name"))
+        say("check")
+        # what each generated cell will be: injectable with the needle at the slicer's layers or not
+        from geometry.bundle import load_design
+
+        design = load_design(path)
+        solids = design.cell_solids()
+        layer = float(req.get("layer_height") or 0.2)
+        top = float(design.body_bounds[1][2])
+        tops = np.arange(layer, top + layer, layer)
+        layers = np.column_stack([tops, np.full(len(tops), layer)])
+        od = needle.outer_diameter(params["needle_gauge"])
+        adjusted = set(design.parameters.get("adjusted") or [])
+        shift = np.asarray(summary["shift"], dtype=float)
+        cells, positions, counts = [], [], []
+        for c in design.cells:
+            found = find_injection(solids[c["id"]], layers, od)
+            ok = hasattr(found, "volume")
+            cells.append({"id": c["id"], "status": "not_injectable" if not ok else
+                          "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
+                          "reason": None if ok else found.reason})
+            mesh_c = solids[c["id"]].to_mesh()
+            # in the model's frame, where the editor draws the model
+            positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
+            counts.append(len(positions[-1]))
+        summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
+        flat = np.vstack(positions) if positions else np.zeros((0, 3))
+        emit({"ok": True, "design": path, "summary": summary, "cells": cells,
+              "triangles": _b64(flat, "<f4"), "counts": counts,
+              "body_bounds": np.asarray(design.body_bounds).round(3).tolist()})
+        return 0
+    except MemoryError:
+        emit({"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"})
+        return 1
+    except Exception as exc:
+        emit(_error(exc))
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit({"serve": serve, "generate": generate}[sys.argv[1]]())

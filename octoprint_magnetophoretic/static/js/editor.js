@@ -1,0 +1,635 @@
+/*
+ * Magnetophoretic: the design editor tab (model -> cells preview -> generate -> slice -> print).
+ * The 3D view uses three.js (static/vendor/three, loaded when the tab is first shown).
+ */
+$(function () {
+    var BASE = "plugin/magnetophoretic/editor/";
+    var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
+    var SHOWN = ["model_size", "up", "shape", "cell_size", "gap", "depth", "screen", "access", "region",
+                 "region_angle", "fine_size", "fine_region", "fine_angle", "dump_tray"];
+
+    function decode(b64, Type) {
+        var raw = atob(b64), bytes = new Uint8Array(raw.length);
+        for (var i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+        return new Type(bytes.buffer);
+    }
+
+    function format(text, values) {
+        return text.replace(/\{(\w+)\}/g, function (m, key) {
+            return values[key] !== undefined ? values[key] : m;
+        });
+    }
+
+    var threeLoading = null;
+    function loadThree() {
+        if (window.MagnetophoreticTHREE) return $.Deferred().resolve(window.MagnetophoreticTHREE).promise();
+        if (!threeLoading) {
+            threeLoading = $.Deferred();
+            var script = document.createElement("script");
+            script.src = BASEURL + "plugin/magnetophoretic/static/vendor/three/three.min.js";
+            script.onload = function () { threeLoading.resolve(window.MagnetophoreticTHREE); };
+            script.onerror = function () { threeLoading.reject(); };
+            document.head.appendChild(script);
+        }
+        return threeLoading.promise();
+    }
+
+    /* The 3D view: the model, cell outlines (preview) or generated cells, orbit and zoom. */
+    function View(element) {
+        var self = this;
+        self.ready = false;
+        self.init = function (THREE) {
+            self.T = THREE;
+            self.renderer = new THREE.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
+            self.renderer.setPixelRatio(window.devicePixelRatio || 1);
+            element.appendChild(self.renderer.domElement);
+            self.scene = new THREE.Scene();
+            self.scene.background = new THREE.Color(0xf4f5f7);
+            self.camera = new THREE.PerspectiveCamera(35, 1, 0.5, 5000);
+            self.camera.up.set(0, 0, 1);
+            self.scene.add(new THREE.HemisphereLight(0xffffff, 0x777788, 1.6));
+            var sun = new THREE.DirectionalLight(0xffffff, 1.4);
+            sun.position.set(1, -2, 3);
+            self.camera.add(sun);
+            self.scene.add(self.camera);
+            var grid = new THREE.GridHelper(220, 22, 0xbbbbbb, 0xdddddd);
+            grid.rotation.x = Math.PI / 2;
+            self.scene.add(grid);
+            self.controls = new THREE.OrbitControls(self.camera, self.renderer.domElement);
+            self.controls.addEventListener("change", self.render);
+            self.group = new THREE.Group();
+            self.scene.add(self.group);
+            self.ready = true;
+            self.resize();
+            $(window).on("resize", self.resize);
+        };
+        self.resize = function () {
+            if (!self.ready) return;
+            var w = element.clientWidth || 600, h = Math.max(320, Math.round(w * 0.62));
+            self.renderer.setSize(w, h);
+            self.camera.aspect = w / h;
+            self.camera.updateProjectionMatrix();
+            self.render();
+        };
+        self.render = function () {
+            if (self.ready) self.renderer.render(self.scene, self.camera);
+        };
+        self.clear = function (what) {
+            if (!self[what]) return;
+            self.group.remove(self[what]);
+            self[what].geometry.dispose();
+            self[what] = null;
+        };
+        self.setModel = function (positions, indices, bounds) {
+            var T = self.T;
+            self.clear("model");
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(positions, 3));
+            geometry.setIndex(new T.BufferAttribute(indices, 1));
+            geometry.computeVertexNormals();
+            self.model = new T.Mesh(geometry, new T.MeshStandardMaterial({color: 0xc9ccd1, roughness: 0.8,
+                                                                          metalness: 0.0, polygonOffset: true,
+                                                                          polygonOffsetFactor: 1}));
+            self.group.add(self.model);
+            var lo = new T.Vector3().fromArray(bounds[0]), hi = new T.Vector3().fromArray(bounds[1]);
+            var centre = lo.clone().add(hi).multiplyScalar(0.5), size = hi.clone().sub(lo).length();
+            self.controls.target.copy(centre);
+            self.camera.position.set(centre.x + size * 0.55, centre.y - size * 1.0, centre.z + size * 0.5);
+            self.camera.near = size / 100;
+            self.camera.far = size * 20;
+            self.camera.updateProjectionMatrix();
+            self.controls.update();
+            self.render();
+        };
+        self.setOutlines = function (points, counts, status) {
+            var T = self.T;
+            self.clear("outlines");
+            self.clear("cells");
+            var segments = 0, i;
+            for (i = 0; i < counts.length; i++) segments += counts[i];
+            var pos = new Float32Array(segments * 6), col = new Float32Array(segments * 6);
+            var start = 0, w = 0, c = new T.Color();
+            for (i = 0; i < counts.length; i++) {
+                c.setHex(COLOURS[status[i]] || 0x333333);
+                for (var k = 0; k < counts[i]; k++) {
+                    var a = start + k, b = start + (k + 1) % counts[i];
+                    pos.set([points[3 * a], points[3 * a + 1], points[3 * a + 2],
+                             points[3 * b], points[3 * b + 1], points[3 * b + 2]], w * 6);
+                    col.set([c.r, c.g, c.b, c.r, c.g, c.b], w * 6);
+                    w++;
+                }
+                start += counts[i];
+            }
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(pos, 3));
+            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
+            self.outlines = new T.LineSegments(geometry, new T.LineBasicMaterial({vertexColors: true}));
+            self.group.add(self.outlines);
+            self.render();
+        };
+        self.setCells = function (triangles, counts, status, highlight) {
+            var T = self.T;
+            self.clear("outlines");
+            self.clear("cells");
+            var col = new Float32Array(triangles.length), start = 0, c = new T.Color();
+            self.cellRanges = [];
+            for (var i = 0; i < counts.length; i++) {
+                c.setHex(highlight && highlight[i] ? 0x1f6fd6 : (COLOURS[status[i]] || 0x333333));
+                for (var k = 0; k < counts[i]; k++) col.set([c.r, c.g, c.b], (start + k) * 3);
+                start += counts[i];
+            }
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(triangles, 3));
+            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
+            geometry.computeVertexNormals();
+            self.cells = new T.Mesh(geometry, new T.MeshStandardMaterial({vertexColors: true, roughness: 0.6}));
+            self.group.add(self.cells);
+            self.render();
+        };
+    }
+
+    function MagnetophoreticEditorViewModel(parameters) {
+        var self = this;
+        self.loginState = parameters[0];
+        self.printerState = parameters[1];
+        self.access = parameters[2];
+        self.view = null;
+        self.text = {labels: {}, hints: {}, choices: {}, msg: {}};
+
+        self.models = ko.observableArray([]);
+        self.modelPath = ko.observable();
+        self.fields = ko.observableArray([]);
+        self.error = ko.observable("");
+        self.repairs = ko.observableArray([]);
+        self.figures = ko.observable(null);
+        self.status = ko.observableArray([]);
+        self.busy = ko.observable(false);
+        self.viewNote = ko.observable("");
+        self.designName = ko.observable("");
+        self.job = ko.observable(null);
+        self.result = ko.observable(null);
+        self.slicerReady = ko.observable(true);
+        self.sliceState = ko.observable("");
+        self.processedPath = ko.observable("");
+        self.processedFiles = ko.observableArray([]);
+        self.planPath = ko.observable();
+        self.plan = ko.observable(null);
+        self.planIndex = ko.observable(0);
+        self.sizes = {};
+        self.gauge = 14;
+        self.needleOd = 2.108;
+        self.expectedGcode = null;
+
+        self.canUpload = ko.pureComputed(function () {
+            self.loginState.currentUser();
+            return self.perm("FILES_UPLOAD");
+        });
+        self.running = ko.pureComputed(function () {
+            var job = self.job();
+            return !!job && (job.state === "running" || job.state === "cancelling");
+        });
+        self.progress = ko.pureComputed(function () {
+            var job = self.job();
+            return job ? (job.progress || 0) : 0;
+        });
+        self.stageText = ko.pureComputed(function () {
+            var job = self.job();
+            if (!job) return "";
+            if (job.state === "failed") return self.msg("failed") + ": " + (job.error || "");
+            if (job.state === "cancelled" || job.state === "done") return self.msg(job.state);
+            var stage = (job.stage || "starting").split(" ")[0];
+            var elapsed = Math.round((Date.now() / 1000) - job.started);
+            return self.msg(stage === "cells" ? "cellstage" : stage) + " (" + elapsed + " s)";
+        });
+        self.defaultName = ko.pureComputed(function () {
+            var path = self.modelPath() || "";
+            return path.split("/").pop().replace(/\.[^.]+$/, "").replace(/[^A-Za-z0-9._-]+/g, "_");
+        });
+        self.canGenerate = ko.pureComputed(function () {
+            return !!self.modelPath() && !self.running() && !self.error() && self.canUpload();
+        });
+        self.canSlice = ko.pureComputed(function () {
+            return !!self.result() && self.sliceState() !== self.msg("slicing") &&
+                self.perm("SLICE");
+        });
+        self.canPrint = ko.pureComputed(function () {
+            return !!self.processedPath() && self.printerState.isOperational() && !self.printerState.isPrinting() &&
+                self.perm("PRINT");
+        });
+
+        self.msg = function (key) { return self.text.msg[key] || key; };
+        self.count = function (status) {
+            return self.status().filter(function (s) { return s === status; }).length;
+        };
+        self.perm = function (name) {
+            var p = self.access.permissions && self.access.permissions[name];
+            return !!p && self.loginState.hasPermission(p);
+        };
+        self.duration = function (seconds) {
+            var m = Math.round(seconds / 60);
+            return m >= 60 ? Math.floor(m / 60) + " h " + (m % 60) + " min" : m + " min";
+        };
+        self.mixtureText = function (g) {
+            if (!g) return "";
+            return g.mineral_oil.toFixed(1) + " g " + gettext("mineral oil") + ", " + g.talc.toFixed(1) + " g " +
+                gettext("talc") + ", " + g.iron_powder.toFixed(1) + " g " + gettext("iron powder") + ", " +
+                g.dye.toFixed(1) + " g " + gettext("dye");
+        };
+        self.resultText = function () {
+            var r = self.result();
+            if (!r || !r.summary) return "";
+            var s = r.summary;
+            return format(self.msg("summary"), {cells: s.cells, adjusted: s.adjusted, dropped: s.dropped,
+                                                injectable: s.injectable, ml: s.liquid_ml.toFixed(2),
+                                                triangles: s.triangles, dev: s.deviation_mm.toFixed(2)});
+        };
+        self.downloadUrl = function (kind) {
+            var r = self.result();
+            return r ? BASEURL + BASE + "download/" + encodeURIComponent(r.design_id) + "/" + kind : "#";
+        };
+
+        /* -- parameters */
+        self.readText = function () {
+            $("#mag-editor-text [data-field]").each(function () {
+                self.text.labels[$(this).data("field")] = $(this).attr("data-label");
+                self.text.hints[$(this).data("field")] = $(this).attr("data-hint");
+            });
+            $("#mag-editor-text [data-choice]").each(function () {
+                self.text.choices[$(this).attr("data-choice")] = $(this).attr("data-text");
+            });
+            $("#mag-editor-text [data-msg]").each(function () {
+                self.text.msg[$(this).attr("data-msg")] = $(this).attr("data-text");
+            });
+        };
+
+        self.makeFields = function (table) {
+            var byKey = {};
+            table.forEach(function (p) { byKey[p.key] = p; });
+            var fields = SHOWN.map(function (key) {
+                var p = byKey[key], kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
+                var f = {key: key, kind: kind, label: self.text.labels[key] || key, hint: self.text.hints[key] || "",
+                         unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
+                var initial = p.default;
+                if (key === "fine_region") initial = "+z";
+                if (key === "fine_size") f.lo(0);
+                f.value = ko.observable(kind === "number" ? String(initial) : initial);
+                f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
+                    return {value: c, text: self.text.choices[c] || c};
+                });
+                f.rangeText = ko.pureComputed(function () {
+                    return "(" + self.msg("range") + " " + f.lo() + "–" + f.hi() + " " + f.unit + ")";
+                });
+                f.visible = ko.pureComputed(function () { return true; });
+                return f;
+            });
+            var get = function (k) { return fields.filter(function (f) { return f.key === k; })[0]; };
+            // the cell size's limits follow the shape and the needle gauge (the paper's bounds)
+            var shape = get("shape"), size = get("cell_size"), fine = get("fine_size");
+            var applySizes = function () {
+                var b = self.sizes[shape.value()];
+                if (!b) return;
+                size.lo(b[0]);
+                size.hi(b[1]);
+                fine.hi(b[1]);
+            };
+            shape.value.subscribe(applySizes);
+            applySizes();
+            get("region_angle").visible = ko.pureComputed(function () { return get("region").value() !== "all"; });
+            ["fine_region", "fine_angle"].forEach(function (k) {
+                get(k).visible = ko.pureComputed(function () { return parseFloat(fine.value()) > 0; });
+            });
+            fields.forEach(function (f) { f.value.subscribe(self.schedulePreview); });
+            self.fields(fields);
+        };
+
+        self.params = function () {
+            var out = {};
+            self.fields().forEach(function (f) {
+                var v = f.value();
+                out[f.key] = f.kind === "number" ? parseFloat(v) : v;
+            });
+            if (!(out.fine_size > 0)) {
+                out.fine_size = 0;
+                out.fine_region = null;
+            }
+            return out;
+        };
+
+        /* Local bounds check first: an out-of-range value gets its message without a request. */
+        self.localError = function () {
+            var bad = null;
+            self.fields().forEach(function (f) {
+                if (bad || f.kind !== "number") return;
+                var v = parseFloat(f.value());
+                if (f.key === "fine_size" && v === 0) return;
+                if (f.key === "model_size" && v === 0) return;
+                if (!isFinite(v) || v < f.lo() - 1e-9 || v > f.hi() + 1e-9) {
+                    bad = f.label + ": " + f.value() + " " + f.unit + " — " + self.msg("range") + " " + f.lo() +
+                        "–" + f.hi() + " " + f.unit;
+                }
+            });
+            return bad;
+        };
+
+        /* -- preview */
+        var timer = null, sequence = 0, loadedKey = null;
+        self.schedulePreview = function () {
+            if (timer) clearTimeout(timer);
+            timer = setTimeout(self.preview, 250);
+        };
+
+        self.requestError = function (xhr) {
+            var body = xhr.responseJSON || {};
+            return body.error || body.description || (xhr.status + " " + xhr.statusText);
+        };
+
+        self.preview = function () {
+            timer = null;
+            if (!self.modelPath() || !self.view) return;
+            var problem = self.localError();
+            if (problem) {
+                self.error(problem);
+                return;
+            }
+            var mine = ++sequence, data = {path: self.modelPath(), params: self.params()};
+            self.busy(true);
+            var started = Date.now();
+            var modelStep = loadedKey === self.modelKey() ? $.Deferred().resolve().promise() :
+                OctoPrint.postJson(BASE + "model", data).done(function (reply) {
+                    if (mine !== sequence) return;
+                    self.view.setModel(decode(reply.positions, Float32Array), decode(reply.indices, Uint32Array),
+                                       reply.bounds);
+                    self.repairs(reply.repairs || []);
+                    loadedKey = self.modelKey();
+                });
+            modelStep.then(function () {
+                return OctoPrint.postJson(BASE + "preview", data);
+            }).done(function (reply) {
+                if (mine !== sequence) return;  // a newer change is on its way
+                self.error("");
+                self.status(reply.status);
+                self.figures(reply.figures);
+                self.view.setOutlines(decode(reply.outlines, Float32Array), reply.counts, reply.status);
+                self.viewNote(format("{n} · {s} s", {n: reply.counts.length, s: ((Date.now() - started) / 1000).toFixed(1)}));
+            }).fail(function (xhr) {
+                if (mine !== sequence) return;
+                self.error(self.requestError(xhr));
+                self.figures(null);
+                self.status([]);
+                if (loadedKey !== self.modelKey()) self.view.clear("model");
+                self.view.clear("outlines");
+                self.view.render();
+            }).always(function () {
+                if (mine === sequence) self.busy(false);
+            });
+        };
+
+        self.modelKey = function () {
+            var p = self.params();
+            return [self.modelPath(), p.model_size, p.up].join("|");
+        };
+
+        self.modelPath.subscribe(function () {
+            loadedKey = null;
+            self.result(null);
+            self.processedPath("");
+            self.error("");
+            self.schedulePreview();
+        });
+
+        /* -- models in OctoPrint's file list */
+        self.refreshModels = function () {
+            return OctoPrint.files.list(true).done(function (response) {
+                var out = [];
+                var walk = function (entries) {
+                    (entries || []).forEach(function (e) {
+                        if (e.type === "folder") walk(e.children);
+                        else if (e.type === "model" && !/\.body\.stl$/i.test(e.name)) out.push({path: e.path, display: e.path});
+                    });
+                };
+                walk(response.files);
+                out.sort(function (a, b) { return a.path.localeCompare(b.path); });
+                var current = self.modelPath();
+                self.models(out);
+                if (current) self.modelPath(current);
+            });
+        };
+
+        self.uploadModel = function () {
+            var input = document.getElementById("mag-editor-upload");
+            if (!input.files.length) return;
+            var file = input.files[0];
+            self.error("");
+            OctoPrint.files.upload("local", file).done(function (response) {
+                var path = (response.files && response.files.local && response.files.local.path) || file.name;
+                input.value = "";
+                self.refreshModels().done(function () { self.modelPath(path); });
+            }).fail(function (xhr) {
+                self.error(self.requestError(xhr));
+            });
+        };
+
+        /* -- generation */
+        self.generate = function () {
+            var data = {path: self.modelPath(), params: self.params(), name: self.designName() || self.defaultName()};
+            self.result(null);
+            self.processedPath("");
+            self.sliceState("");
+            OctoPrint.postJson(BASE + "generate", data).done(function (job) {
+                self.job(job);
+            }).fail(function (xhr) {
+                self.error(self.requestError(xhr));
+            });
+        };
+        self.cancel = function () {
+            OctoPrint.postJson(BASE + "cancel", {}).fail(function (xhr) { self.error(self.requestError(xhr)); });
+        };
+        self.applyJob = function (job) {
+            var before = self.job();
+            self.job(job);
+            if (job && job.state === "done" && (!before || before.state !== "done" || !self.result())) {
+                OctoPrint.get(BASE + "job").done(function (response) {
+                    var full = response.job;
+                    if (!full || !full.result) return;
+                    var r = full.result;
+                    r.summary = r.summary || {};
+                    self.result(r);
+                    var status = r.cells.map(function (c) { return c.status; });
+                    self.status(status);
+                    self.cellIds = r.cells.map(function (c) { return c.id; });
+                    self.cellData = {triangles: decode(r.triangles, Float32Array), counts: r.counts, status: status};
+                    if (self.view && self.view.ready) {
+                        self.view.setCells(self.cellData.triangles, r.counts, status);
+                        self.viewNote(self.msg("cells") + ": " + status.length);
+                    }
+                    self.refreshModels();
+                });
+            }
+        };
+
+        /* -- slice and print */
+        self.slice = function () {
+            var r = self.result();
+            if (!r) return;
+            var gcode = r.body_path.replace(/\.stl$/i, "") + ".gcode";
+            self.expectedGcode = gcode;
+            self.processedPath("");
+            self.sliceState(self.msg("slicing"));
+            OctoPrint.files.slice("local", r.body_path, {slicer: "magnetophoretic_cura", gcode: gcode,
+                                                         profile: "_default", select: true})
+                .fail(function (xhr) {
+                    self.sliceState("");
+                    self.error(self.requestError(xhr));
+                });
+        };
+        self.print = function () {
+            OctoPrint.files.select("local", self.processedPath(), true).fail(function (xhr) {
+                self.error(self.requestError(xhr));
+            });
+        };
+
+        /* -- layer view of a processed file's plan */
+        self.planBlocks = ko.pureComputed(function () {
+            var p = self.plan();
+            return p ? p.plan : [];
+        });
+        self.planText = ko.pureComputed(function () {
+            var p = self.plan(), blocks = self.planBlocks(), i = parseInt(self.planIndex(), 10) || 0;
+            if (!p || !blocks.length) return "";
+            var b = blocks[Math.min(i, blocks.length - 1)], t = p.totals || {};
+            return format(self.msg("afterlayer"), {layer: b[0], cells: b[1].length, ids: b[1].join(", ")}) + " — " +
+                format(self.msg("plantotal"), {blocks: t.blocks, cells: t.cells_injected,
+                                               ml: (t.liquid_ml || 0).toFixed(2),
+                                               minutes: Math.round((t.added_time_s || 0) / 60)});
+        });
+        self.refreshProcessed = function () {
+            OctoPrint.get(BASE + "processed").done(function (response) {
+                var current = self.planPath();
+                self.processedFiles(response.files);
+                if (current) self.planPath(current);
+            });
+        };
+        self.planPath.subscribe(function (path) {
+            self.plan(null);
+            if (!path) return;
+            OctoPrint.get(BASE + "plan?path=" + encodeURIComponent(path)).done(function (response) {
+                self.plan(response);
+                self.planIndex(0);
+                self.drawPlan();
+            }).fail(function (xhr) { self.error(self.requestError(xhr)); });
+        });
+        self.planIndex.subscribe(function () {
+            self.drawPlan();
+            self.highlightPlan();
+        });
+        self.drawPlan = function () {
+            var canvas = document.getElementById("mag-plan-canvas"), p = self.plan();
+            if (!canvas || !p) return;
+            var ctx = canvas.getContext("2d"), blocks = p.plan, w = canvas.width, h = canvas.height;
+            ctx.clearRect(0, 0, w, h);
+            if (!blocks.length) return;
+            var last = blocks[blocks.length - 1][0] + 1, most = 1, i;
+            for (i = 0; i < blocks.length; i++) most = Math.max(most, blocks[i][1].length);
+            var pick = parseInt(self.planIndex(), 10) || 0;
+            ctx.fillStyle = "#eef0f3";
+            ctx.fillRect(0, 0, w, h - 14);
+            for (i = 0; i < blocks.length; i++) {
+                var x = 4 + (w - 8) * blocks[i][0] / last, bar = (h - 20) * blocks[i][1].length / most;
+                ctx.fillStyle = i === pick ? "#1f6fd6" : "#2e9b4f";
+                ctx.fillRect(x - 1, h - 14 - bar, i === pick ? 3 : 2, bar);
+            }
+            ctx.fillStyle = "#555";
+            ctx.font = "11px sans-serif";
+            ctx.fillText("0", 2, h - 2);
+            ctx.fillText(String(last), w - 24, h - 2);
+        };
+        self.highlightPlan = function () {
+            var p = self.plan(), r = self.result();
+            if (!p || !r || p.design !== r.design_id || !self.view || !self.view.ready || !self.cellData) return;
+            var b = p.plan[Math.min(parseInt(self.planIndex(), 10) || 0, p.plan.length - 1)];
+            var on = {};
+            b[1].forEach(function (id) { on[id] = true; });
+            var flags = self.cellIds.map(function (id) { return !!on[id]; });
+            self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status, flags);
+        };
+
+        /* -- lifecycle */
+        self.start = function () {
+            if (self.view) return;
+            self.view = new View(document.getElementById("mag-editor-view"));
+            loadThree().done(function (THREE) {
+                self.view.init(THREE);
+                if (self.cellData) self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status);
+                self.schedulePreview();
+            }).fail(function () {
+                self.error(gettext("The 3D view could not be loaded."));
+            });
+        };
+
+        self.loadParameters = function () {
+            if (!self.loginState.isUser()) return;
+            OctoPrint.get(BASE + "parameters").done(function (response) {
+                self.sizes = response.sizes;
+                self.gauge = response.gauge;
+                self.needleOd = response.needle_od;
+                self.slicerReady(!!response.slicer_ready);
+                if (!self.fields().length) self.makeFields(response.parameters);
+                if (response.job) self.applyJob(response.job);
+            });
+            self.refreshModels();
+            self.refreshProcessed();
+        };
+
+        self.readText();
+        self.onStartupComplete = self.loadParameters;
+        self.onUserLoggedIn = self.loadParameters;
+        self.onAfterTabChange = function (current) {
+            if (current === "#tab_plugin_magnetophoretic") {
+                self.start();
+                setTimeout(function () { if (self.view) self.view.resize(); }, 50);
+            }
+        };
+        self.onEventUpdatedFiles = function () {
+            self.refreshModels();
+            self.refreshProcessed();
+        };
+        self.onEventSlicingFailed = function (payload) {
+            if (payload && self.expectedGcode && payload.gcode === self.expectedGcode) {
+                self.sliceState("");
+                self.error(payload.reason || "slicing failed");
+            }
+        };
+        self.onEventSlicingDone = function (payload) {
+            if (payload && self.expectedGcode && payload.gcode === self.expectedGcode) {
+                self.sliceState(self.msg("processing"));
+                setTimeout(self.checkProcessed, 1000);
+            }
+        };
+        self.checkProcessed = function (tries) {
+            tries = tries === undefined ? 30 : tries;
+            var path = self.expectedGcode;
+            if (!path) return;
+            OctoPrint.get(BASE + "plan?path=" + encodeURIComponent(path)).done(function () {
+                self.processedPath(path);
+                self.sliceState(self.msg("ready"));
+                self.refreshProcessed();
+                self.planPath(path);
+            }).fail(function () {
+                if (tries > 0) setTimeout(function () { self.checkProcessed(tries - 1); }, 2000);
+            });
+        };
+        self.onDataUpdaterPluginMessage = function (plugin, data) {
+            if (plugin !== "magnetophoretic") return;
+            if (data.type === "editor_job") self.applyJob(data.job);
+            if (data.type === "processed" && self.expectedGcode && data.path === self.expectedGcode) {
+                self.checkProcessed();
+            }
+        };
+    }
+
+    OCTOPRINT_VIEWMODELS.push({
+        construct: MagnetophoreticEditorViewModel,
+        dependencies: ["loginStateViewModel", "printerStateViewModel", "accessViewModel"],
+        elements: ["#magnetophoretic_editor"]
+    });
+});
