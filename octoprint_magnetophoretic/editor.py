@@ -102,13 +102,13 @@ class Editor:
         self._counter = 0
 
     # -- previews
-    def model(self, path, params, gauge, max_faces):
+    def model(self, path, params, gauge, max_faces, label=None):
         return self.preview_worker.request({"op": "model", "path": path, "params": params, "gauge": gauge,
-                                            "max_faces": max_faces})
+                                            "max_faces": max_faces, "label": label})
 
-    def preview(self, path, params, gauge, max_faces, settings):
+    def preview(self, path, params, gauge, max_faces, settings, label=None):
         return self.preview_worker.request({"op": "preview", "path": path, "params": params, "gauge": gauge,
-                                            "max_faces": max_faces, "settings": settings})
+                                            "max_faces": max_faces, "settings": settings, "label": label})
 
     # -- generation
     def job(self):
@@ -128,7 +128,7 @@ class Editor:
             proc = _child("generate", log)
             self._proc = proc
         req = {"path": path, "params": params, "gauge": gauge, "max_faces": max_faces, "out": out, "name": name,
-               "model_name": model_name, "layer_height": layer_height}
+               "model_name": model_name, "label": model_name, "layer_height": layer_height}
         thread = threading.Thread(target=self._run, args=(job_id, proc, req, out, timeout, log), daemon=True)
         thread.start()
         self._on_update(self.job())

@@ -28,7 +28,8 @@ def _b64(array, dtype):
     return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
 
 
-def _error(exc):
+def _error(exc, req=None):
+    """The reply for an exception; the file is named as the user knows it, not by its disk path."""
     from geometry.cells import CellBoundsError
     from geometry.load import ModelError
 
@@ -36,6 +37,8 @@ def _error(exc):
     text = " ".join(str(exc).split()) or exc.__class__.__name__
     if kind == "internal":
         text = "%s: %s" % (exc.__class__.__name__, text)
+    if req and req.get("path"):
+        text = text.replace(req["path"], req.get("label") or os.path.basename(req["path"]))
     return {"ok": False, "error": text, "kind": kind}
 
 
@@ -113,7 +116,7 @@ def preview(mesh, params, settings=None):
     from geometry.preview import STATUSES
     from geometry.preview import preview as outlines
 
-    from .engine.estimate import added_seconds, blocks_for
+    from .engine.estimate import added_seconds, block_heights
     from .engine.mixture import grams
     from .engine.settings import Settings
 
@@ -127,13 +130,14 @@ def preview(mesh, params, settings=None):
     settings = dict(settings or {})
     layer = float(settings.pop("layer_height", None) or 0.2)
     s = Settings.from_mapping(settings)
-    blocks = blocks_for(p["tops"][injected], layer) if injected else 0
+    heights = block_heights(p["tops"][injected], layer) if injected else []
+    blocks = len(heights)
     cell_ml = float(p["volumes"][injected].sum()) / 1000.0
     purge_ml = blocks * s["syringe.purge_ul"] / 1000.0
     figures = {"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES},
                "blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
                "mixture_g": {k: round(v, 1) for k, v in grams(cell_ml + purge_ml).items()},
-               "added_s": round(added_seconds(blocks, p["volumes"][injected], params["cell_size"] + params["gap"], s))}
+               "added_s": round(added_seconds(heights, p["volumes"][injected], params["cell_size"] + params["gap"], s))}
     flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
     return {"outlines": _b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
             "figures": figures}
@@ -144,13 +148,15 @@ def serve():
     for line in sys.stdin:
         if not line.strip():
             continue
+        req = None
         try:
-            reply = session.handle(json.loads(line))
+            req = json.loads(line)
+            reply = session.handle(req)
         except MemoryError:
             session = Session()
             reply = {"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"}
         except Exception as exc:  # reported to the editor, the session goes on
-            reply = _error(exc)
+            reply = _error(exc, req)
         sys.stdout.write(json.dumps(reply) + "\n")
         sys.stdout.flush()
     return 0
@@ -215,7 +221,7 @@ def generate():
         emit({"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"})
         return 1
     except Exception as exc:
-        emit(_error(exc))
+        emit(_error(exc, req))
         return 0
 
 

@@ -337,7 +337,7 @@ class MagnetophoreticPlugin(
             flask.abort(400, description=str(exc))
         try:
             job = self._editor.start(disk, params, self.engine_settings()["injector.needle_gauge"],
-                                     self._editor_max_faces(), name, os.path.basename(path),
+                                     self._editor_max_faces(), name, path,
                                      layer_height=slicer.DEFAULT_PROFILE["layer_height"],
                                      timeout=float(self._settings.get(["editor", "timeout"]) or 1800))
         except EditorError as exc:
@@ -431,14 +431,14 @@ class MagnetophoreticPlugin(
         if not Permissions.FILES_DOWNLOAD.can():
             flask.abort(403)
         data = flask.request.get_json(silent=True) or {}
-        _, disk = self._model_path(data.get("path"))
+        path, disk = self._model_path(data.get("path"))
         params = self._editor_params(data.get("params"))
         gauge = self.engine_settings()["injector.needle_gauge"]
         if op == "model":
-            reply = self._editor.model(disk, params, gauge, self._editor_max_faces())
+            reply = self._editor.model(disk, params, gauge, self._editor_max_faces(), label=path)
         else:
             settings = dict(self.engine_settings().as_nested(), layer_height=slicer.DEFAULT_PROFILE["layer_height"])
-            reply = self._editor.preview(disk, params, gauge, self._editor_max_faces(), settings)
+            reply = self._editor.preview(disk, params, gauge, self._editor_max_faces(), settings, label=path)
         if not reply.get("ok"):
             return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds") else 500)
         return flask.jsonify(reply)

@@ -52,3 +52,20 @@ def server(tmp_path_factory):
     srv.start()
     yield srv
     srv.stop()
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """Headless Debian Chromium (Playwright); in CI its absence is a failure, elsewhere a skip."""
+    from browser import CHROMIUM, FLAGS
+
+    if not CHROMIUM:
+        if os.environ.get("CI"):
+            pytest.fail("chromium is missing (./dev setup installs it)")
+        pytest.skip("chromium is not installed")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
+        yield b
+        b.close()

@@ -1,45 +1,16 @@
 """The settings tab and the injector panel in headless Chromium, on a real OctoPrint server."""
 
 import os
-import shutil
 
 import pytest
 
-
-ARTIFACTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "artifacts", "screenshots")
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync"]
-
-
-@pytest.fixture(scope="module")
-def browser():
-    if not CHROMIUM:
-        if os.environ.get("CI"):
-            pytest.fail("chromium is missing (./dev setup installs it)")
-        pytest.skip("chromium is not installed")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=FLAGS)
-        yield b
-        b.close()
+from browser import ARTIFACTS, logged_in_page
 
 
 @pytest.fixture(scope="module")
 def page(browser, server):
-    os.makedirs(ARTIFACTS, exist_ok=True)
-    context = browser.new_context(viewport={"width": 1400, "height": 1000})
-    page = context.new_page()
-    page.goto(server.url + "/", wait_until="domcontentloaded")
-    page.wait_for_selector("#login-user", timeout=60000)
-    page.fill("#login-user", "admin")
-    page.fill("#login-password", "test")
-    page.click("#login-button")
-    page.wait_for_selector("#navbar_settings", timeout=60000)
-    page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
-    yield page
-    context.close()
+    with logged_in_page(browser, server) as page:
+        yield page
 
 
 def _open_settings(page):

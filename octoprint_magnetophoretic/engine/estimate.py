@@ -15,16 +15,17 @@ BED_CENTRE = (110.0, 110.0)
 DUMP_TRAVEL = 60.0
 
 
-def blocks_for(tops, layer_height):
-    """Number of injection blocks: cells whose tops fall in the same layer share one.
+def block_heights(tops, layer_height):
+    """Heights (mm) of the injection blocks: cells whose tops fall in the same layer share one.
 
     `tops` : iterable of float, the height (mm) of each cell's top above the bed.
     """
-    return len({int(math.floor(t / layer_height + 1e-9)) for t in tops})
+    layers = sorted({int(math.floor(t / layer_height + 1e-9)) for t in tops})
+    return [(k + 1) * layer_height for k in layers]
 
 
-def added_seconds(blocks, cell_volumes_ul, cell_spacing, settings):
-    """Estimated seconds that `blocks` injection blocks add to a print.
+def added_seconds(heights, cell_volumes_ul, cell_spacing, settings):
+    """Estimated seconds that injection blocks at `heights` (mm) add to a print.
 
     `cell_volumes_ul` : the volume of each injected cell, µl; `cell_spacing` : typical distance
     between neighbouring cells, mm; `settings` : engine.settings.Settings.
@@ -46,5 +47,8 @@ def added_seconds(blocks, cell_volumes_ul, cell_spacing, settings):
     per_cell = (cell_spacing / travel + 2.0 * (s["injector.clearance"] + 1.0) / zs + dwell
                 + s["syringe.retract_ul"] / s["syringe.inject_speed"]
                 + s["syringe.retract_ul"] / s["syringe.retract_speed"])
+    # the brush sits at a fixed height: the head goes down to it and back up from each block
+    brush_z = sum(2.0 * abs(h + lift - s["brush.z"]) for h in heights) / zs
     volumes = list(cell_volumes_ul)
-    return blocks * per_block + len(volumes) * per_cell + sum(volumes) / s["syringe.inject_speed"]
+    return (len(heights) * per_block + brush_z + len(volumes) * per_cell
+            + sum(volumes) / s["syringe.inject_speed"])

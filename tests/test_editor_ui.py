@@ -1,0 +1,143 @@
+"""The design editor tab in headless Chromium on a real OctoPrint with the Virtual Printer: the
+Stanford bunny from upload to a print of its injected G-code, and bad input in the UI."""
+
+import os
+import time
+
+import pytest
+
+from browser import ARTIFACTS, logged_in_page
+from conftest import MODELS
+
+BUNNY = os.path.join(MODELS, "stanford-bunny.obj")
+
+
+@pytest.fixture(scope="module")
+def page(browser, server):
+    with logged_in_page(browser, server, viewport=(1400, 1100)) as page:
+        yield page
+
+
+def _open_tab(page):
+    if not page.is_visible("#tab_plugin_magnetophoretic_link a"):
+        page.click("#tabs .tabdrop .dropdown-toggle")  # OctoPrint folds tabs that do not fit into a menu
+    page.click("#tab_plugin_magnetophoretic_link a")
+    page.wait_for_selector("#magnetophoretic_editor", state="visible", timeout=30000)
+
+
+def _set(page, key, value):
+    selector = "#mag-param-" + key
+    if page.get_attribute(selector, "type") == "number":
+        page.fill(selector, str(value))
+        page.press(selector, "Tab")
+    else:
+        page.select_option(selector, str(value))
+
+
+def _figures_ready(page, timeout=60000):
+    page.wait_for_function("() => { const e = document.getElementById('mag-figure-cells');"
+                           " return e && e.offsetParent !== null && e.textContent.length > 0; }", timeout=timeout)
+
+
+def _uploads(server):
+    return sorted(os.listdir(server.uploads()))
+
+
+def test_bunny_from_upload_to_a_print(page, server, curaengine):
+    server.command("fix_profile")
+    server.connect()
+    _open_tab(page)
+    # 1. upload the model from the tab
+    page.set_input_files("#mag-editor-upload", BUNNY)
+    page.click("#mag-editor-upload-button")
+    page.wait_for_function("() => document.getElementById('mag-editor-model').value === 'stanford-bunny.obj'",
+                           timeout=60000)
+    # 2. configure: the scan is y-up, 60 mm, hexagons of 4 mm
+    _set(page, "up", "y")
+    _set(page, "model_size", 60)
+    _set(page, "shape", "hexagon")
+    _set(page, "cell_size", 4)
+    _figures_ready(page)
+    page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=60000)
+    cells = int(page.inner_text("#mag-figure-cells").split()[0])
+    assert 200 < cells < 400
+    assert page.inner_text("#mag-editor-error").strip() == ""
+    # the view drew something: the canvas is not a single colour
+    assert page.evaluate("""() => {
+        const c = document.querySelector('#mag-editor-view canvas');
+        const g = c.getContext('webgl2') || c.getContext('webgl');
+        const px = new Uint8Array(4 * 64 * 64);
+        g.readPixels(Math.floor(c.width / 2) - 32, Math.floor(c.height / 2) - 32, 64, 64, g.RGBA, g.UNSIGNED_BYTE, px);
+        return new Set(Array.from({length: 64 * 64}, (_, i) => px[4 * i] + ',' + px[4 * i + 1])).size > 4;
+    }""")
+    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-preview.png"))
+    # a change of parameters updates the preview: larger cells, fewer of them
+    _set(page, "cell_size", 6)
+    page.wait_for_function("(n) => parseInt(document.getElementById('mag-figure-cells').textContent) < n", arg=cells,
+                           timeout=30000)
+    _set(page, "cell_size", 4)
+    page.wait_for_function("(n) => parseInt(document.getElementById('mag-figure-cells').textContent) === n",
+                           arg=cells, timeout=30000)
+    # 3. generate in the worker, with progress
+    started = time.time()
+    page.click("#mag-editor-generate")
+    page.wait_for_selector("#mag-editor-progress", state="visible", timeout=30000)
+    page.wait_for_selector("#mag-editor-result", state="visible", timeout=600000)
+    generated = time.time() - started
+    summary = page.inner_text("#mag-result-summary")
+    made = int(summary.split()[0])
+    assert abs(made - cells) <= 0.1 * cells, summary
+    assert "stanford-bunny.body.stl" in _uploads(server)
+    assert page.get_attribute("#mag-download-bundle", "href").endswith("/download/stanford-bunny/bundle")
+    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-generated.png"))
+    # 4. slice with CuraEngine: the G-code comes back processed; print it
+    started = time.time()
+    page.click("#mag-editor-slice")
+    page.wait_for_selector("#mag-editor-print", state="visible", timeout=900000)
+    sliced = time.time() - started
+    gcode = server.uploads("stanford-bunny.body.gcode")
+    with open(gcode, "rb") as f:
+        head = f.read(1 << 16)
+    assert b";MAGNETOPHORETIC PROCESSED" in head
+    # 5. the layer view shows when the printer stops to inject
+    page.wait_for_selector("#mag-plan", state="visible", timeout=60000)
+    page.fill("#mag-plan-layer", "20")
+    page.dispatch_event("#mag-plan-layer", "input")
+    text = page.inner_text("#mag-plan-text")
+    assert text.startswith("After layer") and "injection stops" in text
+    page.locator("#mag-plan").screenshot(path=os.path.join(ARTIFACTS, "editor-plan.png"))
+    page.wait_for_function("() => !document.getElementById('mag-editor-print').disabled", timeout=60000)
+    page.click("#mag-editor-print")
+    server.wait(lambda: server.get("/api/job").json()["state"].startswith("Printing"), 60)
+    job = server.get("/api/job").json()
+    assert job["job"]["file"]["path"] == "stanford-bunny.body.gcode"
+    server.post("/api/job", json={"command": "cancel"})
+    server.wait(lambda: server.get("/api/job").json()["state"] == "Operational", 60)
+    assert not page.errors, page.errors
+    with open(os.path.join(ARTIFACTS, "editor-timings.txt"), "w") as f:
+        f.write("bunny: %d preview cells, %d generated, generate %.1f s, slice+process %.1f s\n"
+                % (cells, made, generated, sliced))
+
+
+def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path):
+    _open_tab(page)
+    before = _uploads(server)
+    junk = tmp_path / "broken.stl"
+    junk.write_bytes(b"not a mesh\n" * 20)
+    page.set_input_files("#mag-editor-upload", str(junk))
+    page.click("#mag-editor-upload-button")
+    page.wait_for_function("() => document.getElementById('mag-editor-model').value === 'broken.stl'", timeout=60000)
+    page.wait_for_selector("#mag-editor-error", state="visible", timeout=60000)
+    assert "broken.stl holds no triangles" in page.inner_text("#mag-editor-error")
+    assert page.is_disabled("#mag-editor-generate")
+    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-bad-model.png"))
+    # a typed value outside the paper's bounds: the message names the field and its range
+    page.select_option("#mag-editor-model", "stanford-bunny.obj")
+    _figures_ready(page)
+    _set(page, "depth", 7)
+    page.wait_for_selector("#mag-editor-error", state="visible", timeout=30000)
+    assert "Cell depth" in page.inner_text("#mag-editor-error") and "1–5 mm" in page.inner_text("#mag-editor-error")
+    assert page.is_disabled("#mag-editor-generate")
+    _set(page, "depth", 4)
+    page.wait_for_selector("#mag-editor-error", state="hidden", timeout=30000)
+    assert _uploads(server) == before + ["broken.stl"] or _uploads(server) == sorted(before + ["broken.stl"])
