@@ -26,7 +26,7 @@ TILE = 20.0
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None, layer_height=0.2):
+                fine=None, layer_height=0.2, layout="spread"):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
@@ -53,10 +53,10 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     say("cells")
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
-    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth)
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
-    spacing = max(sz for _, _, _, sz in placed) + gap
+    spacing = max(p[3] for p in placed) + gap
     tiles = _tiles(layer, TILE)
     from . import needle
     from .injection import find_injection
@@ -73,25 +73,25 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
 
     solids, fixes, dropped, tapered = [], 0, 0, 0
     why = {"outside the wall": 0, "too close": 0, "access opening": 0}
-    for c, n, shp, sz in placed:
-        cell = _cell(shp, sz, c, n, depth, layer, tiles)
+    for c, n, shp, sz, u in placed:
+        cell = _cell(shp, sz, c, n, depth, layer, tiles, u=u)
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
             why["outside the wall"] += 1
             continue
-        solids.append((c, n, cell, shp, sz))
+        solids.append((c, n, cell, shp, sz, u))
     # neighbours closer than the minimum wall: taper, then shrink the later cell about its axis, then drop it
     solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk), or None if dropped
     shrunk = set()
     from scipy.spatial import cKDTree
 
-    tree = cKDTree(np.array([c for c, _, _, _, _ in solids]))
+    tree = cKDTree(np.array([x[0] for x in solids]))
     radius = 2.0 * spacing + min_wall
-    for i, (c, n, cell, shp, sz) in enumerate(solids):
+    for i, (c, n, cell, shp, sz, u) in enumerate(solids):
         near = [j for j in tree.query_ball_point(c, radius) if j < i]
         for size_step, outer in STEPS:
             candidate = cell if (size_step, outer) == STEPS[0] else _cell(shp, sz * size_step, c, n, depth, layer,
-                                                                          tiles, outer)
+                                                                          tiles, outer, u)
             if candidate is None:
                 break
             if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
@@ -111,8 +111,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             why["too close"] += 1
             cell = None
         solids_kept[i] = cell
-    kept = [(c, n, solids_kept[i], i in shrunk) for i, (c, n, _, _, _) in enumerate(solids)
-            if solids_kept[i] is not None]
+    kept = [(x[0], x[1], solids_kept[i], i in shrunk) for i, x in enumerate(solids) if solids_kept[i] is not None]
     wall = shell.wall
     if access > 0:
         # an opening through the base into the hollow, for the erasing magnet; cells it would cut go
@@ -181,33 +180,203 @@ def _access_hole(shell, model, diameter):
     return m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low])
 
 
-def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0):
-    """Cell centres over the surface: [(centre (3,), normal (3,), shape, size)].
+LAYOUTS = ("spread", "grid")
+
+
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread"):
+    """Cell centres over the surface: [(centre (3,), normal (3,), shape, size, u (3,))], where `u` is
+    the cell's in-plane orientation (the outline's x axis, a unit vector normal to `normal`).
 
     `region` and `fine` select part of the surface, each by a box {"box": [lo (3,), hi (3,)]} (mm)
     and/or a direction {"direction": (3,), "angle": degrees} that the surface must face. Cells lie
     only in `region` (default: everywhere); inside `fine` ({"size": mm, "shape": optional, plus a
-    selection}) they take the finer size, and coarse cells keep clear of them. With `depth` (mm),
-    the cells' outer ends keep their distance too (see `_spread`).
+    selection}) they take the finer size, and coarse cells keep clear of them.
+
+    `layout` 'spread': an even, irregular spread (see `_spread`; with `depth` (mm) the cells' outer
+    ends keep their distance too), each cell oriented by the world Z. 'grid': a lattice grown over
+    the surface (see `_grow`) whose rows follow it, so squares form grids and hexagons tile.
     """
-    coarse_c, coarse_n = _spread(mesh, float(size) + gap, seed, depth=depth)
+    if layout not in LAYOUTS:
+        raise cellgeom.CellBoundsError("layout must be one of %s, not %r" % (", ".join(LAYOUTS), layout))
+
+    def cells_of(shp, sz, spec, offset):
+        if layout == "grid":
+            c, n, u = _grow(mesh, shp, float(sz), gap, spec, seed + offset)
+        else:
+            c, n = _spread(mesh, float(sz) + gap, seed + offset, depth=depth)
+            u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
+        return c, n, u
+
+    coarse_c, coarse_n, coarse_u = cells_of(shape, size, region, 0)
     keep = _selects(region, coarse_c, coarse_n)
     out = []
     if fine:
         fshape = fine.get("shape", shape)
         fsize = float(fine["size"])
-        fine_c, fine_n = _spread(mesh, fsize + gap, seed + 1, depth=depth)
+        both = None if layout != "grid" else _intersect(region, fine)
+        fine_c, fine_n, fine_u = cells_of(fshape, fsize, both, 1)
         fkeep = _selects(region, fine_c, fine_n) & _selects(fine, fine_c, fine_n)
-        fine_c, fine_n = fine_c[fkeep], fine_n[fkeep]
-        out += [(c, n, fshape, fsize) for c, n in zip(fine_c, fine_n)]
+        fine_c, fine_n, fine_u = fine_c[fkeep], fine_n[fkeep], fine_u[fkeep]
+        out += [(c, n, fshape, fsize, u) for c, n, u in zip(fine_c, fine_n, fine_u)]
         keep &= ~_selects(fine, coarse_c, coarse_n)
         if len(fine_c):
             from scipy.spatial import cKDTree
 
             d, _ = cKDTree(fine_c).query(coarse_c, distance_upper_bound=(size + fsize) / 2.0 + gap)
             keep &= ~np.isfinite(d)
-    out += [(c, n, shape, float(size)) for c, n in zip(coarse_c[keep], coarse_n[keep])]
+    out += [(c, n, shape, float(size), u) for c, n, u in zip(coarse_c[keep], coarse_n[keep], coarse_u[keep])]
     return out
+
+
+def _intersect(a, b):
+    """A selection that holds where both `a` and `b` do (as a callable spec for `_grow`)."""
+    return {"all": [x for x in (a, b) if x]}
+
+
+def _grow(mesh, shape, size, gap, spec, seed, max_seeds=64):
+    """A lattice of cell centres grown over the surface from a seed, one step at a time.
+
+    Squares step `size + gap` along two perpendicular directions, hexagons and circles along six
+    directions 60° apart (hexagons by their width across flats plus `gap`, so neighbours face
+    flat to flat). Each new centre is the surface point closest to the step taken in the tangent
+    plane of its parent, and inherits the parent's orientation turned into its own tangent plane
+    (parallel transport): on developable surfaces (a cup, a strap) the rows stay straight. Steps
+    that leave the selection, fold over an edge or come closer than 0.85 steps to a centre are
+    refused; a new seed starts wherever the lattice has not come within 1.5 steps. In a selected
+    region the first lattice is fitted: moved to take one more row or column where there is room,
+    then centred so that its margins match.
+
+    Returns centres (n, 3), normals (n, 3), orientations u (n, 3).
+    """
+    import trimesh
+
+    from .sdf import SignedDistance
+
+    if shape == "square":
+        step = size + gap
+        dirs = [((1, 0), 0.0), ((0, 1), 90.0), ((-1, 0), 180.0), ((0, -1), 270.0)]
+    else:
+        step = (cellgeom.opening(shape, size) if shape == "hexagon" else size) + gap
+        dirs = [((1, 0), 0.0), ((0, 1), 60.0), ((-1, 1), 120.0), ((-1, 0), 180.0), ((0, -1), 240.0),
+                ((1, -1), 300.0)]
+    surface = SignedDistance(mesh)
+    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (step / 3.0) ** 2) + 500, seed=seed)
+    dense_n = mesh.face_normals[faces]
+    todo = _selects(spec, dense, dense_n)
+    rad = np.radians([a for _, a in dirs])
+    offsets = np.column_stack([np.cos(rad), np.sin(rad)])      # lattice steps in the (u, v) frame
+    from collections import deque
+
+    from scipy.spatial import cKDTree
+
+    def component(p0, n0, u0, taken):
+        """One lattice grown from p0: (centres, normals, frames, xy (lattice position, mm))."""
+        got = {"c": [p0], "n": [n0], "u": [u0], "xy": [np.zeros(2)]}
+        buckets = {}
+
+        def near(q):
+            key = np.floor(q / step).astype(int)
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for dz in (-1, 0, 1):
+                        cell = (key[0] + dx, key[1] + dy, key[2] + dz)
+                        for other in buckets.get(cell, []) + taken.get(cell, []):
+                            if np.dot(other - q, other - q) < (0.85 * step) ** 2:
+                                return True
+            return False
+
+        buckets.setdefault(tuple(np.floor(p0 / step).astype(int)), []).append(p0)
+        queue = deque([((0, 0), 0)])
+        seen = {(0, 0)}
+        while queue:
+            (i, j), k = queue.popleft()
+            p, n, u = got["c"][k], got["n"][k], got["u"][k]
+            v = np.cross(n, u)
+            qs, fs = surface.closest(p + step * (offsets[:, :1] * u + offsets[:, 1:] * v))
+            for ((di, dj), _), off, q, f in zip(dirs, offsets, qs, fs):
+                key = (i + di, j + dj)
+                if key in seen:
+                    continue
+                seen.add(key)
+                nq = surface.fn[f]
+                if np.dot(nq, n) < 0.5 or not _selects(spec, q[None, :], nq[None, :])[0] or near(q):
+                    continue
+                uq = u - np.dot(u, nq) * nq
+                norm = np.linalg.norm(uq)
+                if norm < 1e-6:
+                    continue
+                got["c"].append(q)
+                got["n"].append(nq)
+                got["u"].append(uq / norm)
+                got["xy"].append(got["xy"][k] + step * off)
+                buckets.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
+                queue.append((key, len(got["c"]) - 1))
+        return got
+
+    def margins(got):
+        """(low, high) room left between the lattice and the selection's edge along u and v, mm."""
+        c = np.array(got["c"])
+        d, k = cKDTree(c).query(dense[todo], distance_upper_bound=1.5 * step)
+        ok = np.isfinite(d)
+        if not ok.any():
+            return np.zeros(2), np.zeros(2)
+        pts, k = dense[todo][ok], k[ok]
+        rel = pts - c[k]
+        u = np.array(got["u"])[k]
+        v = np.cross(np.array(got["n"])[k], u)
+        xy = np.array(got["xy"])[k] + np.column_stack([np.einsum("ij,ij->i", rel, u), np.einsum("ij,ij->i", rel, v)])
+        lattice = np.array(got["xy"])
+        return lattice.min(axis=0) - xy.min(axis=0), xy.max(axis=0) - lattice.max(axis=0)
+
+    def moved(p0, n0, u0, shift):
+        q, f = surface.closest((p0 + shift[0] * u0 + shift[1] * np.cross(n0, u0))[None, :])
+        nq = surface.fn[f[0]]
+        uq = u0 - np.dot(u0, nq) * nq
+        return q[0], nq, uq / max(np.linalg.norm(uq), 1e-12)
+
+    centres, normals, frames = [], [], []
+    taken = {}
+    for round_ in range(max_seeds):
+        if not todo.any():
+            break
+        idx = np.nonzero(todo)[0]
+        # the first seed: the selected point nearest the selection's centroid; later ones: the
+        # first point not yet covered
+        pick = idx[np.argmin(np.linalg.norm(dense[idx] - dense[idx].mean(axis=0), axis=1))] if not centres else idx[0]
+        seed_p, seed_n = dense[pick], dense_n[pick]
+        seed_u = _frame(seed_n)[0]
+        got = component(seed_p, seed_n, seed_u, taken)
+        if spec and round_ == 0:
+            # fit the lattice to a selected region: slide it to one edge if another row or column
+            # would fit that way, then centre it so that the margins match
+            low, high = margins(got)
+            if np.any(low + high >= step):
+                shift = np.where(low + high >= step, -low + 0.02 * step, 0.0)
+                seed_p, seed_n, seed_u = moved(seed_p, seed_n, seed_u, shift)
+                got = component(seed_p, seed_n, seed_u, taken)
+                low, high = margins(got)
+            shift = np.clip((high - low) / 2.0, -step / 2.0, step / 2.0)
+            if np.any(np.abs(shift) > 0.02 * step):
+                candidate = component(*moved(seed_p, seed_n, seed_u, shift), taken)
+                if len(candidate["c"]) >= len(got["c"]):
+                    got = candidate
+        if len(got["c"]) == 1 and any(np.dot(o - got["c"][0], o - got["c"][0]) < (0.85 * step) ** 2
+                                      for o in centres):
+            todo[pick] = False
+            continue
+        for q, nq, uq in zip(got["c"], got["n"], got["u"]):
+            centres.append(q)
+            normals.append(nq)
+            frames.append(uq)
+            taken.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
+        # dense points the lattice now covers are done
+        # (a point within 1.5 steps of a centre is a lattice's edge, not ground to seed again)
+        d, _ = cKDTree(np.array(centres)).query(dense[todo], distance_upper_bound=1.5 * step)
+        todo[np.nonzero(todo)[0][np.isfinite(d)]] = False
+        todo[pick] = False
+    if not centres:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    return np.array(centres), np.array(normals), np.array(frames)
 
 
 def _selects(spec, points, normals):
@@ -215,6 +384,8 @@ def _selects(spec, points, normals):
     mask = np.ones(len(points), dtype=bool)
     if not spec:
         return mask
+    for part in spec.get("all", ()):
+        mask &= _selects(part, points, normals)
     if spec.get("box") is not None:
         lo, hi = np.asarray(spec["box"], dtype=float).reshape(2, 3)
         mask &= np.all((points >= lo) & (points <= hi), axis=1)
@@ -325,12 +496,13 @@ def _frame(n):
     return u, np.cross(n, u)
 
 
-def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0):
-    """The convex cell at foot point `c` (on M) along normal `n`, clipped to `layer`; its outer end
-    is `outer_scale` times the full cross-section."""
+def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
+    """The convex cell at foot point `c` (on M) along normal `n` with its outline's x axis along
+    `u` (default: `_frame`), clipped to `layer`; its outer end is `outer_scale` times the full
+    cross-section."""
     m3 = _require_manifold()
     outline = np.asarray(cellgeom.outline(shape, size, (0.0, 0.0), segments=24).exterior.coords)[:-1]
-    u, v = _frame(n)
+    u, v = _frame(n) if u is None else (u, np.cross(n, u))
     ring = outline[:, :1] * u + outline[:, 1:2] * v
     outer = c + n * (depth + 0.5) + ring * outer_scale  # past M' so the clip makes the outer face
     inner = c - n * 0.5 + ring * TAPER            # past M likewise

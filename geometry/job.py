@@ -34,6 +34,8 @@ PARAMETERS = (
     Param("up", "z", choices=("z", "y"), hint="the model's up axis (scans often use y)"),
     Param("rotate", None, kind="vector", unit="°", hint="rotation about X, Y, Z"),
     Param("shape", "hexagon", choices=cellgeom.SHAPES, hint="cross-section of the cells"),
+    Param("layout", "spread", choices=("spread", "grid"),
+          hint="an even spread over the whole model, or a lattice whose rows follow the surface"),
     Param("cell_size", 4.0, 0.5, 20.0, 0.1, "mm", "diameter / side / width across corners"),
     Param("gap", 1.0, cellgeom.MIN_WALL, 5.0, 0.1, "mm", "wall between neighbouring cells"),
     Param("depth", 4.0, 1.0, cellgeom.MAX_DEPTH, 0.1, "mm", "how far the powder travels; at most 5 mm"),
@@ -170,7 +172,7 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
-                                    region=region, fine=fine)
+                                    region=region, fine=fine, layout=params["layout"])
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],

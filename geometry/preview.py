@@ -7,7 +7,7 @@ in the tangent plane at its centre, lifted a little off the surface so it draws 
 import numpy as np
 
 from . import cells as cellgeom
-from .design import _frame, place_cells
+from .design import place_cells
 
 #: Lift of the outlines off the surface, mm.
 LIFT = 0.05
@@ -18,7 +18,7 @@ STATUSES = ("ok", "adjusted", "not_injectable", "too_close")
 
 
 def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL, seed=0, segments=24,
-            region=None, fine=None, depth=4.0, needle_od=None):
+            region=None, fine=None, depth=4.0, needle_od=None, layout="spread"):
     """Cell outlines for `mesh` (trimesh.Trimesh, mm); `region` and `fine` as in `design.place_cells`.
 
     Returns
@@ -29,15 +29,15 @@ def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL
       cell (see `predict`); 'tops' (n,) float, the height of each cell's top, mm; 'volumes' (n,)
       float, each kept cell's volume on a flat surface, mm³ (0 for cells expected to be dropped).
     """
-    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth)
-    centres = np.array([c for c, _, _, _ in placed]).reshape(-1, 3)
-    normals = np.array([n for _, n, _, _ in placed]).reshape(-1, 3)
-    sizes = np.array([sz for _, _, _, sz in placed], dtype=float)
-    shapes = [shp for _, _, shp, _ in placed]
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout)
+    centres = np.array([p[0] for p in placed]).reshape(-1, 3)
+    normals = np.array([p[1] for p in placed]).reshape(-1, 3)
+    sizes = np.array([p[3] for p in placed], dtype=float)
+    shapes = [p[2] for p in placed]
     outlines = []
-    for c, n, shp, sz in placed:
+    for c, n, shp, sz, u in placed:
         ring = np.asarray(cellgeom.outline(shp, sz, (0.0, 0.0), segments=segments).exterior.coords)[:-1]
-        u, v = _frame(n)
+        v = np.cross(n, u)
         outlines.append(c + n * LIFT + ring[:, :1] * u + ring[:, 1:2] * v)
     status, scale = predict(centres, shapes, sizes, min_wall, needle_od)
     # a cell reaches from M out to M' (depth along its normal) and half its size across

@@ -35,6 +35,8 @@ def main(argv=None):
     p.add_argument("--up", default="z", choices=("z", "y"), help="the model's up axis")
     p.add_argument("--rotate", type=float, nargs=3, metavar=("X", "Y", "Z"), help="rotation in degrees")
     _cell_arguments(p, "hexagon", "--cell-size", 4.0)
+    p.add_argument("--layout", default="spread", choices=("spread", "grid"),
+                   help="an even spread, or a lattice whose rows follow the surface (squares in grids, hexagons tiled)")
     p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm (finer: slower, more exact)")
     p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
     for prefix, what in (("region", "where cells go (default: everywhere)"),
@@ -120,7 +122,7 @@ def _design(args):
         sys.stderr.flush()
 
     raw = {"model_size": args.size or 0, "scale": args.scale, "up": args.up, "rotate": args.rotate,
-           "shape": args.shape, "cell_size": args.cell_size, "gap": args.gap, "depth": args.depth,
+           "shape": args.shape, "layout": args.layout, "cell_size": args.cell_size, "gap": args.gap, "depth": args.depth,
            "screen": args.screen, "access": args.access, "grid": args.grid, "dump_tray": not args.no_dump_tray,
            "region": args.region_dir or "all", "region_angle": args.region_angle,
            "region_box": [args.region_box[:3], args.region_box[3:]] if args.region_box else None,

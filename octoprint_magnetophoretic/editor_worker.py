@@ -123,7 +123,7 @@ def preview(mesh, params, settings=None):
     region, fine = job.selections(params)
     od = needle.outer_diameter(params["needle_gauge"])
     p = outlines(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"], region=region,
-                 fine=fine, depth=params["depth"], needle_od=od)
+                 fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"])
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]

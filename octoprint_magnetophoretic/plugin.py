@@ -996,6 +996,8 @@ EDITOR_TEXT = {
     "model_size": (N_("Model size"), N_("Largest extent of the model after scaling")),
     "up": (N_("Up axis"), N_("The model's up axis (scans often use Y)")),
     "shape": (N_("Cell shape"), N_("Cross-section of the cells")),
+    "layout": (N_("Layout"), N_("An even spread over the whole model, or a lattice whose rows follow the surface "
+                                "(squares in grids, hexagons tiled)")),
     "cell_size": (N_("Cell size"), N_("Diameter, side or width across corners; the opening must clear the needle "
                                       "and stay within 6.5 mm")),
     "gap": (N_("Gap"), N_("Wall between neighbouring cells")),
@@ -1011,7 +1013,7 @@ EDITOR_TEXT = {
 }
 CHOICE_TEXT = {
     "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
-    "y": N_("Y is up (scans)"), "all": N_("everywhere"), "+x": N_("facing +X"), "-x": N_("facing -X"),
+    "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"), "+x": N_("facing +X"), "-x": N_("facing -X"),
     "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"), "+z": N_("facing up"), "-z": N_("facing down"),
 }
 #: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).

@@ -126,14 +126,14 @@ def test_cell_outer_ends_keep_apart_in_concave_regions():
     spacing, depth = 5.0, 4.0
 
     def closest_ends(placed):
-        ends = np.array([c + depth * n for c, n, _, _ in placed])
+        ends = np.array([p[0] + depth * p[1] for p in placed])
         return cKDTree(ends).query(ends, k=2)[0][:, 1].min()
 
     naive = place_cells(mesh, "hexagon", 4.0, 1.0)
     aware = place_cells(mesh, "hexagon", 4.0, 1.0, depth=depth)
     assert closest_ends(naive) < 0.8 * spacing  # the problem is real on this shape
     assert closest_ends(aware) >= 0.8 * spacing - 1e-6
-    feet = np.array([c for c, _, _, _ in aware])
+    feet = np.array([p[0] for p in aware])
     assert cKDTree(feet).query(feet, k=2)[0][:, 1].min() > 0.8 * spacing
     assert len(aware) > 0.7 * len(naive)  # spread wider, not emptied
 

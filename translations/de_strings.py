@@ -262,4 +262,8 @@ DE = {
     'writing the files': 'Dateien werden geschrieben',
     '{blocks} injection stops, {cells} cells, {ml} ml, {minutes} min added.': '{blocks} Injektionsstopps, {cells} Zellen, {ml} ml, {minutes} min zusätzlich.',
     '{cells} cells ({adjusted} adjusted, {dropped} dropped, {injectable} injectable), {ml} ml in the cells; body {triangles} triangles; worst offset deviation {dev} mm.': '{cells} Zellen ({adjusted} angepasst, {dropped} entfernt, {injectable} injizierbar), {ml} ml in den Zellen; Körper {triangles} Dreiecke; größte Versatzabweichung {dev} mm.',
+    "Layout": "Anordnung",
+    "An even spread over the whole model, or a lattice whose rows follow the surface (squares in grids, hexagons tiled)": "Gleichmäßig über das ganze Modell verteilt oder ein Gitter, dessen Reihen der Oberfläche folgen (Quadrate im Raster, Sechsecke lückenlos)",
+    "even spread": "gleichmäßig verteilt",
+    "lattice": "Gitter",
 }

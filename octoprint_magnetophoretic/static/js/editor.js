@@ -5,7 +5,7 @@
 $(function () {
     var BASE = "plugin/magnetophoretic/editor/";
     var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
-    var SHOWN = ["model_size", "up", "shape", "cell_size", "gap", "depth", "screen", "access", "region",
+    var SHOWN = ["model_size", "up", "shape", "layout", "cell_size", "gap", "depth", "screen", "access", "region",
                  "region_angle", "fine_size", "fine_region", "fine_angle", "dump_tray"];
 
     function decode(b64, Type) {
