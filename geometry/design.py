@@ -145,11 +145,16 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     adjusted = [i for i, k in enumerate(kept) if k[3]]
     warnings = []
     worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
+    thinnest = min(shell.deviation["screens"].values())
     if worst > screen / 2.0:
         # either the grid is too coarse or the model's surface passes through itself, which flips
         # the distance's sign near the buried part
         warnings.append("the shell deviates up to %.2f mm from the requested offsets (99 %% within %.2f mm): use a "
                         "finer grid, or repair self-intersections of the model" % (worst, shell.deviation["wall"]["p99"]))
+    elif thinnest < 0.9 * screen:
+        # flat faces cut the creases of the offsets (where two parts of the model are equally near)
+        warnings.append("the thinnest screen is %.2f mm (asked: %.2f mm), in creases of the offsets; a finer grid "
+                        "(--grid) makes it thicker" % (thinnest, screen))
     info = {"shell": shell.deviation, "fixes": fixes, "tapered": tapered, "adjusted": adjusted, "dropped": dropped,
             "dropped_why": why, "checks": checks, "grid": grid,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": warnings, "shift": shift}

@@ -53,7 +53,7 @@ PARAMETERS = (
     Param("fine_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from the fine direction"),
     Param("fine_box", None, kind="box", unit="mm", hint="the fine cells inside this box of the placed model"),
     Param("dump_tray", True, kind="bool", hint="print a tray beside the model for the needle's purges"),
-    Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing (finer: slower, more exact)"),
+    Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing: the finest detail the shell follows (finer: slower)"),
 )
 BY_KEY = {p.key: p for p in PARAMETERS}
 

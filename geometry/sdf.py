@@ -78,6 +78,23 @@ class SignedDistance:
         q, face, _, _ = self._nearest(points, k)
         return q, face
 
+    def project(self, points, level, k=CANDIDATES):
+        """(n, 3) points moved along the line from their closest surface point to where the signed
+        distance is `level` (mm, positive inside): onto the exact offset surface at `level`."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.empty_like(points)
+        for lo in range(0, len(points), CHUNK):
+            p = points[lo:lo + CHUNK]
+            q, face, reg, dist = self._nearest(p, k)
+            normal = self._normal(face, reg)
+            r = p - q
+            # outward direction: away from the surface for outside points, toward it for inside ones
+            out_dir = np.where((dist > 1e-9)[:, None], r / np.maximum(dist, 1e-12)[:, None], normal)
+            inside = np.einsum("ij,ij->i", r, normal) < 0
+            out_dir[inside & (dist > 1e-9)] *= -1.0
+            out[lo:lo + CHUNK] = q - out_dir * level
+        return out
+
     def _nearest(self, p, k):
         _, idx = self.tree.query(p, k=k)
         idx = idx.reshape(len(p), -1)

@@ -16,18 +16,23 @@ from .meshes import _require_manifold, to_trimesh
 from .sdf import SignedDistance
 
 
+#: Surface points measured for the deviation and screen figures (a fixed random subset).
+SAMPLES = 40000
+
+
 @dataclass
 class Shell:
     wall: object            # manifold3d.Manifold: the printed wall, from M - screen to M' + screen
     outer: object           # manifold3d.Manifold: M', M offset by the cell depth
-    deviation: dict         # {"wall", "outer"}: worst |distance - requested| of the output vertices, mm
+    deviation: dict         # {"wall", "outer"}: |distance - requested| over surface samples, mm;
+                            # "screens": {"outer", "inner"}: the thinnest screen found, mm
     grid: float             # grid spacing, mm
 
 
 class _Grid:
     """Signed distance on manifold's body-centred cubic sampling of a box (doubled indices)."""
 
-    def __init__(self, sd, lo, counts, h, band):
+    def __init__(self, sd, lo, counts, h, band, inner_band=None):
         self.lo = np.asarray(lo, dtype=np.float64)
         self.h = float(h)
         self.counts = np.asarray(counts)
@@ -39,7 +44,7 @@ class _Grid:
             shape = tuple(len(a) for a in axes)
             coords = [self.lo[k] + axes[k] * self.h / 2.0 for k in range(3)]
             pts = np.stack(np.meshgrid(*coords, indexing="ij"), axis=-1).reshape(-1, 3)
-            vals = _band_sdf(sd, pts, shape, band)
+            vals = _band_sdf(sd, pts, shape, band, inner_band)
             ix = np.ix_(axes[0] + 1, axes[1] + 1, axes[2] + 1)
             values[ix] = vals.reshape(shape)
         values[np.isnan(values)] = -band  # never sampled by manifold
@@ -65,38 +70,44 @@ class _Grid:
         return [*self.lo, *hi]
 
 
-def _band_sdf(sd, pts, shape, band):
-    """Signed distance within `band` of the surface; outside it only the sign, as +-band.
+def _band_sdf(sd, pts, shape, band, inner_band=None):
+    """Signed distance within `band` of the surface outside and `inner_band` inside (default: the
+    same); elsewhere only the sign, as +-band.
 
     Which points are near comes from a Euclidean distance transform of the grid nodes that hold
-    surface samples (cheap, within a node of the truth); points beyond the band form connected
-    regions that lie wholly inside or outside the model (the band separates them), and one exact
-    query per region gives its sign.
+    surface samples (cheap, within a node of the truth). The points beyond the narrower band form
+    connected regions that lie wholly inside or outside the model (the band separates them); one
+    exact query per region gives its sign, and only outside regions get exact distances out to
+    `band` (the offsets inside the model go no deeper than `inner_band`).
     """
+    inner_band = band if inner_band is None else min(inner_band, band)
     origin = pts[0]
     h = float(np.max(np.abs(pts[1] - pts[0])))  # the last axis varies fastest: its step is the spacing
     marks = np.zeros(shape, dtype=bool)
     idx = np.round((sd.tree.data - origin) / h).astype(np.int64)
     ok = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
     marks[tuple(idx[ok].T)] = True
-    approx = ndimage.distance_transform_edt(~marks) * h
-    near = (approx <= band + 1.5 * h).ravel()
+    approx = (ndimage.distance_transform_edt(~marks) * h).ravel()
+    core = approx <= inner_band + 1.5 * h
     out = np.empty(len(pts), dtype=np.float64)
-    out[near] = sd(pts[near])
-    far = ~near.reshape(shape)
-    labels, count = ndimage.label(far)
+    out[core] = sd(pts[core])
+    labels, count = ndimage.label(~core.reshape(shape))
     if count:
         flat = labels.ravel()
         first = np.full(count + 1, -1, dtype=np.int64)
         order = np.nonzero(flat)[0]
         first[flat[order[::-1]]] = order[::-1]  # first index of each label
-        reps = first[1:]
-        signs = np.sign(sd(pts[reps], k=16))
-        out[~near] = signs[flat[~near] - 1] * band
+        signs = np.sign(sd(pts[first[1:]], k=16))
+        rest = ~core
+        point_sign = signs[flat[rest] - 1]
+        out[rest] = point_sign * band
+        exact = np.nonzero(rest)[0][(point_sign < 0) & (approx[rest] <= band + 1.5 * h)]
+        if len(exact):
+            out[exact] = sd(pts[exact])
     return out
 
 
-def make_shell(mesh, depth, screen, grid=0.7, tolerance=-1):
+def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True):
     """Build the shell of a closed mesh (trimesh.Trimesh, mm).
 
     Parameters
@@ -106,26 +117,40 @@ def make_shell(mesh, depth, screen, grid=0.7, tolerance=-1):
     screen : float
       Screen thickness H_os, mm, on both sides of the cells.
     grid : float
-      Spacing of the signed-distance grid, mm (accuracy and time grow as it shrinks).
+      Spacing of the signed-distance grid, mm: the offsets' resolution (how fine a detail they
+      follow); time and triangle count grow as it shrinks.
+    snap : bool
+      Move the offsets' vertices onto the exact offset surfaces.
     """
     m3 = _require_manifold()
     sd = SignedDistance(mesh)
     pad = depth + screen + 2 * grid
     lo = mesh.bounds[0] - pad
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
-    g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid)
+    g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
     bounds = g.bounds()
     v = g.values
-    # three offsets, each cleaned of spurious voids and crumbs: a model whose surface passes through
-    # itself (a horn buried in a head) has inner walls that flip the distance's sign near them
-    outer = _clean(m3.Manifold.level_set(g.function(v + depth), bounds, grid, 0.0, tolerance))
-    outer_screen = _clean(m3.Manifold.level_set(g.function(v + depth + screen), bounds, grid, 0.0, tolerance))
-    inner = _clean(m3.Manifold.level_set(g.function(v - screen), bounds, grid, 0.0, tolerance))
+    # three offsets, each cleaned of spurious voids and crumbs (a model whose surface passes through
+    # itself, a horn buried in a head, has inner walls that flip the distance's sign near them), then
+    # each vertex moved onto the exact offset surface: the level set alone is off by up to a third
+    # of the grid in creases, which would thin the screens there
+    def offset(level):
+        solid = _clean(m3.Manifold.level_set(g.function(v - level), bounds, grid, 0.0, tolerance))
+        return solid.warp_batch(lambda x: sd.project(x, level)) if snap else solid
+
+    outer = offset(-depth)
+    outer_screen = offset(-(depth + screen))
+    inner = offset(screen)
     wall = outer_screen - inner
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
             raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
     dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _deviation(sd, wall, [-(depth + screen), screen])}
+    # the screens as printed: outer screen surface to M' (over the cells), inner surface to M
+    outer_sd = SignedDistance(to_trimesh(outer))
+    # (nanmin: degenerate faces of a broken model give NaN normals, not distances)
+    dev["screens"] = {"outer": float(np.nanmin(np.abs(outer_sd(_samples(outer_screen))))),
+                      "inner": float(np.nanmin(np.abs(sd(_samples(inner)))))}
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid)
 
 
@@ -140,9 +165,21 @@ def _clean(solid, crumb=0.01):
     return m3.Manifold.batch_boolean(keep, m3.OpType.Add) if len(keep) > 1 else keep[0]
 
 
+def _samples(solid, count=SAMPLES):
+    """Up to `count` points of the solid's surface, mm: vertices and triangle centroids (where a
+    flat face cuts the corner of a curved offset), a fixed random subset of them."""
+    mesh = solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    tris = np.asarray(mesh.tri_verts, dtype=np.int64)
+    pts = np.vstack([verts, verts[tris].mean(axis=1)])
+    if len(pts) > count:
+        pts = pts[np.random.default_rng(0).choice(len(pts), count, replace=False)]
+    return pts
+
+
 def _deviation(sd, solid, levels):
-    verts = np.asarray(solid.to_mesh().vert_properties, dtype=np.float64)[:, :3]
-    d = sd(verts)
+    """Worst, 99th percentile and mean |distance - nearest requested level| over `_samples`."""
+    d = sd(_samples(solid))
     err = np.min(np.abs(d[:, None] - np.asarray(levels)[None, :]), axis=1)
     return {"max": float(err.max()), "p99": float(np.quantile(err, 0.99)), "mean": float(err.mean())}
 

@@ -37,7 +37,7 @@ def main(argv=None):
     _cell_arguments(p, "hexagon", "--cell-size", 4.0)
     p.add_argument("--layout", default="spread", choices=("spread", "grid"),
                    help="an even spread, or a lattice whose rows follow the surface (squares in grids, hexagons tiled)")
-    p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm (finer: slower, more exact)")
+    p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm: the finest detail the shell follows")
     p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
     for prefix, what in (("region", "where cells go (default: everywhere)"),
                          ("fine", "where cells take --fine-size")):

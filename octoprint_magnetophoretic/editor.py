@@ -7,13 +7,11 @@ No Flask here: the plugin's routes check permissions and paths, then call `Edito
 import json
 import os
 import shutil
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from . import children
 #: Longest a preview request may take (the first one loads and repairs the model).
 PREVIEW_TIMEOUT = 120.0
 
@@ -23,21 +21,7 @@ class EditorError(Exception):
 
 
 def _child(mode, log):
-    """A worker child; its stderr goes to the file `log` (a pipe nobody reads would fill and block it)."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
-    with open(log, "w", encoding="utf-8") as err:
-        return subprocess.Popen([sys.executable, "-m", "octoprint_magnetophoretic.editor_worker", mode],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err, env=env, text=True,
-                                bufsize=1)
-
-
-def _tail(log, chars=2000):
-    try:
-        with open(log, "r", encoding="utf-8", errors="replace") as handle:
-            return handle.read()[-chars:]
-    except OSError:
-        return ""
+    return children.spawn("octoprint_magnetophoretic.editor_worker", mode, log=log)
 
 
 class PreviewWorker:
@@ -68,9 +52,8 @@ class PreviewWorker:
                 self._proc = None
                 if code == -9:
                     return {"ok": False, "kind": "model", "error": "the preview took longer than %d s" % timeout}
-                last = _tail(self._log).strip().splitlines()[-1:] or [""]
                 return {"ok": False, "kind": "internal", "error": "the preview process stopped (exit %s) %s; it "
-                        "restarts on the next change" % (code, last[0])}
+                        "restarts on the next change" % (code, children.last_line(self._log))}
             return json.loads(line)
 
     def close(self):
@@ -143,40 +126,17 @@ class Editor:
         proc.kill()
 
     def _run(self, job_id, proc, req, out, timeout, log):
-        expired = threading.Event()
-
-        def expire():
-            expired.set()
-            proc.kill()
-
-        timer = threading.Timer(timeout, expire)
-        timer.start()
-        result = None
-        try:
-            proc.stdin.write(json.dumps(req))
-            proc.stdin.close()
-            for line in proc.stdout:
-                try:
-                    msg = json.loads(line)
-                except ValueError:
-                    continue
-                if "stage" in msg:
-                    self._update(job_id, stage=msg["stage"], progress=msg.get("progress"))
-                else:
-                    result = msg
-            proc.wait()
-            err = _tail(log)
-        finally:
-            timer.cancel()
+        result, expired = children.converse(
+            proc, req, timeout, lambda msg: self._update(job_id, stage=msg.get("stage"), progress=msg.get("progress")))
+        err = children.tail(log)
         with self._lock:
             cancelled = self._job and self._job["id"] == job_id and self._job["state"] == "cancelling"
         try:
             if cancelled:
                 self._finish(job_id, "cancelled", None, None)
             elif result is None:
-                last = err.strip().splitlines()[-1:] or [""]
-                reason = ("it took longer than %d s (setting editor.timeout)" % timeout if expired.is_set() else
-                          "the design process stopped (exit %s) %s" % (proc.returncode, last[0]))
+                reason = ("it took longer than %d s (setting editor.timeout)" % timeout if expired else
+                          "the design process stopped (exit %s) %s" % (proc.returncode, children.last_line(log)))
                 if self._logger:
                     self._logger.error("Design generation failed: %s\n%s", reason, err)
                 self._finish(job_id, "failed", reason, None)

@@ -20,6 +20,8 @@ import sys
 
 import numpy as np
 
+from .children import emit
+
 #: Share of the generation time each stage takes on the bunny (for the progress bar).
 STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
 
@@ -157,19 +159,12 @@ def serve():
             reply = {"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"}
         except Exception as exc:  # reported to the editor, the session goes on
             reply = _error(exc, req)
-        sys.stdout.write(json.dumps(reply) + "\n")
-        sys.stdout.flush()
+        emit(reply)
     return 0
 
 
 def generate():
     req = json.loads(sys.stdin.read())
-    out = sys.stdout
-
-    def emit(obj):
-        out.write(json.dumps(obj) + "\n")
-        out.flush()
-
     shares = dict(STAGES)
 
     def say(stage):

@@ -7,18 +7,14 @@ synchronously in a worker process (`worker`) while the upload request waits, so 
 """
 
 import json
-import logging
 import os
-import subprocess
-import sys
 import tempfile
 import threading
-import time
 
 import flask
 import octoprint.plugin
 from flask_babel import gettext
-from octoprint.access import ADMIN_GROUP, USER_GROUP
+from octoprint.access import ADMIN_GROUP
 from octoprint.access.permissions import Permissions
 from octoprint.events import Events
 from octoprint.filemanager import valid_file_type
@@ -26,8 +22,8 @@ from octoprint.filemanager.util import DiskFileWrapper
 
 from geometry.bundle import DesignError
 
-from . import __version__, injector, slicer
-from .designs import DesignStore, mesh_names, safe_id
+from . import __version__, children, injector, slicer
+from .designs import DesignStore, safe_id
 from .editor import Editor, EditorError
 from .engine import settings as engine_settings
 from .engine.settings import N_, TABLE, Settings, SettingsError, flatten, nest
@@ -492,7 +488,6 @@ class MagnetophoreticPlugin(
 
     def on_event(self, event, payload):
         if event == Events.PRINT_STARTED:
-            path = (payload or {}).get("path") or ""
             self._printing_processed = self._is_processed(payload)
             if self._printing_processed:
                 problem = self._profile_problem()
@@ -765,35 +760,20 @@ class MagnetophoreticPlugin(
     def _run_engine(self, src, design_json, out, label):
         job = {"src": src, "design": design_json, "out": out, "settings": self.engine_settings().as_nested()}
         timeout = float(self._settings.get(["processing", "timeout"]) or 600)
-        env = dict(os.environ)
-        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
-        proc = subprocess.Popen([sys.executable, "-m", "octoprint_magnetophoretic.worker"], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
-        timer = threading.Timer(timeout, proc.kill)
-        timer.start()
-        result = None
-        try:
-            proc.stdin.write(json.dumps(job))
-            proc.stdin.close()
-            for line in proc.stdout:
-                try:
-                    msg = json.loads(line)
-                except ValueError:
-                    continue
-                if "progress" in msg:
-                    self._plugin_manager.send_plugin_message(IDENTIFIER, {"type": "progress", "path": label,
-                                                                          "progress": msg["progress"]})
-                else:
-                    result = msg
-            proc.wait()
-        finally:
-            timer.cancel()
+        log = os.path.join(self.get_plugin_data_folder(), "engine-%d.log" % threading.get_ident())
+        proc = children.spawn("octoprint_magnetophoretic.worker", log=log)
+
+        def progress(msg):
+            if "progress" in msg:
+                self._plugin_manager.send_plugin_message(IDENTIFIER, {"type": "progress", "path": label,
+                                                                      "progress": msg["progress"]})
+
+        result, expired = children.converse(proc, job, timeout, progress)
         if result is None:
-            err = proc.stderr.read()[-500:] if proc.stderr else ""
-            reason = "it took longer than %d s" % timeout if proc.returncode in (-9,) else \
-                "the engine stopped (exit %s) %s" % (proc.returncode, err.strip().splitlines()[-1:] or "")
-            return {"ok": False, "error": reason, "kind": "internal"}
+            reason = "it took longer than %d s" % timeout if expired else \
+                "the engine stopped (exit %s) %s" % (proc.returncode, children.last_line(log))
+            result = {"ok": False, "error": reason, "kind": "internal"}
+        _unlink(log)
         return result
 
     def _process_stored(self, path, design_id=None):

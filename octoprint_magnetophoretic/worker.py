@@ -9,14 +9,11 @@ stdout: {"progress": 0..1} while working, then {"ok": true, "report": {...}} or
 import json
 import sys
 
+from .children import emit
+
 
 def main():
     job = json.loads(sys.stdin.read())
-    out = sys.stdout
-
-    def emit(obj):
-        out.write(json.dumps(obj) + "\n")
-        out.flush()
 
     last = [0.0]
 

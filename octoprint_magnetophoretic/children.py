@@ -1,0 +1,77 @@
+"""Worker child processes: native code that aborts or runs out of memory ends the child, never the
+OctoPrint server. A child reads one JSON job on stdin and writes JSON lines on stdout: progress,
+then one result (a line with "ok"). Its stderr goes to a log file (a pipe nobody reads would fill
+up and block it).
+"""
+
+import json
+import os
+import subprocess
+import sys
+import threading
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def spawn(module, *args, log):
+    """Start `python -m module args...` with this checkout importable; stderr to the file `log`."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    with open(log, "w", encoding="utf-8") as err:
+        return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=err, env=env, text=True, bufsize=1)
+
+
+def converse(proc, job, timeout, on_progress):
+    """Send `job` to `proc`, hand every progress line to `on_progress(msg)` and wait for the end.
+
+    Returns (result message or None, True if the child was killed for taking over `timeout` s).
+    """
+    expired = threading.Event()
+
+    def expire():
+        expired.set()
+        proc.kill()
+
+    timer = threading.Timer(timeout, expire)
+    timer.start()
+    result = None
+    try:
+        proc.stdin.write(json.dumps(job))
+        proc.stdin.close()
+        for line in proc.stdout:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            if "ok" in msg:
+                result = msg
+            else:
+                on_progress(msg)
+        proc.wait()
+    except (BrokenPipeError, OSError):
+        proc.kill()
+        proc.wait()
+    finally:
+        timer.cancel()
+    return result, expired.is_set()
+
+
+def tail(log, chars=2000):
+    """The end of a child's log, or ''."""
+    try:
+        with open(log, "r", encoding="utf-8", errors="replace") as handle:
+            return handle.read()[-chars:]
+    except OSError:
+        return ""
+
+
+def last_line(log):
+    lines = tail(log).strip().splitlines()
+    return lines[-1] if lines else ""
+
+
+def emit(obj):
+    """In a child: write one JSON line to stdout, at once (the parent reads as it goes)."""
+    sys.stdout.write(json.dumps(obj) + "\n")
+    sys.stdout.flush()
