@@ -96,7 +96,7 @@ class SignedDistance:
         return out
 
     def _nearest(self, p, k):
-        _, idx = self.tree.query(p, k=k)
+        _, idx = self.tree.query(p, k=k, workers=-1)  # every core: the KD search is most of the time
         idx = idx.reshape(len(p), -1)
         faces = self.owner[idx]                                     # (n, k)
         q, region = closest_on_triangles(np.repeat(p, faces.shape[1], axis=0), *self._corners(faces.ravel()))

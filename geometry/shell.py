@@ -65,9 +65,16 @@ class _Grid:
 
         return f
 
-    def bounds(self):
-        hi = self.lo + (self.counts + 1e-6) * self.h  # manifold: spacing = extent / floor(extent / edge)
-        return [*self.lo, *hi]
+    def bounds(self, box=None):
+        """The level set's box: the whole grid, or the grid nodes covering `box` ((2, 3) mm) plus
+        two nodes (a smaller box means fewer calls of the Python callback)."""
+        lo_i, hi_i = np.zeros(3, dtype=int), self.counts.copy()
+        if box is not None:
+            lo_i = np.clip(np.floor((np.asarray(box[0]) - self.lo) / self.h).astype(int) - 2, 0, self.counts)
+            hi_i = np.clip(np.ceil((np.asarray(box[1]) - self.lo) / self.h).astype(int) + 2, 0, self.counts)
+        lo = self.lo + lo_i * self.h
+        hi = lo + (hi_i - lo_i + 1e-6) * self.h  # manifold: spacing = extent / floor(extent / edge)
+        return [*lo, *hi]
 
 
 def _band_sdf(sd, pts, shape, band, inner_band=None):
@@ -128,14 +135,15 @@ def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True):
     lo = mesh.bounds[0] - pad
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
-    bounds = g.bounds()
     v = g.values
     # three offsets, each cleaned of spurious voids and crumbs (a model whose surface passes through
     # itself, a horn buried in a head, has inner walls that flip the distance's sign near them), then
     # each vertex moved onto the exact offset surface: the level set alone is off by up to a third
     # of the grid in creases, which would thin the screens there
     def offset(level):
-        solid = _clean(m3.Manifold.level_set(g.function(v - level), bounds, grid, 0.0, tolerance))
+        # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
+        box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
+        solid = _clean(m3.Manifold.level_set(g.function(v - level), g.bounds(box), grid, 0.0, tolerance))
         return solid.warp_batch(lambda x: sd.project(x, level)) if snap else solid
 
     outer = offset(-depth)

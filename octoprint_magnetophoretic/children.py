@@ -13,13 +13,26 @@ import threading
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+#: Children run at a lower priority: their numpy and KD searches use every core, and a print's
+#: serial traffic in the server must not wait for them (a Raspberry Pi has four cores in all).
+NICE = 10
+
+
 def spawn(module, *args, log):
     """Start `python -m module args...` with this checkout importable; stderr to the file `log`."""
     env = dict(os.environ)
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
     with open(log, "w", encoding="utf-8") as err:
         return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=err, env=env, text=True, bufsize=1)
+                                stdout=subprocess.PIPE, stderr=err, env=env, text=True, bufsize=1,
+                                preexec_fn=_lower_priority if hasattr(os, "nice") else None)
+
+
+def _lower_priority():
+    try:
+        os.nice(NICE)
+    except OSError:
+        pass
 
 
 def converse(proc, job, timeout, on_progress):
