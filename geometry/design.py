@@ -1,15 +1,17 @@
-"""A model -> a printable magnetophoretic body with closed cells (first version).
+"""A model -> a printable magnetophoretic body with closed cells.
 
-Steps: the shell (`shell`); cell centres spread evenly over M (Poisson-disk sampling); per cell a
-convex solid from the cross-section on M' (outer end) to a tapered copy on M (inner end), clipped
-to the layer between M and M'; pairs closer than the minimum wall are resolved by shrinking (then
-dropping) a cell; the body is the wall minus the cells, checked by its volume.
+Steps: the shell (`shell`); cell centres over M, spread evenly or on a lattice (`place_cells`);
+per cell a convex solid from the cross-section on M' (outer end) to a tapered copy on M (inner
+end), clipped to the layer between M and M'; pairs closer than the minimum wall are resolved by
+tapering the outer end, then shrinking, then dropping a cell; the body is the wall minus the
+cells, checked by its volume.
 """
 
 import numpy as np
 
 from . import cells as cellgeom
-from .meshes import _require_manifold, to_trimesh
+from .meshes import _require_manifold, to_manifold, to_trimesh
+from .sdf import SignedDistance
 from .shell import make_shell
 
 #: Inner end of a cell relative to its outer end (cells converge on convex regions).
@@ -46,14 +48,14 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     cellgeom.check_bounds(shape, size, depth, screen, gap, needle_gauge)
     if fine:
         cellgeom.check_bounds(fine.get("shape", shape), fine["size"], depth, screen, gap, needle_gauge)
-    from .meshes import to_manifold
-
     say("shell")
-    shell = make_shell(mesh, depth=depth, screen=screen, grid=grid)
+    surface = SignedDistance(mesh)  # one for the offsets and the placement
+    shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface)
     say("cells")
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
-    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout)
+    placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout,
+                         surface=surface)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
     spacing = max(p[3] for p in placed) + gap
@@ -188,7 +190,7 @@ def _access_hole(shell, model, diameter):
 LAYOUTS = ("spread", "grid")
 
 
-def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread"):
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread", surface=None):
     """Cell centres over the surface: [(centre (3,), normal (3,), shape, size, u (3,))], where `u` is
     the cell's in-plane orientation (the outline's x axis, a unit vector normal to `normal`).
 
@@ -200,15 +202,18 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
     `layout` 'spread': an even, irregular spread (see `_spread`; with `depth` (mm) the cells' outer
     ends keep their distance too), each cell oriented by the world Z. 'grid': a lattice grown over
     the surface (see `_grow`) whose rows follow it, so squares form grids and hexagons tile.
+
+    `surface` : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
     """
     if layout not in LAYOUTS:
         raise cellgeom.CellBoundsError("layout must be one of %s, not %r" % (", ".join(LAYOUTS), layout))
+    surface = surface or SignedDistance(mesh)
 
     def cells_of(shp, sz, spec, offset):
         if layout == "grid":
-            c, n, u = _grow(mesh, shp, float(sz), gap, spec, seed + offset)
+            c, n, u = _grow(mesh, surface, shp, float(sz), gap, spec, seed + offset)
         else:
-            c, n = _spread(mesh, float(sz) + gap, seed + offset, depth=depth)
+            c, n = _spread(mesh, surface, float(sz) + gap, seed + offset, depth=depth)
             u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
         return c, n, u
 
@@ -238,7 +243,7 @@ def _intersect(a, b):
     return {"all": [x for x in (a, b) if x]}
 
 
-def _grow(mesh, shape, size, gap, spec, seed, max_seeds=64):
+def _grow(mesh, surface, shape, size, gap, spec, seed, max_seeds=64):
     """A lattice of cell centres grown over the surface from a seed, one step at a time.
 
     Squares step `size + gap` along two perpendicular directions, hexagons and circles along six
@@ -255,8 +260,6 @@ def _grow(mesh, shape, size, gap, spec, seed, max_seeds=64):
     """
     import trimesh
 
-    from .sdf import SignedDistance
-
     if shape == "square":
         step = size + gap
         dirs = [((1, 0), 0.0), ((0, 1), 90.0), ((-1, 0), 180.0), ((0, -1), 270.0)]
@@ -264,7 +267,6 @@ def _grow(mesh, shape, size, gap, spec, seed, max_seeds=64):
         step = (cellgeom.opening(shape, size) if shape == "hexagon" else size) + gap
         dirs = [((1, 0), 0.0), ((0, 1), 60.0), ((-1, 1), 120.0), ((-1, 0), 180.0), ((0, -1), 240.0),
                 ((1, -1), 300.0)]
-    surface = SignedDistance(mesh)
     dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (step / 3.0) ** 2) + 500, seed=seed)
     dense_n = mesh.face_normals[faces]
     todo = _selects(spec, dense, dense_n)
@@ -401,7 +403,7 @@ def _selects(spec, points, normals):
     return mask
 
 
-def _spread(mesh, spacing, seed, iterations=16, depth=0.0):
+def _spread(mesh, surface, spacing, seed, iterations=16, depth=0.0):
     """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
 
     Poisson-disk selection from dense samples (`_poisson`), then rounds of repulsion between
@@ -413,13 +415,10 @@ def _spread(mesh, spacing, seed, iterations=16, depth=0.0):
     import trimesh
     from scipy.spatial import cKDTree
 
-    from .sdf import SignedDistance
-
     dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
     chosen = _poisson(dense, 0.85 * spacing, np.random.default_rng(seed))
     pts = dense[chosen]
     nrm = mesh.face_normals[faces[chosen]]
-    surface = SignedDistance(mesh)
     for round_ in range(iterations):
         feet = cKDTree(pts).query_pairs(spacing, output_type="ndarray")
         pairs = feet

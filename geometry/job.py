@@ -149,12 +149,13 @@ def selections(params):
     return region, fine
 
 
-def load(path, params):
-    """(mesh, repairs) of the model at `path`, scaled and placed as `params` say."""
-    from .load import load_model
+def load(path, params, max_faces=None):
+    """(mesh, repairs) of the model at `path`, scaled and placed as `params` say; more triangles
+    than `max_faces` (default: load.MAX_FACES) are refused."""
+    from .load import MAX_FACES, load_model
 
     return load_model(path, scale=params["scale"], size=params["model_size"] or None, rotate=params["rotate"],
-                      up=params["up"])
+                      up=params["up"], max_faces=max_faces or MAX_FACES)
 
 
 def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None):

@@ -20,7 +20,7 @@ class ModelError(ValueError):
     """A model file cannot be made into a printable solid; the message says why."""
 
 
-def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=True):
+def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=True, max_faces=MAX_FACES):
     """Load, repair and place a model.
 
     Parameters
@@ -37,6 +37,8 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
       The model's up axis; 'y' (common in scans) is turned to z.
     place_on_bed : bool
       Move the bottom to z = 0 and centre X and Y on 0.
+    max_faces : int
+      Refuse inputs with more triangles than this.
 
     Returns
     -------
@@ -61,8 +63,8 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
         raise ModelError("cannot read %s: %s" % (path, exc)) from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ModelError("%s holds no triangles (a point cloud or an empty file)" % path)
-    if len(loaded.faces) > MAX_FACES:
-        raise ModelError("%s has %d triangles, more than %d: simplify it first" % (path, len(loaded.faces), MAX_FACES))
+    if len(loaded.faces) > max_faces:
+        raise ModelError("%s has %d triangles, more than %d: simplify it first" % (path, len(loaded.faces), max_faces))
     mesh, repairs = repair(loaded)
     transform = np.eye(4)
     if up == "y":

@@ -114,7 +114,7 @@ def _band_sdf(sd, pts, shape, band, inner_band=None):
     return out
 
 
-def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True):
+def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True, surface=None):
     """Build the shell of a closed mesh (trimesh.Trimesh, mm).
 
     Parameters
@@ -128,9 +128,10 @@ def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True):
       follow); time and triangle count grow as it shrinks.
     snap : bool
       Move the offsets' vertices onto the exact offset surfaces.
+    surface : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
     """
     m3 = _require_manifold()
-    sd = SignedDistance(mesh)
+    sd = surface or SignedDistance(mesh)
     pad = depth + screen + 2 * grid
     lo = mesh.bounds[0] - pad
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)

@@ -89,9 +89,10 @@ class Editor:
         return self.preview_worker.request({"op": "model", "path": path, "params": params, "gauge": gauge,
                                             "max_faces": max_faces, "label": label})
 
-    def preview(self, path, params, gauge, max_faces, settings, label=None):
+    def preview(self, path, params, gauge, max_faces, settings, layer_height, label=None):
         return self.preview_worker.request({"op": "preview", "path": path, "params": params, "gauge": gauge,
-                                            "max_faces": max_faces, "settings": settings, "label": label})
+                                            "max_faces": max_faces, "settings": settings,
+                                            "layer_height": layer_height, "label": label})
 
     # -- generation
     def job(self):

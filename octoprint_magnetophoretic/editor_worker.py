@@ -6,7 +6,7 @@ that aborts or runs out of memory ends the child, never the OctoPrint server.
 
 `serve` reads one JSON request per line on stdin and answers one JSON line on stdout; it keeps
 the last loaded model, so a parameter change costs only the placement. Requests:
-{"op": "model" | "preview", "path", "params", "gauge", "max_faces", "settings"}.
+{"op": "model" | "preview", "path", "params", "gauge", "max_faces", "settings", "layer_height", "label"}.
 
 `generate` reads one JSON job {"path", "params", "gauge", "max_faces", "out", "name", "layer_height"}
 and writes {"stage", "progress"} lines, then {"ok": true, "design", "summary", "cells"} or
@@ -72,6 +72,7 @@ class Session:
     def __init__(self):
         self.key = None
         self.mesh = None
+        self.surface = None
         self.repairs = []
 
     def model(self, req):
@@ -85,12 +86,11 @@ class Session:
         key = (path, st.st_mtime_ns, st.st_size, params["model_size"], params["scale"], params["up"],
                tuple(params["rotate"] or ()))
         if key != self.key:
-            self.key, self.mesh = None, None
-            old, load.MAX_FACES = load.MAX_FACES, max_faces
-            try:
-                self.mesh, self.repairs = job.load(path, params)
-            finally:
-                load.MAX_FACES = old
+            from geometry.sdf import SignedDistance
+
+            self.key, self.mesh, self.surface = None, None, None
+            self.mesh, self.repairs = job.load(path, params, max_faces=max_faces)
+            self.surface = SignedDistance(self.mesh)  # kept with the model: previews reuse it
             self.key = key
         return params
 
@@ -104,14 +104,14 @@ class Session:
                     "positions": _b64(m.vertices, "<f4"), "indices": _b64(m.faces, "<u4")}
         if op == "preview":
             params = self.model(req)
-            return dict(preview(self.mesh, params, req.get("settings")), ok=True,
+            return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface), ok=True,
                         key="%x" % (hash(self.key) & 0xFFFFFFFF))
         if op == "ping":
             return {"ok": True}
         return {"ok": False, "error": "unknown request %r" % op, "kind": "internal"}
 
 
-def preview(mesh, params, settings=None):
+def preview(mesh, params, settings=None, layer_height=None, surface=None):
     """The preview of `params` on `mesh` as JSON-ready data: outlines (flat float32, base64) with
     their point counts, a status per cell, and the figures the editor shows beside the view."""
     from geometry import job, needle
@@ -125,13 +125,12 @@ def preview(mesh, params, settings=None):
     region, fine = job.selections(params)
     od = needle.outer_diameter(params["needle_gauge"])
     p = outlines(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"], region=region,
-                 fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"])
+                 fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface)
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
-    settings = dict(settings or {})
-    layer = float(settings.pop("layer_height", None) or 0.2)
-    s = Settings.from_mapping(settings)
+    layer = float(layer_height or 0.2)
+    s = Settings.from_mapping(settings or {})
     heights = block_heights(p["tops"][injected], layer) if injected else []
     blocks = len(heights)
     cell_ml = float(p["volumes"][injected].sum()) / 1000.0
@@ -178,8 +177,7 @@ def generate():
         max_faces = int(req.get("max_faces") or load.MAX_FACES)
         _check_file(req["path"], max_faces)
         say("load")
-        load.MAX_FACES = max_faces
-        mesh, repairs = job.load(req["path"], params)
+        mesh, repairs = job.load(req["path"], params, max_faces=max_faces)
         path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=say,
                                 model_name=req.get("model_name"))
         say("check")

@@ -433,8 +433,9 @@ class MagnetophoreticPlugin(
         if op == "model":
             reply = self._editor.model(disk, params, gauge, self._editor_max_faces(), label=path)
         else:
-            settings = dict(self.engine_settings().as_nested(), layer_height=slicer.DEFAULT_PROFILE["layer_height"])
-            reply = self._editor.preview(disk, params, gauge, self._editor_max_faces(), settings, label=path)
+            reply = self._editor.preview(disk, params, gauge, self._editor_max_faces(),
+                                         self.engine_settings().as_nested(), slicer.DEFAULT_PROFILE["layer_height"],
+                                         label=path)
         if not reply.get("ok"):
             return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds") else 500)
         return flask.jsonify(reply)
