@@ -24,13 +24,18 @@ class SignedDistance:
         self.v = np.asarray(mesh.vertices, dtype=np.float64)
         self.f = np.asarray(mesh.faces, dtype=np.int64)
         tri = self.v[self.f]
-        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        # per face: a corner, its two edges and their dot products, for _closest
+        self.a, self.ab, self.ac = tri[:, 0].copy(), tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        self.e = np.stack([np.einsum("ij,ij->i", self.ab, self.ab), np.einsum("ij,ij->i", self.ab, self.ac),
+                           np.einsum("ij,ij->i", self.ac, self.ac)], axis=1)
+        cross = np.cross(self.ab, self.ac)
         area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(area, 1e-300)[:, None]
         self._pseudonormals(tri)
-        # samples: triangle corners' centroid plus random points, about one per spacing^2
+        # samples: every face's centroid, plus random points on faces larger than 2 spacing^2 (one
+        # per spacing^2): small faces with two samples would crowd the k nearest with duplicates
         rng = np.random.default_rng(0)
-        count = np.maximum(1, np.ceil(area / 2.0 / spacing ** 2)).astype(np.int64)
+        count = np.floor(area / 2.0 / spacing ** 2).astype(np.int64)
         owner = np.repeat(np.arange(len(self.f)), count)
         r1, r2 = rng.random(len(owner)), rng.random(len(owner))
         flip = r1 + r2 > 1.0
@@ -72,34 +77,76 @@ class SignedDistance:
             out[lo:lo + CHUNK] = self._chunk(points[lo:lo + CHUNK], k)
         return out
 
+    def signed_with_faces(self, points, k=CANDIDATES):
+        """((n,) signed distances, (n,) int faces their closest points lie on) of (n, 3) points."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        dist, faces = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
+        for lo in range(0, len(points), CHUNK):
+            p = points[lo:lo + CHUNK]
+            q, face, reg, d = self._nearest(p, k)
+            side = np.einsum("ij,ij->i", p - q, self._normal(face, reg))
+            dist[lo:lo + CHUNK] = np.where(side > 0, -1.0, 1.0) * d
+            faces[lo:lo + CHUNK] = face
+        return dist, faces
+
+    def distance_to_faces(self, points, faces):
+        """(n,) unsigned distances of (n, 3) points to the nearest of their (n, c) candidate faces."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        faces = np.asarray(faces, dtype=np.int64).reshape(len(points), -1)
+        out = np.empty(len(points))
+        step = max(1, CHUNK * CANDIDATES // faces.shape[1])
+        for lo in range(0, len(points), step):
+            p, f = points[lo:lo + step], faces[lo:lo + step]
+            rep = np.repeat(p, f.shape[1], axis=0)
+            q, _ = self._on_faces(rep, f.ravel())
+            out[lo:lo + step] = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1).min(axis=1)
+        return out
+
     def closest(self, points, k=CANDIDATES):
         """(q (n, 3), face (n,) int): the closest surface point of each of (n, 3) points and its face."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         q, face, _, _ = self._nearest(points, k)
         return q, face
 
-    def project(self, points, level, k=CANDIDATES):
+    def project(self, points, level, k=CANDIDATES, directions=False):
         """(n, 3) points moved along the line from their closest surface point to where the signed
-        distance is `level` (mm, positive inside): onto the exact offset surface at `level`."""
+        distance is `level` (mm, positive inside): onto the exact offset surface at `level`.
+        With `directions`, also the (n, 3) unit outward directions of those lines.
+
+        A point moved away from the surface can pass the medial axis (beside a sharp edge, where
+        the closest point changes), so it lands off the offset; those are projected again from
+        where they landed, which moves them toward the surface and is exact."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty_like(points)
+        dirs = np.empty_like(points)
         for lo in range(0, len(points), CHUNK):
-            p = points[lo:lo + CHUNK]
-            q, face, reg, dist = self._nearest(p, k)
-            normal = self._normal(face, reg)
-            r = p - q
-            # outward direction: away from the surface for outside points, toward it for inside ones
-            out_dir = np.where((dist > 1e-9)[:, None], r / np.maximum(dist, 1e-12)[:, None], normal)
-            inside = np.einsum("ij,ij->i", r, normal) < 0
-            out_dir[inside & (dist > 1e-9)] *= -1.0
-            out[lo:lo + CHUNK] = q - out_dir * level
-        return out
+            out[lo:lo + CHUNK], dirs[lo:lo + CHUNK], away = self._project(points[lo:lo + CHUNK], level, k)
+            todo = np.nonzero(away)[0] + lo
+            for _ in range(3):
+                if not len(todo):
+                    break
+                before = out[todo]
+                out[todo], dirs[todo], _ = self._project(before, level, k)
+                todo = todo[np.linalg.norm(out[todo] - before, axis=1) > 1e-6]
+        return (out, dirs) if directions else out
+
+    def _project(self, p, level, k):
+        q, face, reg, dist = self._nearest(p, k)
+        normal = self._normal(face, reg)
+        r = p - q
+        # outward direction: away from the surface for outside points, toward it for inside ones
+        out_dir = np.where((dist > 1e-9)[:, None], r / np.maximum(dist, 1e-12)[:, None], normal)
+        inside = np.einsum("ij,ij->i", r, normal) < 0
+        out_dir[inside & (dist > 1e-9)] *= -1.0
+        # moved away from the surface (or across it): may have passed the medial axis
+        away = (inside != (level > 0)) | (dist < abs(level))
+        return q - out_dir * level, out_dir, away
 
     def _nearest(self, p, k):
         _, idx = self.tree.query(p, k=k, workers=-1)  # every core: the KD search is most of the time
         idx = idx.reshape(len(p), -1)
         faces = self.owner[idx]                                     # (n, k)
-        q, region = closest_on_triangles(np.repeat(p, faces.shape[1], axis=0), *self._corners(faces.ravel()))
+        q, region = self._on_faces(np.repeat(p, faces.shape[1], axis=0), faces.ravel())
         d = np.linalg.norm(np.repeat(p, faces.shape[1], axis=0) - q, axis=1).reshape(len(p), -1)
         best = np.argmin(d, axis=1)
         rows = np.arange(len(p))
@@ -114,9 +161,10 @@ class SignedDistance:
         side = np.einsum("ij,ij->i", p - qb, normal)
         return np.where(side > 0, -1.0, 1.0) * dist
 
-    def _corners(self, faces):
-        t = self.v[self.f[faces]]
-        return t[:, 0], t[:, 1], t[:, 2]
+    def _on_faces(self, p, faces):
+        """closest_on_triangles of points p (n, 3) to faces (n,)."""
+        e = self.e[faces]
+        return _closest(p, self.a[faces], self.ab[faces], self.ac[faces], e[:, 0], e[:, 1], e[:, 2])
 
     def _normal(self, face, region):
         n = self.fn[face].copy()
@@ -137,40 +185,34 @@ REGIONS = {1: ("edge", 0), 2: ("edge", 1), 3: ("edge", 2), 4: ("vertex", 0), 5: 
 
 def closest_on_triangles(p, a, b, c):
     """Closest points on triangles (a, b, c) to points p, all (n, 3); and the region code (n,) int."""
-    ab, ac, ap = b - a, c - a, p - a
+    ab, ac = b - a, c - a
+    return _closest(p, a, ab, ac, np.einsum("ij,ij->i", ab, ab), np.einsum("ij,ij->i", ab, ac),
+                    np.einsum("ij,ij->i", ac, ac))
+
+
+def _closest(p, a, ab, ac, e00, e01, e11):
+    """closest_on_triangles from a corner, its edges ab, ac (n, 3) and their dot products
+    ab.ab, ab.ac, ac.ac (n,) (per face, so a caller can keep them): Ericson's regions, with the
+    six dot products with p reduced to two and the region's point as barycentric weights, so
+    only two passes over (n, 3) arrays remain."""
+    ap = p - a
     d1 = np.einsum("ij,ij->i", ab, ap)
     d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
+    d3, d4 = d1 - e00, d2 - e01  # with p - b
+    d5, d6 = d1 - e01, d2 - e11  # with p - c
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
-    q = np.empty_like(p)
-    region = np.zeros(len(p), dtype=np.int8)
-    done = np.zeros(len(p), dtype=bool)
-
-    def put(mask, value, code):
-        mask = mask & ~done
-        q[mask] = value[mask] if value.ndim == 2 else value
-        region[mask] = code
-        done[mask] = True
-
     with np.errstate(divide="ignore", invalid="ignore"):
-        put((d1 <= 0) & (d2 <= 0), a, 4)
-        put((d3 >= 0) & (d4 <= d3), b, 5)
-        put((d6 >= 0) & (d5 <= d6), c, 6)
-        v = d1 / (d1 - d3)
-        put((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * v[:, None], 1)
-        w = d2 / (d2 - d6)
-        put((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * w[:, None], 3)
-        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        put((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0), b + (c - b) * w[:, None], 2)
+        conditions = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
+                      (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+                      (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         denom = 1.0 / (va + vb + vc)
-        v = vb * denom
-        w = vc * denom
-        put(np.ones(len(p), dtype=bool), a + ab * v[:, None] + ac * w[:, None], 0)
-    return q, region
+        zero, one = np.zeros_like(d1), np.ones_like(d1)
+        v = np.select(conditions, [zero, one, zero, t_ab, zero, 1.0 - t_bc], vb * denom)
+        w = np.select(conditions, [zero, zero, one, zero, t_ac, t_bc], vc * denom)
+    region = np.select(conditions, [4, 5, 6, 1, 3, 2], 0).astype(np.int8)
+    return a + ab * v[:, None] + ac * w[:, None], region

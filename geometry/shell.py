@@ -6,18 +6,24 @@ Offsets come from one signed-distance grid and manifold3d's level set, so they s
 concave and high-curvature regions where moving vertices along normals self-intersects.
 """
 
-import array
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
+from .levelset import level_set
 from .meshes import _require_manifold, to_trimesh
 from .sdf import SignedDistance
 
 
 #: Surface points measured for the deviation and screen figures (a fixed random subset).
 SAMPLES = 40000
+#: Tolerance of the offsets' simplification, in grid spacings.
+SIMPLIFY = 0.02
+#: Largest sag (mm) of an offset's edge across a crease before it is split.
+CREASE_SAG = 0.03
+#: Shift of the lattice from the model's box, in spacings (see make_shell).
+LATTICE_SHIFT = 0.3183
 
 
 @dataclass
@@ -30,51 +36,31 @@ class Shell:
 
 
 class _Grid:
-    """Signed distance on manifold's body-centred cubic sampling of a box (doubled indices)."""
+    """Signed distance on a body-centred cubic lattice over a box: corner nodes lo + i h
+    (i = 0..counts) and centre nodes lo + (j - 1/2) h (j = 0..counts + 1)."""
 
     def __init__(self, sd, lo, counts, h, band, inner_band=None):
         self.lo = np.asarray(lo, dtype=np.float64)
         self.h = float(h)
         self.counts = np.asarray(counts)
-        self.size = 2 * self.counts + 3           # doubled index -1 .. 2n+1, stored shifted by +1
-        values = np.full(tuple(self.size), np.nan, dtype=np.float32)
-        for parity in (0, 1):
-            # parity 0: corners i = 0..n (doubled 2i); parity 1: centres i = -1..n (doubled 2i+1)
-            axes = [np.arange(0, 2 * n + 1, 2) if parity == 0 else np.arange(-1, 2 * n + 2, 2) for n in self.counts]
+        self.values = []
+        for kind in (0, 1):
+            axes = [self.lo[k] + (np.arange(n + 1 + kind) - 0.5 * kind) * self.h for k, n in enumerate(self.counts)]
             shape = tuple(len(a) for a in axes)
-            coords = [self.lo[k] + axes[k] * self.h / 2.0 for k in range(3)]
-            pts = np.stack(np.meshgrid(*coords, indexing="ij"), axis=-1).reshape(-1, 3)
-            vals = _band_sdf(sd, pts, shape, band, inner_band)
-            ix = np.ix_(axes[0] + 1, axes[1] + 1, axes[2] + 1)
-            values[ix] = vals.reshape(shape)
-        values[np.isnan(values)] = -band  # never sampled by manifold
-        self.values = values
+            pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            self.values.append(_band_sdf(sd, pts, shape, band, inner_band).reshape(shape).astype(np.float32))
 
-    def function(self, values):
-        """A scalar callback for manifold's level set that looks `values` (shaped like
-        self.values) up at (x, y, z): manifold only asks at its own grid points."""
-        flat = array.array("f", np.ascontiguousarray(values, dtype=np.float32).ravel().tobytes())
-        sy, sz = int(self.size[1]), int(self.size[2])
-        syz = sy * sz
-        s = 2.0 / self.h
-        # +1 shifts doubled index -1 to 0; +0.5 rounds (every coordinate is within 1e-9 of a node)
-        ox, oy, oz = (float(v) * s - 1.5 for v in self.lo)
-
-        def f(x, y, z):
-            return flat[int(x * s - ox) * syz + int(y * s - oy) * sz + int(z * s - oz)]
-
-        return f
-
-    def bounds(self, box=None):
-        """The level set's box: the whole grid, or the grid nodes covering `box` ((2, 3) mm) plus
-        two nodes (a smaller box means fewer calls of the Python callback)."""
+    def level_set(self, level, box=None):
+        """(vertices (k, 3), faces (m, 3)) of the closed surface where the distance is `level`
+        (mm, positive inside), from the lattice nodes covering `box` ((2, 3) mm) plus two."""
         lo_i, hi_i = np.zeros(3, dtype=int), self.counts.copy()
         if box is not None:
             lo_i = np.clip(np.floor((np.asarray(box[0]) - self.lo) / self.h).astype(int) - 2, 0, self.counts)
             hi_i = np.clip(np.ceil((np.asarray(box[1]) - self.lo) / self.h).astype(int) + 2, 0, self.counts)
-        lo = self.lo + lo_i * self.h
-        hi = lo + (hi_i - lo_i + 1e-6) * self.h  # manifold: spacing = extent / floor(extent / edge)
-        return [*lo, *hi]
+        a, b = self.values
+        a = a[tuple(slice(l, u + 1) for l, u in zip(lo_i, hi_i))]
+        b = b[tuple(slice(l, u + 2) for l, u in zip(lo_i, hi_i))]
+        return level_set(a, b, self.lo + lo_i * self.h, self.h, level)
 
 
 def _band_sdf(sd, pts, shape, band, inner_band=None):
@@ -97,7 +83,7 @@ def _band_sdf(sd, pts, shape, band, inner_band=None):
     approx = (ndimage.distance_transform_edt(~marks) * h).ravel()
     core = approx <= inner_band + 1.5 * h
     out = np.empty(len(pts), dtype=np.float64)
-    out[core] = sd(pts[core])
+    out[core], core_face = sd.signed_with_faces(pts[core])
     labels, count = ndimage.label(~core.reshape(shape))
     if count:
         flat = labels.ravel()
@@ -110,11 +96,26 @@ def _band_sdf(sd, pts, shape, band, inner_band=None):
         out[rest] = point_sign * band
         exact = np.nonzero(rest)[0][(point_sign < 0) & (approx[rest] <= band + 1.5 * h)]
         if len(exact):
-            out[exact] = sd(pts[exact])
+            # farther out, the closest triangle is one of those closest to the nearest core nodes
+            # of the point and of its six neighbours: exact distances without a KD search, which is
+            # slowest far from the surface
+            face_of = np.full(len(pts), -1, dtype=np.int64)
+            face_of[core] = core_face
+            near = ndimage.distance_transform_edt(~core.reshape(shape), return_distances=False,
+                                                  return_indices=True)
+            near = np.ravel_multi_index(tuple(near.reshape(3, -1)), shape)
+            cell = np.array(np.unravel_index(exact, shape)).T
+            cands = [face_of[near[exact]]]
+            for axis in range(3):
+                for step in (-1, 1):
+                    nb = cell.copy()
+                    nb[:, axis] = np.clip(nb[:, axis] + step, 0, shape[axis] - 1)
+                    cands.append(face_of[near[np.ravel_multi_index(tuple(nb.T), shape)]])
+            out[exact] = -sd.distance_to_faces(pts[exact], np.column_stack(cands))
     return out
 
 
-def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True, surface=None):
+def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
     """Build the shell of a closed mesh (trimesh.Trimesh, mm).
 
     Parameters
@@ -132,23 +133,42 @@ def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True, surface=N
     """
     m3 = _require_manifold()
     sd = surface or SignedDistance(mesh)
-    pad = depth + screen + 2 * grid
+    # a lattice node exactly on an offset (a flat face on the model's box, at a round offset)
+    # would leave a dent that folds when the vertices go onto the offset: the lattice is shifted
+    # off round multiples of the spacing
+    pad = depth + screen + (2 + LATTICE_SHIFT) * grid
     lo = mesh.bounds[0] - pad
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
-    v = g.values
-    # three offsets, each cleaned of spurious voids and crumbs (a model whose surface passes through
-    # itself, a horn buried in a head, has inner walls that flip the distance's sign near them), then
-    # each vertex moved onto the exact offset surface: the level set alone is off by up to a third
-    # of the grid in creases, which would thin the screens there
-    def offset(level):
+    # three offsets, each vertex moved onto the exact offset surface (the lattice's linear
+    # interpolation is off by up to a third of the spacing in creases, which would thin the
+    # screens there), then cleaned of spurious voids and crumbs (a model whose surface passes
+    # through itself, a horn buried in a head, has inner walls that flip the distance's sign)
+    def offset(level, refine=True):
         # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
         box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
-        solid = _clean(m3.Manifold.level_set(g.function(v - level), g.bounds(box), grid, 0.0, tolerance))
-        return solid.warp_batch(lambda x: sd.project(x, level)) if snap else solid
+        verts, faces = g.level_set(level, box)
+        solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
+        if solid.status() != m3.Error.NoError:
+            raise ValueError("the offset by %.2f mm is not a closed surface (%s)" % (-level, solid.status().name))
+        # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
+        # within a fiftieth of the spacing (about half the triangles go)
+        solid = solid.simplify(SIMPLIFY * grid)
+        if snap:
+            mesh_gl = solid.to_mesh()
+            verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
+                                     directions=True)
+            faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
+            if refine:
+                verts, faces = refine_creases(verts, faces, dirs, level, lambda x: sd.project(x, level, directions=True))
+            solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
+        return _clean(solid)
 
+    # the screens thin where M' bulges out between its vertices (over concave regions) and where
+    # the inner offset bulges toward M (in concave corners); the outer screen's own surface only
+    # strays inward over convex regions, by grid^2 / 8R, so it is left as it is
     outer = offset(-depth)
-    outer_screen = offset(-(depth + screen))
+    outer_screen = offset(-(depth + screen), refine=False)
     inner = offset(screen)
     wall = outer_screen - inner
     for name, solid in (("outer offset", outer), ("wall", wall)):
@@ -163,6 +183,83 @@ def make_shell(mesh, depth, screen, grid=1.0, tolerance=-1, snap=True, surface=N
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid)
 
 
+def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3):
+    """Split the faces of an offset surface that stray from it, with new vertices on it.
+
+    Where an offset bends sharply (outward, over a concave region of the model; inward, around a
+    concave edge), a flat face between vertices on the exact offset strays from it (an edge of
+    length L whose ends' offset directions differ by theta sags about L / 2 tan(theta / 4)), and
+    that sag thins a screen where the face strays outward (along the offset's direction, away
+    from the model for outward offsets, toward it for inward ones). Faces with an edge sagging
+    over half of `tol` (mm) get their centroid projected; where it lies more than `tol` outward of
+    the offset, the face's edges are halved at their projected midpoints, up to `rounds` times.
+    Neighbours split 1-to-2 or 3 so the surface stays closed.
+
+    verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
+    to (points on the offset, their directions). Returns (verts, faces).
+    """
+    checked = np.zeros(0, dtype=np.int64)  # faces whose centroid was found on the offset
+    for _ in range(rounds):
+        nv = len(verts)
+        ends = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)  # face edge k: (k, k + 1)
+        keys, inverse = np.unique(ends[:, 0] << 32 | ends[:, 1], return_inverse=True)
+        inverse = inverse.reshape(-1, 3)
+        a, b = keys >> 32, keys & 0xFFFFFFFF
+        length = np.linalg.norm(verts[a] - verts[b], axis=1)
+        theta = np.arccos(np.clip(np.einsum("ij,ij->i", dirs[a], dirs[b]), -1.0, 1.0))
+        # an edge's sag if the offset were a circular arc through its ends; a face between
+        # creased or saddle-shaped offset strays more, so faces with an edge sagging over half of
+        # `tol` get their centroid projected, and those whose centroid moved more are split
+        # only where the offset directions converge along an edge (a concave bend) can a face
+        # stray outward; over convex bends it lies inside, which thickens the screen
+        converge = np.einsum("ij,ij->i", dirs[b] - dirs[a], verts[b] - verts[a]) < 0
+        sag = np.where(converge, length / 2.0 * np.tan(theta / 4.0), 0.0)[inverse].max(axis=1)
+        corners = np.sort(faces, axis=1)
+        face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
+        maybe = np.nonzero((sag > tol / 2.0) & ~np.isin(face_keys, checked))[0]
+        if not len(maybe):
+            break
+        centroids = verts[faces[maybe]].mean(axis=1)
+        on, out = project(centroids)
+        far = np.einsum("ij,ij->i", centroids - on, out) > tol  # strays outward
+        checked = np.concatenate([checked, face_keys[maybe[~far]]])
+        if not far.any():
+            break
+        split = np.unique(inverse[maybe[far]])
+        new_verts, new_dirs = project((verts[a[split]] + verts[b[split]]) / 2.0)
+        mid = np.full(len(keys), -1, dtype=np.int64)
+        mid[split] = nv + np.arange(len(split))
+        verts, dirs = np.vstack([verts, new_verts]), np.vstack([dirs, new_dirs])
+        faces = _split_faces(faces, mid[inverse])
+    return verts, faces
+
+
+def _split_faces(faces, mids):
+    """Faces (m, 3) with the midpoints (m, 3) of their edges (k, k + 1), -1 where not split:
+    each split face becomes 2, 3 or 4 faces of the same winding."""
+    cut = mids >= 0
+    count = cut.sum(axis=1)
+    # rotate each face so its split edges come first: one split -> edge 0; two -> edges 0, 1
+    turn = np.zeros(len(faces), dtype=np.int64)
+    turn[count == 1] = np.argmax(cut[count == 1], axis=1)
+    two = count == 2
+    turn[two] = (np.argmin(cut[two], axis=1) + 1) % 3  # the edge after the unsplit one
+    order = (np.arange(3)[None, :] + turn[:, None]) % 3
+    v = np.take_along_axis(faces, order, axis=1)
+    m = np.take_along_axis(mids, order, axis=1)
+    out = [faces[count == 0]]
+    one = count == 1
+    out += [np.column_stack([v[one, 0], m[one, 0], v[one, 2]]), np.column_stack([m[one, 0], v[one, 1], v[one, 2]])]
+    out += [np.column_stack([m[two, 0], v[two, 1], m[two, 1]]), np.column_stack([v[two, 0], m[two, 0], m[two, 1]]),
+            np.column_stack([v[two, 0], m[two, 1], v[two, 2]])]
+    three = count == 3
+    out += [np.column_stack([v[three, 0], m[three, 0], m[three, 2]]),
+            np.column_stack([m[three, 0], v[three, 1], m[three, 1]]),
+            np.column_stack([m[three, 2], m[three, 1], v[three, 2]]),
+            np.column_stack([m[three, 0], m[three, 1], m[three, 2]])]
+    return np.vstack(out)
+
+
 def _clean(solid, crumb=0.01):
     """Keep the solid parts of `solid` (volume above `crumb` of the largest); drop voids."""
     m3 = _require_manifold()
@@ -175,12 +272,12 @@ def _clean(solid, crumb=0.01):
 
 
 def _samples(solid, count=SAMPLES):
-    """Up to `count` points of the solid's surface, mm: vertices and triangle centroids (where a
-    flat face cuts the corner of a curved offset), a fixed random subset of them."""
+    """Up to `count` points of the solid's surface, mm: triangle centroids, where a flat face
+    strays most from a curved offset (the vertices lie on it), a fixed random subset of them."""
     mesh = solid.to_mesh()
     verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
     tris = np.asarray(mesh.tri_verts, dtype=np.int64)
-    pts = np.vstack([verts, verts[tris].mean(axis=1)])
+    pts = verts[tris].mean(axis=1)
     if len(pts) > count:
         pts = pts[np.random.default_rng(0).choice(len(pts), count, replace=False)]
     return pts
