@@ -10,7 +10,7 @@ cells, checked by its volume.
 import numpy as np
 
 from . import cells as cellgeom
-from .meshes import _require_manifold, to_manifold, to_trimesh
+from .meshes import _require_manifold, parts, to_manifold, to_trimesh
 from .sdf import SignedDistance
 from .shell import make_shell
 
@@ -59,7 +59,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
     spacing = max(p[3] for p in placed) + gap
-    tiles = _tiles(layer, TILE)
+    tiles = _Tiles(layer)
     from . import needle
     from .injection import find_injection
 
@@ -75,8 +75,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
 
     solids, fixes, dropped, tapered = [], 0, 0, 0
     why = {"outside the wall": 0, "too close": 0, "access opening": 0}
-    for c, n, shp, sz, u in placed:
-        cell = _cell(shp, sz, c, n, depth, layer, tiles, u=u)
+    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer, tiles)):
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
             why["outside the wall"] += 1
@@ -500,47 +499,81 @@ def _frame(n):
     return u, np.cross(n, u)
 
 
-def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
-    """The convex cell at foot point `c` (on M) along normal `n` with its outline's x axis along
-    `u` (default: `_frame`), clipped to `layer`; its outer end is `outer_scale` times the full
-    cross-section."""
+def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):
+    """The convex prism of a cell at foot point `c` (on M) along normal `n`, its outline's x axis
+    along `u` (default: `_frame`), reaching past M and M' (the clip to the layer makes its ends);
+    its outer end is `outer_scale` times the full cross-section."""
     m3 = _require_manifold()
     outline = np.asarray(cellgeom.outline(shape, size, (0.0, 0.0), segments=24).exterior.coords)[:-1]
     u, v = _frame(n) if u is None else (u, np.cross(n, u))
     ring = outline[:, :1] * u + outline[:, 1:2] * v
-    outer = c + n * (depth + 0.5) + ring * outer_scale  # past M' so the clip makes the outer face
-    inner = c - n * 0.5 + ring * TAPER            # past M likewise
-    hull = m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
-    region = _tile_for(tiles, hull, layer)
-    cell = hull ^ region
-    parts = cell.decompose()
-    if not parts:
-        return None
+    outer = c + n * (depth + 0.5) + ring * outer_scale
+    inner = c - n * 0.5 + ring * TAPER
+    return m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
+
+
+def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
+    """The convex cell at foot point `c` (on M) along normal `n` (see `_hull`), clipped to `layer`."""
+    hull = _hull(shape, size, c, n, depth, outer_scale, u)
+    return _largest(hull ^ tiles.around(hull))
+
+
+def _largest(solid):
     # keep the piece around the axis (a clip can cut off slivers elsewhere)
-    return max(parts, key=lambda p: p.volume())
+    pieces = parts(solid)
+    return max(pieces, key=lambda p: p.volume()) if pieces else None
 
 
-def _tiles(layer, size):
+def _cells(placed, depth, layer, tiles):
+    """`_cell` for every placed (c, n, shape, size, u) at once: the hulls that touch no other are
+    clipped to the layer in one intersection and split back apart (one boolean on the layer
+    instead of one per cell); the rest one by one."""
     m3 = _require_manifold()
-    bb = layer.bounding_box()
-    lo, hi = np.array(bb[:3]), np.array(bb[3:])
-    tiles = {}
-    counts = np.maximum(1, np.ceil((hi - lo) / size)).astype(int)
-    for i in range(counts[0]):
-        for j in range(counts[1]):
-            for k in range(counts[2]):
-                a = lo + np.array([i, j, k]) * size - 8.0
-                box = m3.Manifold.cube([size + 16.0] * 3).translate(list(a))
-                piece = layer ^ box
-                if not piece.is_empty():
-                    tiles[(i, j, k)] = (lo + np.array([i, j, k]) * size, piece)
-    return tiles
+    hulls = [_hull(shp, sz, c, n, depth, u=u) for c, n, shp, sz, u in placed]
+    boxes = np.array([h.bounding_box() for h in hulls])
+    union = m3.Manifold.batch_boolean(hulls, m3.OpType.Add)
+    # a hull that touches no other is a part of the union of its own, with its own box and volume
+    alone = np.zeros(len(hulls), dtype=bool)
+    for part in parts(union):
+        # (to within float32, in which the union's vertices come back)
+        match = np.nonzero(np.all(np.abs(boxes - np.array(part.bounding_box())) < 1e-3, axis=1))[0]
+        if len(match) == 1 and abs(part.volume() - hulls[match[0]].volume()) < 1e-4 * part.volume():
+            alone[match[0]] = True
+    pieces = {}
+    if alone.any():
+        clipped = m3.Manifold.batch_boolean([hulls[i] for i in np.nonzero(alone)[0]], m3.OpType.Add) ^ layer
+        axes = np.array([c + n * depth / 2.0 for c, n, _, _, _ in placed])
+        for piece in parts(clipped):
+            bb = np.array(piece.bounding_box())
+            inside = np.nonzero(alone & np.all(bb[:3] >= boxes[:, :3] - 1e-3, axis=1)
+                                & np.all(bb[3:] <= boxes[:, 3:] + 1e-3, axis=1))[0]
+            if not len(inside):
+                continue
+            owner = inside[np.argmin(np.linalg.norm(axes[inside] - (bb[:3] + bb[3:]) / 2.0, axis=1))]
+            if owner not in pieces or piece.volume() > pieces[owner].volume():
+                pieces[owner] = piece
+    return [pieces.get(i) if alone[i] else _largest(hulls[i] ^ tiles.around(hulls[i])) for i in range(len(hulls))]
 
 
-def _tile_for(tiles, hull, layer):
-    bb = hull.bounding_box()
-    lo, hi = np.array(bb[:3]), np.array(bb[3:])
-    for start, piece in tiles.values():
-        if np.all(lo >= start - 8.0) and np.all(hi <= start + TILE + 8.0):
-            return piece
-    return layer
+class _Tiles:
+    """Pieces of the layer around cubes of `size` mm (and `margin` beyond), each made when first
+    asked for: a cell clipped to a piece instead of the whole layer costs a fraction of the time."""
+
+    def __init__(self, layer, size=TILE, margin=8.0):
+        bb = layer.bounding_box()
+        self.layer, self.size, self.margin = layer, size, margin
+        self.lo = np.array(bb[:3])
+        self.pieces = {}
+
+    def around(self, hull):
+        """The piece of the layer that holds `hull` (or the whole layer)."""
+        m3 = _require_manifold()
+        bb = np.array(hull.bounding_box())
+        key = tuple(np.floor((bb[:3] - self.lo) / self.size).astype(int))
+        start = self.lo + np.array(key) * self.size
+        if np.any(bb[:3] < start - self.margin) or np.any(bb[3:] > start + self.size + self.margin):
+            return self.layer
+        if key not in self.pieces:
+            box = m3.Manifold.cube([self.size + 2 * self.margin] * 3).translate(list(start - self.margin))
+            self.pieces[key] = self.layer ^ box
+        return self.pieces[key]

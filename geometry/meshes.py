@@ -99,3 +99,36 @@ def section_polygons(solid, z):
         else:
             result = result.symmetric_difference(p.buffer(0))
     return result
+
+
+def parts(solid):
+    """The connected parts of a manifold3d.Manifold, each a Manifold: what Manifold.decompose()
+    gives, but in time linear in the triangles (decompose takes seconds for a few hundred cells
+    clipped together)."""
+    m3 = _require_manifold()
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    mesh = solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3]
+    tris = np.asarray(mesh.tri_verts, dtype=np.int64)
+    if not len(tris):
+        return []
+    # vertices split for properties are one point: merge them before finding the parts
+    canon = np.arange(len(verts))
+    canon[np.asarray(mesh.merge_from_vert, dtype=np.int64)] = np.asarray(mesh.merge_to_vert, dtype=np.int64)
+    tris = canon[tris]
+    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
+    count, label = connected_components(graph, directed=False)
+    face_label = label[tris[:, 0]]
+    order = np.argsort(face_label, kind="stable")
+    bounds = np.searchsorted(face_label[order], np.arange(count + 1))
+    out = []
+    for k in range(count):
+        faces = tris[order[bounds[k]:bounds[k + 1]]]
+        if not len(faces):
+            continue  # a vertex no triangle uses
+        used, local = np.unique(faces, return_inverse=True)
+        out.append(m3.Manifold(m3.Mesh(vert_properties=verts[used], tri_verts=local.reshape(-1, 3).astype(np.uint32))))
+    return out
