@@ -24,6 +24,9 @@ SHRINK = (0.9, 0.8, 0.7)
 OUTER_TAPER = (0.8, 0.6, 0.45)
 STEPS = ((1.0, 1.0),) + tuple((1.0, t) for t in OUTER_TAPER) + tuple((k, OUTER_TAPER[-1]) for k in SHRINK)
 TILE = 20.0
+#: How far (mm) a cell's surface may move when its triangles are thinned: its inner end carries
+#: the model's own triangulation, which the slicer would otherwise get in full.
+CELL_TOLERANCE = 0.01
 
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
@@ -74,7 +77,19 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         return hasattr(find_injection(cell, layers, od), "volume")
 
     solids, fixes, dropped, tapered = [], 0, 0, 0
-    why = {"outside the wall": 0, "too close": 0, "access opening": 0}
+    why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}
+    if shell.overlap:
+        # parts of the model overlap: a cell on a face buried in another part would be a pocket
+        # inside the print, so cells whose foot lies inside the model are left out
+        from .winding import point_winding
+
+        feet = np.array([c + n * min(0.3, depth / 4.0) for c, n, _, _, _ in placed])
+        buried = point_winding(surface.v, surface.f, feet) > 0
+        why["buried"] = int(buried.sum())
+        dropped += why["buried"]
+        placed = [p for p, b in zip(placed, buried) if not b]
+        if not placed:
+            raise cellgeom.CellBoundsError("no cell fits the selected region")
     for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer, tiles)):
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
@@ -147,6 +162,10 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     warnings = []
     worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
     thinnest = min(shell.deviation["screens"].values())
+    if shell.overlap:
+        warnings.append("parts of the model overlap (its surface passes through itself): the shell follows their "
+                        "outer surface, %d cells on buried faces were left out, and the hollow keeps a wall around "
+                        "the buried faces" % why["buried"])
     if worst > screen / 2.0:
         # either the grid is too coarse or the model's surface passes through itself, which flips
         # the distance's sign near the buried part
@@ -521,7 +540,7 @@ def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
 def _largest(solid):
     # keep the piece around the axis (a clip can cut off slivers elsewhere)
     pieces = parts(solid)
-    return max(pieces, key=lambda p: p.volume()) if pieces else None
+    return max(pieces, key=lambda p: p.volume()).simplify(CELL_TOLERANCE) if pieces else None
 
 
 def _cells(placed, depth, layer, tiles):
@@ -552,7 +571,8 @@ def _cells(placed, depth, layer, tiles):
             owner = inside[np.argmin(np.linalg.norm(axes[inside] - (bb[:3] + bb[3:]) / 2.0, axis=1))]
             if owner not in pieces or piece.volume() > pieces[owner].volume():
                 pieces[owner] = piece
-    return [pieces.get(i) if alone[i] else _largest(hulls[i] ^ tiles.around(hulls[i])) for i in range(len(hulls))]
+    return [pieces[i].simplify(CELL_TOLERANCE) if i in pieces else
+            _largest(hulls[i] ^ tiles.around(hulls[i])) if not alone[i] else None for i in range(len(hulls))]
 
 
 class _Tiles:

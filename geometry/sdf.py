@@ -108,35 +108,42 @@ class SignedDistance:
         q, face, _, _ = self._nearest(points, k)
         return q, face
 
-    def project(self, points, level, k=CANDIDATES, directions=False):
+    def project(self, points, level, k=CANDIDATES, directions=False, side=None):
         """(n, 3) points moved along the line from their closest surface point to where the signed
         distance is `level` (mm, positive inside): onto the exact offset surface at `level`.
         With `directions`, also the (n, 3) unit outward directions of those lines.
 
         A point moved away from the surface can pass the medial axis (beside a sharp edge, where
         the closest point changes), so it lands off the offset; those are projected again from
-        where they landed, which moves them toward the surface and is exact."""
+        where they landed, which moves them toward the surface and is exact.
+
+        `side` (+1 inside, -1 outside) says on which side of the surface all the points lie,
+        where the caller knows it better than the closest face does (a face can point the wrong
+        way where parts of a model overlap)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty_like(points)
         dirs = np.empty_like(points)
         for lo in range(0, len(points), CHUNK):
-            out[lo:lo + CHUNK], dirs[lo:lo + CHUNK], away = self._project(points[lo:lo + CHUNK], level, k)
+            out[lo:lo + CHUNK], dirs[lo:lo + CHUNK], away = self._project(points[lo:lo + CHUNK], level, k, side)
             todo = np.nonzero(away)[0] + lo
             for _ in range(3):
                 if not len(todo):
                     break
                 before = out[todo]
-                out[todo], dirs[todo], _ = self._project(before, level, k)
+                out[todo], dirs[todo], _ = self._project(before, level, k, side)
                 todo = todo[np.linalg.norm(out[todo] - before, axis=1) > 1e-6]
+            # still moving: no point of the offset is near (a part thinner than twice an inward
+            # level), so the point stays where it was
+            out[todo] = points[todo]
         return (out, dirs) if directions else out
 
-    def _project(self, p, level, k):
+    def _project(self, p, level, k, side=None):
         q, face, reg, dist = self._nearest(p, k)
         normal = self._normal(face, reg)
         r = p - q
         # outward direction: away from the surface for outside points, toward it for inside ones
         out_dir = np.where((dist > 1e-9)[:, None], r / np.maximum(dist, 1e-12)[:, None], normal)
-        inside = np.einsum("ij,ij->i", r, normal) < 0
+        inside = np.einsum("ij,ij->i", r, normal) < 0 if side is None else np.full(len(p), side > 0)
         out_dir[inside & (dist > 1e-9)] *= -1.0
         # moved away from the surface (or across it): may have passed the medial axis
         away = (inside != (level > 0)) | (dist < abs(level))

@@ -14,6 +14,7 @@ from scipy import ndimage
 from .levelset import level_set
 from .meshes import _require_manifold, to_trimesh
 from .sdf import SignedDistance
+from .winding import grid_winding
 
 
 #: Surface points measured for the deviation and screen figures (a fixed random subset).
@@ -33,6 +34,8 @@ class Shell:
     deviation: dict         # {"wall", "outer"}: |distance - requested| over surface samples, mm;
                             # "screens": {"outer", "inner"}: the thinnest screen found, mm
     grid: float             # grid spacing, mm
+    overlap: int = 0        # lattice nodes inside two parts of the model at once (its surface
+                            # passes through itself); 0 for a clean model
 
 
 class _Grid:
@@ -44,11 +47,18 @@ class _Grid:
         self.h = float(h)
         self.counts = np.asarray(counts)
         self.values = []
+        self.overlap = 0  # lattice nodes inside more than one part of a self-overlapping model
         for kind in (0, 1):
             axes = [self.lo[k] + (np.arange(n + 1 + kind) - 0.5 * kind) * self.h for k, n in enumerate(self.counts)]
             shape = tuple(len(a) for a in axes)
             pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            self.values.append(_band_sdf(sd, pts, shape, band, inner_band).reshape(shape).astype(np.float32))
+            winding, unsure = grid_winding(sd.v, sd.f, *axes)
+            self.overlap += int(np.count_nonzero((winding > 1) & ~unsure[:, :, None]))
+            inside = (winding > 0).ravel()
+            unsure = np.broadcast_to(unsure[:, :, None], shape).ravel()
+            if unsure.any():  # a ray through an edge: these columns take the closest face's side
+                inside[unsure] = sd(pts[unsure]) > 0
+            self.values.append(_band_sdf(sd, pts, shape, inside, band, inner_band).reshape(shape).astype(np.float32))
 
     def level_set(self, level, box=None):
         """(vertices (k, 3), faces (m, 3)) of the closed surface where the distance is `level`
@@ -63,15 +73,15 @@ class _Grid:
         return level_set(a, b, self.lo + lo_i * self.h, self.h, level)
 
 
-def _band_sdf(sd, pts, shape, band, inner_band=None):
+def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     """Signed distance within `band` of the surface outside and `inner_band` inside (default: the
-    same); elsewhere only the sign, as +-band.
+    same); elsewhere only the side, as +-band. The side of each point is `inside` ((n,) bool, from
+    winding numbers: right where parts of the model overlap), the distance the exact one.
 
     Which points are near comes from a Euclidean distance transform of the grid nodes that hold
-    surface samples (cheap, within a node of the truth). The points beyond the narrower band form
-    connected regions that lie wholly inside or outside the model (the band separates them); one
-    exact query per region gives its sign, and only outside regions get exact distances out to
-    `band` (the offsets inside the model go no deeper than `inner_band`).
+    surface samples (cheap, within a node of the truth). Near points get exact distances by KD
+    search; farther outside ones, out to `band`, exact distances to the closest faces of the
+    nearest near points (the offsets inside the model go no deeper than `inner_band`).
     """
     inner_band = band if inner_band is None else min(inner_band, band)
     origin = pts[0]
@@ -82,36 +92,27 @@ def _band_sdf(sd, pts, shape, band, inner_band=None):
     marks[tuple(idx[ok].T)] = True
     approx = (ndimage.distance_transform_edt(~marks) * h).ravel()
     core = approx <= inner_band + 1.5 * h
-    out = np.empty(len(pts), dtype=np.float64)
-    out[core], core_face = sd.signed_with_faces(pts[core])
-    labels, count = ndimage.label(~core.reshape(shape))
-    if count:
-        flat = labels.ravel()
-        first = np.full(count + 1, -1, dtype=np.int64)
-        order = np.nonzero(flat)[0]
-        first[flat[order[::-1]]] = order[::-1]  # first index of each label
-        signs = np.sign(sd(pts[first[1:]], k=16))
-        rest = ~core
-        point_sign = signs[flat[rest] - 1]
-        out[rest] = point_sign * band
-        exact = np.nonzero(rest)[0][(point_sign < 0) & (approx[rest] <= band + 1.5 * h)]
-        if len(exact):
-            # farther out, the closest triangle is one of those closest to the nearest core nodes
-            # of the point and of its six neighbours: exact distances without a KD search, which is
-            # slowest far from the surface
-            face_of = np.full(len(pts), -1, dtype=np.int64)
-            face_of[core] = core_face
-            near = ndimage.distance_transform_edt(~core.reshape(shape), return_distances=False,
-                                                  return_indices=True)
-            near = np.ravel_multi_index(tuple(near.reshape(3, -1)), shape)
-            cell = np.array(np.unravel_index(exact, shape)).T
-            cands = [face_of[near[exact]]]
-            for axis in range(3):
-                for step in (-1, 1):
-                    nb = cell.copy()
-                    nb[:, axis] = np.clip(nb[:, axis] + step, 0, shape[axis] - 1)
-                    cands.append(face_of[near[np.ravel_multi_index(tuple(nb.T), shape)]])
-            out[exact] = -sd.distance_to_faces(pts[exact], np.column_stack(cands))
+    side = np.where(inside, 1.0, -1.0)
+    out = side * band
+    dist, core_face = sd.signed_with_faces(pts[core])
+    out[core] = side[core] * np.abs(dist)
+    exact = np.nonzero(~core & ~inside & (approx <= band + 1.5 * h))[0]
+    if len(exact):
+        # farther out, the closest triangle is one of those closest to the nearest core nodes
+        # of the point and of its six neighbours: exact distances without a KD search, which is
+        # slowest far from the surface
+        face_of = np.full(len(pts), -1, dtype=np.int64)
+        face_of[core] = core_face
+        near = ndimage.distance_transform_edt(~core.reshape(shape), return_distances=False, return_indices=True)
+        near = np.ravel_multi_index(tuple(near.reshape(3, -1)), shape)
+        cell = np.array(np.unravel_index(exact, shape)).T
+        cands = [face_of[near[exact]]]
+        for axis in range(3):
+            for step in (-1, 1):
+                nb = cell.copy()
+                nb[:, axis] = np.clip(nb[:, axis] + step, 0, shape[axis] - 1)
+                cands.append(face_of[near[np.ravel_multi_index(tuple(nb.T), shape)]])
+        out[exact] = -sd.distance_to_faces(pts[exact], np.column_stack(cands))
     return out
 
 
@@ -156,11 +157,15 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
         solid = solid.simplify(SIMPLIFY * grid)
         if snap:
             mesh_gl = solid.to_mesh()
+            # an offset farther than a lattice step lies wholly on its side of the model; nearer
+            # ones take each point's side from its closest face
+            side = np.sign(level) if abs(level) > grid else None
             verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
-                                     directions=True)
+                                     directions=True, side=side)
             faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
             if refine:
-                verts, faces = refine_creases(verts, faces, dirs, level, lambda x: sd.project(x, level, directions=True))
+                verts, faces = refine_creases(verts, faces, dirs, level,
+                                              lambda x: sd.project(x, level, directions=True, side=side))
             solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
         return _clean(solid)
 
@@ -174,13 +179,18 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
             raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
-    dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _deviation(sd, wall, [-(depth + screen), screen])}
-    # the screens as printed: outer screen surface to M' (over the cells), inner surface to M
-    outer_sd = SignedDistance(to_trimesh(outer))
+    # the wall is the outer screen's surface and the inner offset's: each sampled once, for its
+    # deviation and its screen (outer screen surface to M' over the cells, inner surface to M)
+    outer_pts, inner_pts = _samples(outer_screen), _samples(inner)
+    inner_d = sd(inner_pts)
+    # (unsigned: where parts of a model overlap, a closest face can point the wrong way, and the
+    # offsets' sides are known anyway)
+    wall_err = np.concatenate([np.abs(np.abs(sd(outer_pts)) - (depth + screen)), np.abs(np.abs(inner_d) - screen)])
+    dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _summary(wall_err)}
     # (nanmin: degenerate faces of a broken model give NaN normals, not distances)
-    dev["screens"] = {"outer": float(np.nanmin(np.abs(outer_sd(_samples(outer_screen))))),
-                      "inner": float(np.nanmin(np.abs(sd(_samples(inner)))))}
-    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid)
+    dev["screens"] = {"outer": float(np.nanmin(np.abs(SignedDistance(to_trimesh(outer))(outer_pts)))),
+                      "inner": float(np.nanmin(np.abs(inner_d)))}
+    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
 
 
 def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3):
@@ -284,9 +294,12 @@ def _samples(solid, count=SAMPLES):
 
 
 def _deviation(sd, solid, levels):
-    """Worst, 99th percentile and mean |distance - nearest requested level| over `_samples`."""
-    d = sd(_samples(solid))
-    err = np.min(np.abs(d[:, None] - np.asarray(levels)[None, :]), axis=1)
+    """Worst, 99th percentile and mean ||distance| - nearest |requested level|| over `_samples`."""
+    d = np.abs(sd(_samples(solid)))
+    return _summary(np.min(np.abs(d[:, None] - np.abs(np.asarray(levels))[None, :]), axis=1))
+
+
+def _summary(err):
     return {"max": float(err.max()), "p99": float(np.quantile(err, 0.99)), "mean": float(err.mean())}
 
 

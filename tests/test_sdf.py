@@ -44,3 +44,62 @@ def test_sphere_shell_offsets_are_accurate():
     assert shell.wall.volume() == pytest.approx(4 / 3 * math.pi * ((r + depth + screen) ** 3 - (r - screen) ** 3),
                                                 rel=0.01)
     assert shell.deviation["outer"]["max"] < 0.05 and shell.deviation["wall"]["max"] < 0.05
+
+
+def test_winding_numbers_count_overlapping_parts():
+    from geometry.winding import grid_winding, point_winding
+
+    a = trimesh.creation.icosphere(subdivisions=3, radius=5.0)
+    b = a.copy()
+    b.apply_translation([4.0, 0, 0])
+    both = trimesh.util.concatenate([a, b])  # one mesh whose surface passes through itself
+    x, y, z = np.arange(-7, 11, 0.7) + 0.013, np.arange(-7, 7, 0.7) + 0.021, np.arange(-7, 7, 0.7) + 0.031
+    winding, unsure = grid_winding(both.vertices, both.faces, x, y, z)
+    pts = np.stack(np.meshgrid(x, y, z, indexing="ij"), axis=-1).reshape(-1, 3)
+    expected = (SignedDistance(a)(pts) > 0).astype(int) + (SignedDistance(b)(pts) > 0)
+    assert not unsure.any() and np.array_equal(winding.ravel(), expected) and (expected == 2).sum() > 100
+    some = pts[::37]
+    assert np.array_equal(point_winding(both.vertices, both.faces, some), expected[::37])
+
+
+def test_overlapping_parts_are_offset_as_their_union():
+    """A model whose surface passes through itself (parts pushed into each other, as in the shared
+    cow): the offsets follow the union's outer surface, and no cell sits on a buried face."""
+    from geometry.design import make_design
+    from geometry.meshes import to_manifold, to_trimesh
+    from geometry.shell import make_shell
+
+    a = trimesh.creation.icosphere(subdivisions=4, radius=10.0)
+    b = a.copy()
+    b.apply_translation([12.0, 0, 0])
+    both = trimesh.util.concatenate([a, b])
+    both.apply_translation([0, 0, 10.0])
+    union = to_trimesh(to_manifold(a) + to_manifold(b))
+    union.apply_translation([0, 0, 10.0])
+    exact = SignedDistance(union)
+    shell = make_shell(both, depth=3.0, screen=0.6)
+    assert shell.overlap > 0
+    outer = shell.outer.to_mesh()
+    d = exact(np.asarray(outer.vert_properties, dtype=np.float64)[:, :3])
+    assert np.abs(d + 3.0).max() < 0.05  # on the union's offset, vertices exact up to float32
+    body, cells, info = make_design(both, shape="hexagon", size=4.0, gap=1.0, depth=3.0, screen=0.6, dump_tray=False,
+                                    access=0)
+    assert info["dropped_why"]["buried"] > 0 and any("overlap" in w for w in info["warnings"])
+    # every cell lies between the union's surface and its offset (none inside the other sphere)
+    centres = np.array([c.centroid for _, c, _ in cells]) - np.array(info["shift"])
+    assert np.all(exact(centres) < 0) and len(cells) > 20
+
+
+def test_screens_keep_their_thickness_along_a_concave_edge():
+    """Inside the concave edge of an L-shaped block the inner offset is a fillet of the screen's
+    radius: flat faces between its vertices would thin the inner screen to about 0.5 mm, so they
+    are split onto the offset."""
+    import manifold3d as m3
+
+    from geometry.meshes import to_trimesh
+    from geometry.shell import make_shell
+
+    block = to_trimesh(m3.Manifold.cube([30, 20, 8]) + m3.Manifold.cube([8, 20, 30]))
+    shell = make_shell(block, depth=3.0, screen=0.6)
+    assert min(shell.deviation["screens"].values()) >= 0.55
+    assert len(shell.wall.decompose()) == 2  # the wall and its hollow, nothing loose

@@ -1,0 +1,98 @@
+"""Winding numbers of a closed triangle mesh at the nodes of a regular grid, by vertical rays.
+
+Inside and outside from the closest triangle's normal (sdf.SignedDistance) is exact for a mesh
+that does not pass through itself; a scan of a model assembled from overlapping parts (a horn
+pushed into a head) has regions inside two surfaces, where the closest triangle can face the
+wrong way. The winding number counts how many times the surface wraps a point: a ray from the
+point straight up leaves the solid through faces whose outward normal points up (+1) and enters
+through faces that point down (-1). It is 1 inside, 0 outside, and 2 where parts overlap.
+"""
+
+import numpy as np
+
+
+def grid_winding(vertices, faces, x, y, z):
+    """(len(x), len(y), len(z)) int winding numbers at the nodes of the grid x * y * z.
+
+    vertices (n, 3) float, mm; faces (m, 3) int, wound outward; x, y, z ascending, evenly spaced
+    1-d coordinates, mm. A ray through a mesh edge or vertex could be counted twice: the columns
+    whose crossings do not cancel over the whole ray (which they must for a closed mesh) are
+    flagged in the second return value, (len(x), len(y)) bool, and hold no reliable numbers.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = v[np.asarray(faces, dtype=np.int64)]
+    x, y, z = (np.asarray(a, dtype=np.float64) for a in (x, y, z))
+    hx = x[1] - x[0] if len(x) > 1 else 1.0
+    hy = y[1] - y[0] if len(y) > 1 else 1.0
+    nz_sign = np.sign(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2])
+    keep = nz_sign != 0  # vertical faces cross no vertical ray
+    tri, nz_sign = tri[keep], nz_sign[keep]
+    # the columns under each face's box
+    i0 = np.clip(np.ceil((tri[:, :, 0].min(axis=1) - x[0]) / hx), 0, len(x)).astype(np.int64)
+    i1 = np.clip(np.floor((tri[:, :, 0].max(axis=1) - x[0]) / hx), -1, len(x) - 1).astype(np.int64)
+    j0 = np.clip(np.ceil((tri[:, :, 1].min(axis=1) - y[0]) / hy), 0, len(y)).astype(np.int64)
+    j1 = np.clip(np.floor((tri[:, :, 1].max(axis=1) - y[0]) / hy), -1, len(y) - 1).astype(np.int64)
+    ni, nj = np.maximum(i1 - i0 + 1, 0), np.maximum(j1 - j0 + 1, 0)
+    count = ni * nj
+    owner = np.repeat(np.arange(len(tri)), count)
+    start = np.cumsum(count) - count
+    k = np.arange(count.sum()) - np.repeat(start, count)
+    ci = i0[owner] + k // np.maximum(nj[owner], 1)
+    cj = j0[owner] + k % np.maximum(nj[owner], 1)
+    px, py = x[ci], y[cj]
+    t = tri[owner]
+    # barycentric coordinates of the column in the face's projection onto the xy plane
+    ax, ay = t[:, 0, 0], t[:, 0, 1]
+    e1x, e1y = t[:, 1, 0] - ax, t[:, 1, 1] - ay
+    e2x, e2y = t[:, 2, 0] - ax, t[:, 2, 1] - ay
+    det = e1x * e2y - e1y * e2x
+    dx, dy = px - ax, py - ay
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b1 = (dx * e2y - dy * e2x) / det
+        b2 = (e1x * dy - e1y * dx) / det
+    hit = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
+    zc = t[hit, 0, 2] + b1[hit] * (t[hit, 1, 2] - t[hit, 0, 2]) + b2[hit] * (t[hit, 2, 2] - t[hit, 0, 2])
+    sign = nz_sign[owner[hit]].astype(np.int64)
+    column = ci[hit] * len(y) + cj[hit]
+    # per column, the sum of the signs of the crossings above each node
+    order = np.lexsort((zc, column))
+    column, zc, sign = column[order], zc[order], sign[order]
+    total = np.bincount(column, weights=sign, minlength=len(x) * len(y)).astype(np.int64)
+    below = np.cumsum(sign)  # running sum over the sorted crossings, across columns
+    first = np.searchsorted(column, np.arange(len(x) * len(y)))
+    base = np.concatenate([[0], below])[first]  # running sum before each column's first crossing
+    # crossings of a column at or below each node: searchsorted within the column's run
+    cols = np.repeat(np.arange(len(x) * len(y)), len(z))
+    zz = np.tile(z, len(x) * len(y))
+    key_span = (z[-1] - z[0]) + 1.0 + (np.ptp(zc) if len(zc) else 0.0)
+    zmin = min(z[0], zc.min()) if len(zc) else z[0]
+    keys = column * key_span + (zc - zmin)
+    at = np.searchsorted(keys, cols * key_span + (zz - zmin), side="right")
+    upto = np.concatenate([[0], below])[at] - base[cols]
+    winding = (total[cols] - upto).reshape(len(x), len(y), len(z))
+    return winding, (total != 0).reshape(len(x), len(y))
+
+
+def point_winding(vertices, faces, points, chunk=2_000_000):
+    """(n,) int winding numbers of (n, 3) points (see `grid_winding`), each by its own ray: every
+    face is tried against every point, in chunks of `chunk` pairs, so it is meant for a few
+    hundred points (cell feet), not a grid."""
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = v[np.asarray(faces, dtype=np.int64)]
+    nz_sign = np.sign(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2])
+    tri, nz_sign = tri[nz_sign != 0], nz_sign[nz_sign != 0]
+    a = tri[:, 0, :2]
+    e1, e2 = tri[:, 1, :2] - a, tri[:, 2, :2] - a
+    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(len(points), dtype=np.int64)
+    step = max(1, chunk // max(len(tri), 1))
+    for lo in range(0, len(points), step):
+        p = points[lo:lo + step]
+        d = p[:, None, :2] - a[None]                                   # (k, m, 2)
+        b1 = (d[..., 0] * e2[:, 1] - d[..., 1] * e2[:, 0]) / det
+        b2 = (e1[:, 0] * d[..., 1] - e1[:, 1] * d[..., 0]) / det
+        z = tri[:, 0, 2] + b1 * (tri[:, 1, 2] - tri[:, 0, 2]) + b2 * (tri[:, 2, 2] - tri[:, 0, 2])
+        hit = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (z > p[:, None, 2])
+        out[lo:lo + step] = (hit * nz_sign[None]).sum(axis=1)
+    return out
