@@ -28,6 +28,7 @@ class SignedDistance:
         self.a, self.ab, self.ac = tri[:, 0].copy(), tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         self.e = np.stack([np.einsum("ij,ij->i", self.ab, self.ab), np.einsum("ij,ij->i", self.ab, self.ac),
                            np.einsum("ij,ij->i", self.ac, self.ac)], axis=1)
+        self.packed = np.hstack([self.a, self.ab, self.ac, self.e])
         cross = np.cross(self.ab, self.ac)
         area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(area, 1e-300)[:, None]
@@ -170,8 +171,8 @@ class SignedDistance:
 
     def _on_faces(self, p, faces):
         """closest_on_triangles of points p (n, 3) to faces (n,)."""
-        e = self.e[faces]
-        return _closest(p, self.a[faces], self.ab[faces], self.ac[faces], e[:, 0], e[:, 1], e[:, 2])
+        g = self.packed[faces]  # one gather: the faces are scattered, so each costs a cache miss
+        return _closest(p, g[:, 0:3], g[:, 3:6], g[:, 6:9], g[:, 9], g[:, 10], g[:, 11])
 
     def _normal(self, face, region):
         n = self.fn[face].copy()
