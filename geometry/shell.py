@@ -2,8 +2,10 @@
 
 M' = M offset outward by the cell depth (the cells lie between M and M'); the printed wall spans
 from M offset inward by the screen to M' offset outward by the screen, and the inside is hollow.
-Offsets come from one signed-distance grid and manifold3d's level set, so they stay valid in
-concave and high-curvature regions where moving vertices along normals self-intersects.
+Offsets are level sets of one signed-distance lattice (sides from winding numbers, so overlapping
+parts count as their union), with their vertices moved onto the exact offsets and faces split where
+they stray; so they stay valid in concave and high-curvature regions where moving vertices along
+normals self-intersects.
 """
 
 from dataclasses import dataclass
