@@ -6,13 +6,31 @@ sign follows the angle-weighted pseudonormal of the feature the closest point li
 or vertex), which is exact for closed meshes (Baerentzen and Aanaes). Positive inside.
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 #: Surface sample spacing of the candidate search, mm.
 SAMPLE_SPACING = 0.5
 #: Nearest samples whose triangles are tried per point.
 CANDIDATES = 8
-CHUNK = 25_000  # points per batch: k candidates each keep ~20 float arrays alive
+CHUNK = 12_500  # points per batch: k candidates each keep ~20 float arrays alive, per thread
+#: Batches worked on at once: numpy lets go of the interpreter in its array loops, so the
+#: closest-point arithmetic of two batches runs on two cores (the KD search alone would otherwise).
+THREADS = max(1, min(4, os.cpu_count() or 1))
+
+
+def _each(count, work, step=CHUNK):
+    """work(lo, hi, workers) over [0, count) in batches of `step`, on THREADS threads; `workers`
+    is what the batch may give the KD search (all cores when the batches run one at a time)."""
+    spans = [(lo, min(lo + step, count)) for lo in range(0, count, step)]
+    if THREADS == 1 or len(spans) < 2:
+        for lo, hi in spans:
+            work(lo, hi, -1)
+        return
+    with ThreadPoolExecutor(THREADS) as pool:
+        list(pool.map(lambda span: work(span[0], span[1], 1), spans))
 
 
 class SignedDistance:
@@ -74,20 +92,26 @@ class SignedDistance:
         """(n,) signed distances of (n, 3) points, mm (positive inside)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty(len(points))
-        for lo in range(0, len(points), CHUNK):
-            out[lo:lo + CHUNK] = self._chunk(points[lo:lo + CHUNK], k)
+
+        def work(lo, hi, workers):
+            out[lo:hi] = self._chunk(points[lo:hi], k, workers)
+
+        _each(len(points), work)
         return out
 
     def signed_with_faces(self, points, k=CANDIDATES):
         """((n,) signed distances, (n,) int faces their closest points lie on) of (n, 3) points."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         dist, faces = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
-        for lo in range(0, len(points), CHUNK):
-            p = points[lo:lo + CHUNK]
-            q, face, reg, d = self._nearest(p, k)
+
+        def work(lo, hi, workers):
+            p = points[lo:hi]
+            q, face, reg, d = self._nearest(p, k, workers)
             side = np.einsum("ij,ij->i", p - q, self._normal(face, reg))
-            dist[lo:lo + CHUNK] = np.where(side > 0, -1.0, 1.0) * d
-            faces[lo:lo + CHUNK] = face
+            dist[lo:hi] = np.where(side > 0, -1.0, 1.0) * d
+            faces[lo:hi] = face
+
+        _each(len(points), work)
         return dist, faces
 
     def distance_to_faces(self, points, faces):
@@ -95,12 +119,14 @@ class SignedDistance:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         faces = np.asarray(faces, dtype=np.int64).reshape(len(points), -1)
         out = np.empty(len(points))
-        step = max(1, CHUNK * CANDIDATES // faces.shape[1])
-        for lo in range(0, len(points), step):
-            p, f = points[lo:lo + step], faces[lo:lo + step]
+
+        def work(lo, hi, workers):
+            p, f = points[lo:hi], faces[lo:hi]
             rep = np.repeat(p, f.shape[1], axis=0)
             q, _ = self._on_faces(rep, f.ravel())
-            out[lo:lo + step] = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1).min(axis=1)
+            out[lo:hi] = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1).min(axis=1)
+
+        _each(len(points), work, step=max(1, CHUNK * CANDIDATES // faces.shape[1]))
         return out
 
     def closest(self, points, k=CANDIDATES):
@@ -124,22 +150,25 @@ class SignedDistance:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty_like(points)
         dirs = np.empty_like(points)
-        for lo in range(0, len(points), CHUNK):
-            out[lo:lo + CHUNK], dirs[lo:lo + CHUNK], away = self._project(points[lo:lo + CHUNK], level, k, side)
+
+        def work(lo, hi, workers):
+            out[lo:hi], dirs[lo:hi], away = self._project(points[lo:hi], level, k, side, workers)
             todo = np.nonzero(away)[0] + lo
             for _ in range(3):
                 if not len(todo):
                     break
                 before = out[todo]
-                out[todo], dirs[todo], _ = self._project(before, level, k, side)
+                out[todo], dirs[todo], _ = self._project(before, level, k, side, workers)
                 todo = todo[np.linalg.norm(out[todo] - before, axis=1) > 1e-6]
             # still moving: no point of the offset is near (a part thinner than twice an inward
             # level), so the point stays where it was
             out[todo] = points[todo]
+
+        _each(len(points), work)
         return (out, dirs) if directions else out
 
-    def _project(self, p, level, k, side=None):
-        q, face, reg, dist = self._nearest(p, k)
+    def _project(self, p, level, k, side=None, workers=-1):
+        q, face, reg, dist = self._nearest(p, k, workers)
         normal = self._normal(face, reg)
         r = p - q
         # outward direction: away from the surface for outside points, toward it for inside ones
@@ -150,8 +179,8 @@ class SignedDistance:
         away = (inside != (level > 0)) | (dist < abs(level))
         return q - out_dir * level, out_dir, away
 
-    def _nearest(self, p, k):
-        _, idx = self.tree.query(p, k=k, workers=-1)  # every core: the KD search is most of the time
+    def _nearest(self, p, k, workers=-1):
+        _, idx = self.tree.query(p, k=k, workers=workers)
         idx = idx.reshape(len(p), -1)
         faces = self.owner[idx]                                     # (n, k)
         q, region = self._on_faces(np.repeat(p, faces.shape[1], axis=0), faces.ravel())
@@ -163,8 +192,8 @@ class SignedDistance:
         qb = q.reshape(len(p), -1, 3)[rows, best]
         return qb, face, reg, d[rows, best]
 
-    def _chunk(self, p, k):
-        qb, face, reg, dist = self._nearest(p, k)
+    def _chunk(self, p, k, workers=-1):
+        qb, face, reg, dist = self._nearest(p, k, workers)
         normal = self._normal(face, reg)
         side = np.einsum("ij,ij->i", p - qb, normal)
         return np.where(side > 0, -1.0, 1.0) * dist
