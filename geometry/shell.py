@@ -219,16 +219,16 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3)
         a, b = keys >> 32, keys & 0xFFFFFFFF
         length = np.linalg.norm(verts[a] - verts[b], axis=1)
         theta = np.arccos(np.clip(np.einsum("ij,ij->i", dirs[a], dirs[b]), -1.0, 1.0))
-        # an edge's sag if the offset were a circular arc through its ends; a face between
-        # creased or saddle-shaped offset strays more, so faces with an edge sagging over half of
-        # `tol` get their centroid projected, and those whose centroid moved more are split
-        # only where the offset directions converge along an edge (a concave bend) can a face
-        # stray outward; over convex bends it lies inside, which thickens the screen
+        # an edge's sag if the offset were a circular arc through its ends (a creased or saddle-
+        # shaped offset strays more, hence the centroid test below). Only where the offset
+        # directions converge along an edge (a concave bend) can a face stray outward; over
+        # convex bends it lies inside, which thickens the screen
         converge = np.einsum("ij,ij->i", dirs[b] - dirs[a], verts[b] - verts[a]) < 0
         sag = np.where(converge, length / 2.0 * np.tan(theta / 4.0), 0.0)[inverse].max(axis=1)
         corners = np.sort(faces, axis=1)
         face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
-        maybe = np.nonzero((sag > tol / 2.0) & ~np.isin(face_keys, checked))[0]
+        fresh = ~np.isin(face_keys, checked) if nv < 1 << 21 else True  # (one int64 per face up to 2M vertices)
+        maybe = np.nonzero((sag > tol / 2.0) & fresh)[0]
         if not len(maybe):
             break
         centroids = verts[faces[maybe]].mean(axis=1)
