@@ -103,3 +103,29 @@ def test_screens_keep_their_thickness_along_a_concave_edge():
     shell = make_shell(block, depth=3.0, screen=0.6)
     assert min(shell.deviation["screens"].values()) >= 0.55
     assert len(shell.wall.decompose()) == 2  # the wall and its hollow, nothing loose
+
+
+def test_marching_tetrahedra_close_every_surface():
+    """Level sets of rough fields, with lattice nodes exactly on the level and solids cut by the
+    lattice's border, are closed and consistently wound (manifold3d accepts them)."""
+    import manifold3d as m3
+
+    from geometry.levelset import level_set
+
+    rng = np.random.default_rng(5)
+    for trial in range(5):
+        n = rng.integers(6, 14, size=3)
+        a = np.round(rng.normal(size=tuple(n + 1)), 1)  # many nodes exactly at 0.0
+        b = np.round(rng.normal(size=tuple(n + 2)), 1)
+        verts, faces = level_set(a, b, np.zeros(3), 1.0, 0.0)
+        solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
+        assert len(faces) and solid.status() == m3.Error.NoError, trial
+        assert solid.volume() > 0
+    # a ball: the volume of the extracted solid approaches the ball's
+    axes = [np.arange(-8, 9) * 1.0, np.arange(-9, 9) * 1.0 + 0.5]
+    ga = np.stack(np.meshgrid(*[axes[0]] * 3, indexing="ij"), axis=-1)
+    gb = np.stack(np.meshgrid(*[axes[1]] * 3, indexing="ij"), axis=-1)
+    verts, faces = level_set(6.0 - np.linalg.norm(ga, axis=-1), 6.0 - np.linalg.norm(gb, axis=-1),
+                             np.full(3, -8.0), 1.0, 0.0)
+    ball = trimesh.Trimesh(verts, faces, process=False)
+    assert ball.is_watertight and ball.volume == pytest.approx(4 / 3 * math.pi * 6.0 ** 3, rel=0.03)
