@@ -52,15 +52,18 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     if fine:
         cellgeom.check_bounds(fine.get("shape", shape), fine["size"], depth, screen, gap, needle_gauge)
     say("shell")
-    surface = SignedDistance(mesh)  # one for the offsets and the placement
-    shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface)
-    say("cells")
-    model = to_manifold(mesh)
-    layer = shell.outer - model  # where cells may be: between M and M'
+    surface = SignedDistance(mesh)  # one for the placement and the offsets
+    # the cells are placed first: M' is refined only where their outer ends will be
     placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout,
                          surface=surface)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
+    ends = np.array([c + n * depth for c, n, _, _, _ in placed])
+    shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface,
+                       cells=(ends, max(p[3] for p in placed) + 2.0 * grid))
+    say("cells")
+    model = to_manifold(mesh)
+    layer = shell.outer - model  # where cells may be: between M and M'
     spacing = max(p[3] for p in placed) + gap
     tiles = _Tiles(layer)
     from . import needle

@@ -118,7 +118,7 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     return out
 
 
-def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
+def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=None):
     """Build the shell of a closed mesh (trimesh.Trimesh, mm).
 
     Parameters
@@ -133,6 +133,9 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
     snap : bool
       Move the offsets' vertices onto the exact offset surfaces.
     surface : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
+    cells : ((k, 3) points, radius) in mm, where the cells' outer ends will be, if known: M' only
+      bounds cells (it is not printed elsewhere), so it is refined, and the outer screen measured,
+      only within `radius` of them.
     """
     m3 = _require_manifold()
     sd = surface or SignedDistance(mesh)
@@ -147,7 +150,14 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
     # interpolation is off by up to a third of the spacing in creases, which would thin the
     # screens there), then cleaned of spurious voids and crumbs (a model whose surface passes
     # through itself, a horn buried in a head, has inner walls that flip the distance's sign)
-    def offset(level, refine=True):
+    near = None
+    if cells is not None:
+        from scipy.spatial import cKDTree
+
+        tree, radius = cKDTree(np.asarray(cells[0], dtype=np.float64).reshape(-1, 3)), float(cells[1])
+        near = lambda x: np.isfinite(tree.query(x, distance_upper_bound=radius)[0])  # noqa: E731
+
+    def offset(level, refine=True, where=None):
         # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
         box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
         verts, faces = g.level_set(level, box)
@@ -167,14 +177,15 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
             faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
             if refine:
                 verts, faces = refine_creases(verts, faces, dirs, level,
-                                              lambda x: sd.project(x, level, directions=True, side=side))
+                                              lambda x: sd.project(x, level, directions=True, side=side),
+                                              where=where)
             solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
         return _clean(solid)
 
     # the screens thin where M' bulges out between its vertices (over concave regions) and where
     # the inner offset bulges toward M (in concave corners); the outer screen's own surface only
     # strays inward over convex regions, by grid^2 / 8R, so it is left as it is
-    outer = offset(-depth)
+    outer = offset(-depth, where=near)
     outer_screen = offset(-(depth + screen), refine=False)
     inner = offset(screen)
     wall = outer_screen - inner
@@ -190,12 +201,14 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None):
     wall_err = np.concatenate([np.abs(np.abs(sd(outer_pts)) - (depth + screen)), np.abs(np.abs(inner_d) - screen)])
     dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _summary(wall_err)}
     # (nanmin: degenerate faces of a broken model give NaN normals, not distances)
-    dev["screens"] = {"outer": float(np.nanmin(np.abs(SignedDistance(to_trimesh(outer))(outer_pts)))),
+    over_cells = outer_pts if near is None else outer_pts[near(outer_pts)]
+    dev["screens"] = {"outer": float(np.nanmin(np.abs(SignedDistance(to_trimesh(outer))(over_cells))))
+                      if len(over_cells) else float(screen),
                       "inner": float(np.nanmin(np.abs(inner_d)))}
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
 
 
-def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3):
+def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3, where=None):
     """Split the faces of an offset surface that stray from it, with new vertices on it.
 
     Where an offset bends sharply (outward, over a concave region of the model; inward, around a
@@ -208,7 +221,8 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3)
     Neighbours split 1-to-2 or 3 so the surface stays closed.
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
-    to (points on the offset, their directions). Returns (verts, faces).
+    to (points on the offset, their directions); `where`, if given, maps (k, 3) points to a (k,)
+    bool mask of where to refine. Returns (verts, faces).
     """
     checked = np.zeros(0, dtype=np.int64)  # faces whose centroid was found on the offset
     for _ in range(rounds):
@@ -229,6 +243,8 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3)
         face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
         fresh = ~np.isin(face_keys, checked) if nv < 1 << 21 else True  # (one int64 per face up to 2M vertices)
         maybe = np.nonzero((sag > tol / 2.0) & fresh)[0]
+        if where is not None and len(maybe):
+            maybe = maybe[where(verts[faces[maybe]].mean(axis=1))]
         if not len(maybe):
             break
         centroids = verts[faces[maybe]].mean(axis=1)
