@@ -207,16 +207,17 @@ def _fill_holes(mesh):
     """Close every boundary loop with a fan around its centroid; return the count closed."""
     import trimesh
 
-    edges = mesh.edges_sorted
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    edges = np.asarray(mesh.edges_sorted, dtype=np.int64)
+    # one int64 per edge: 1-d unique and isin are ~10x faster than on rows
+    keys = edges[:, 0] * np.int64(len(mesh.vertices)) + edges[:, 1]
+    unique, counts = np.unique(keys, return_counts=True)
     boundary = unique[counts == 1]
     if len(boundary) == 0:
         return 0
     if np.any(counts > 2):
         return 0  # non-manifold edges: not a hole problem
     # directed boundary edges, oriented as in their face, form loops
-    directed = mesh.edges[np.isin(mesh.edges_sorted.view([("a", np.int64), ("b", np.int64)]).ravel(),
-                                  boundary.astype(np.int64).view([("a", np.int64), ("b", np.int64)]).ravel())]
+    directed = mesh.edges[np.isin(keys, boundary)]
     nxt = {}
     for a, b in directed:
         if a in nxt:
