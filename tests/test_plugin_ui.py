@@ -66,6 +66,9 @@ def test_injector_panel_acts_on_the_printer(page, server):
     page.click("#magnetophoretic-mode-toggle")
     page.wait_for_function("() => document.querySelector('#magnetophoretic-mode').innerText.trim() === 'off'",
                            timeout=30000)
+    # the commands go through OctoPrint's send queue: the panel can say "off" before the printer
+    # has received the tool change back
+    server.wait(lambda: server.serial_log().rfind("T0 S1") > server.serial_log().find("G1 E0.04"), 20)
     log = server.serial_log()
     assert log.index("T1 S1") < log.index("G1 E0.04") < log.rindex("T0 S1")
 
