@@ -58,13 +58,14 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                          surface=surface)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
+    largest = max(p[3] for p in placed)
     ends = np.array([c + n * depth for c, n, _, _, _ in placed])
     shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface,
-                       cells=(ends, max(p[3] for p in placed) + 2.0 * grid))
+                       cells=(ends, largest + 2.0 * grid))
     say("cells")
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
-    spacing = max(p[3] for p in placed) + gap
+    spacing = largest + gap
     tiles = _Tiles(layer)
     from . import needle
     from .injection import find_injection
@@ -170,8 +171,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                         "outer surface, %d cells on buried faces were left out, and the hollow keeps a wall around "
                         "the buried faces" % why["buried"])
     if worst > screen / 2.0:
-        # either the grid is too coarse or the model's surface passes through itself, which flips
-        # the distance's sign near the buried part
+        # either the grid is too coarse or parts of the model overlap (the inner offset keeps its
+        # distance to the buried faces)
         warnings.append("the shell deviates up to %.2f mm from the requested offsets (99 %% within %.2f mm): use a "
                         "finer grid, or repair self-intersections of the model" % (worst, shell.deviation["wall"]["p99"]))
     elif thinnest < 0.9 * screen:
@@ -536,14 +537,18 @@ def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):
 
 def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
     """The convex cell at foot point `c` (on M) along normal `n` (see `_hull`), clipped to `layer`."""
-    hull = _hull(shape, size, c, n, depth, outer_scale, u)
-    return _largest(hull ^ tiles.around(hull))
+    return _clip(_hull(shape, size, c, n, depth, outer_scale, u), tiles)
 
 
-def _largest(solid):
-    # keep the piece around the axis (a clip can cut off slivers elsewhere)
-    pieces = parts(solid)
-    return max(pieces, key=lambda p: p.volume()).simplify(CELL_TOLERANCE) if pieces else None
+def _clip(hull, tiles):
+    """A cell's hull clipped to the layer: the piece around its axis (a clip can cut off slivers
+    elsewhere), thinned, or None."""
+    pieces = parts(hull ^ tiles.around(hull))
+    return _thin(max(pieces, key=lambda p: p.volume())) if pieces else None
+
+
+def _thin(cell):
+    return cell.simplify(CELL_TOLERANCE)
 
 
 def _cells(placed, depth, layer, tiles):
@@ -574,8 +579,8 @@ def _cells(placed, depth, layer, tiles):
             owner = inside[np.argmin(np.linalg.norm(axes[inside] - (bb[:3] + bb[3:]) / 2.0, axis=1))]
             if owner not in pieces or piece.volume() > pieces[owner].volume():
                 pieces[owner] = piece
-    return [pieces[i].simplify(CELL_TOLERANCE) if i in pieces else
-            _largest(hulls[i] ^ tiles.around(hulls[i])) if not alone[i] else None for i in range(len(hulls))]
+    return [_thin(pieces[i]) if i in pieces else _clip(hulls[i], tiles) if not alone[i] else None
+            for i in range(len(hulls))]
 
 
 class _Tiles:

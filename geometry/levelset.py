@@ -28,6 +28,7 @@ def _table():
     def edge(u, v):
         return edge_no[(min(u, v), max(u, v))]
 
+    mids = np.array([ref[list(e)].mean(axis=0) for e in EDGES])
     table = []
     for code in range(16):
         inside = [n for n in range(4) if code >> n & 1]
@@ -41,7 +42,6 @@ def _table():
             tris = [[ac, ad, bd], [ac, bd, bc]]
         else:
             tris = []
-        mids = np.array([ref[list(e)].mean(axis=0) for e in EDGES])
         if tris:
             p = mids[tris[0]]
             normal = np.cross(p[1] - p[0], p[2] - p[0])
@@ -115,17 +115,17 @@ def level_set(a_values, b_values, lo, h, level):
                 continue
             code = code[cut]
             nodes = [(0, p), (0, p + e), (1, p + o2), (1, p + o3)]  # (0 = A / 1 = B, indices)
+            # each node's position and field, once for the six edges
+            pos = [_position(kind, idx, lo, h) for kind, idx in nodes]
+            field = [_value(node, a_values, b_values) - level for node in nodes]
             # the lattice is translation invariant: one orientation for all tetrahedra of this turn
-            corner = [_position(kind, idx[0], lo, h) for kind, idx in nodes]
-            positive = np.linalg.det(np.array(corner[1:]) - corner[0]) > 0
+            positive = np.linalg.det(np.array([pos[n][0] - pos[0][0] for n in (1, 2, 3)])) > 0
             tet_ids = np.empty((len(p), 6), dtype=np.int64)
             for k, (u, v) in enumerate(EDGES):
                 tet_ids[:, k] = _edge_id(nodes[u], nodes[v], a_stride, b_stride, base_bb, base_ab)
-                fu = _value(nodes[u], a_values, b_values) - level
-                fv = _value(nodes[v], a_values, b_values) - level
+                fu, fv = field[u], field[v]
                 crossed = (fu > 0) != (fv > 0)
-                pu = _position(*nodes[u], lo, h)[crossed]
-                pv = _position(*nodes[v], lo, h)[crossed]
+                pu, pv = pos[u][crossed], pos[v][crossed]
                 # clamped off the nodes: a node exactly at the level would put two vertices on it
                 s = np.clip(fu[crossed] / (fu[crossed] - fv[crossed]), 0.01, 0.99)[:, None]
                 edge_ids.append(tet_ids[crossed, k])

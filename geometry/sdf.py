@@ -42,12 +42,11 @@ class SignedDistance:
         self.v = np.asarray(mesh.vertices, dtype=np.float64)
         self.f = np.asarray(mesh.faces, dtype=np.int64)
         tri = self.v[self.f]
-        # per face: a corner, its two edges and their dot products, for _closest
-        self.a, self.ab, self.ac = tri[:, 0].copy(), tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-        self.e = np.stack([np.einsum("ij,ij->i", self.ab, self.ab), np.einsum("ij,ij->i", self.ab, self.ac),
-                           np.einsum("ij,ij->i", self.ac, self.ac)], axis=1)
-        self.packed = np.hstack([self.a, self.ab, self.ac, self.e])
-        cross = np.cross(self.ab, self.ac)
+        # per face, in one row for _closest: a corner, its two edges and their dot products
+        ab, ac = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        dots = [np.einsum("ij,ij->i", u, w)[:, None] for u, w in ((ab, ab), (ab, ac), (ac, ac))]
+        self.packed = np.hstack([tri[:, 0], ab, ac] + dots)
+        cross = np.cross(ab, ac)
         area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(area, 1e-300)[:, None]
         self._pseudonormals(tri)
@@ -90,14 +89,7 @@ class SignedDistance:
 
     def __call__(self, points, k=CANDIDATES):
         """(n,) signed distances of (n, 3) points, mm (positive inside)."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        out = np.empty(len(points))
-
-        def work(lo, hi, workers):
-            out[lo:hi] = self._chunk(points[lo:hi], k, workers)
-
-        _each(len(points), work)
-        return out
+        return self.signed_with_faces(points, k)[0]
 
     def signed_with_faces(self, points, k=CANDIDATES):
         """((n,) signed distances, (n,) int faces their closest points lie on) of (n, 3) points."""
@@ -183,20 +175,15 @@ class SignedDistance:
         _, idx = self.tree.query(p, k=k, workers=workers)
         idx = idx.reshape(len(p), -1)
         faces = self.owner[idx]                                     # (n, k)
-        q, region = self._on_faces(np.repeat(p, faces.shape[1], axis=0), faces.ravel())
-        d = np.linalg.norm(np.repeat(p, faces.shape[1], axis=0) - q, axis=1).reshape(len(p), -1)
+        rep = np.repeat(p, faces.shape[1], axis=0)
+        q, region = self._on_faces(rep, faces.ravel())
+        d = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1)
         best = np.argmin(d, axis=1)
         rows = np.arange(len(p))
         face = faces[rows, best]
         reg = region.reshape(len(p), -1)[rows, best]
         qb = q.reshape(len(p), -1, 3)[rows, best]
         return qb, face, reg, d[rows, best]
-
-    def _chunk(self, p, k, workers=-1):
-        qb, face, reg, dist = self._nearest(p, k, workers)
-        normal = self._normal(face, reg)
-        side = np.einsum("ij,ij->i", p - qb, normal)
-        return np.where(side > 0, -1.0, 1.0) * dist
 
     def _on_faces(self, p, faces):
         """closest_on_triangles of points p (n, 3) to faces (n,)."""

@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from .levelset import level_set
-from .meshes import _require_manifold, to_trimesh
+from .meshes import _require_manifold, to_manifold, to_trimesh
 from .sdf import SignedDistance
 from .winding import grid_winding
 
@@ -148,8 +148,8 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
     # three offsets, each vertex moved onto the exact offset surface (the lattice's linear
     # interpolation is off by up to a third of the spacing in creases, which would thin the
-    # screens there), then cleaned of spurious voids and crumbs (a model whose surface passes
-    # through itself, a horn buried in a head, has inner walls that flip the distance's sign)
+    # screens there), then cleaned of voids and crumbs (where parts of a model overlap, the inner
+    # offset also keeps its distance to the buried faces)
     near = None
     if cells is not None:
         from scipy.spatial import cKDTree
@@ -160,10 +160,10 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
     def offset(level, refine=True, where=None):
         # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
         box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
-        verts, faces = g.level_set(level, box)
-        solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
-        if solid.status() != m3.Error.NoError:
-            raise ValueError("the offset by %.2f mm is not a closed surface (%s)" % (-level, solid.status().name))
+        try:
+            solid = to_manifold(g.level_set(level, box))
+        except ValueError as exc:
+            raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
         # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
         # within a fiftieth of the spacing (about half the triangles go)
         solid = solid.simplify(SIMPLIFY * grid)
@@ -179,7 +179,7 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
                 verts, faces = refine_creases(verts, faces, dirs, level,
                                               lambda x: sd.project(x, level, directions=True, side=side),
                                               where=where)
-            solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
+            solid = to_manifold((verts, faces))
         return _clean(solid)
 
     # the screens thin where M' bulges out between its vertices (over concave regions) and where
@@ -198,8 +198,8 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
     inner_d = sd(inner_pts)
     # (unsigned: where parts of a model overlap, a closest face can point the wrong way, and the
     # offsets' sides are known anyway)
-    wall_err = np.concatenate([np.abs(np.abs(sd(outer_pts)) - (depth + screen)), np.abs(np.abs(inner_d) - screen)])
-    dev = {"outer": _deviation(sd, outer, [-depth]), "wall": _summary(wall_err)}
+    wall_err = np.concatenate([_off(sd(outer_pts), depth + screen), _off(inner_d, screen)])
+    dev = {"outer": _summary(_off(sd(_samples(outer)), depth)), "wall": _summary(wall_err)}
     # (nanmin: degenerate faces of a broken model give NaN normals, not distances)
     over_cells = outer_pts if near is None else outer_pts[near(outer_pts)]
     dev["screens"] = {"outer": float(np.nanmin(np.abs(SignedDistance(to_trimesh(outer))(over_cells))))
@@ -243,11 +243,12 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
         face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
         fresh = ~np.isin(face_keys, checked) if nv < 1 << 21 else True  # (one int64 per face up to 2M vertices)
         maybe = np.nonzero((sag > tol / 2.0) & fresh)[0]
+        centroids = verts[faces[maybe]].mean(axis=1)
         if where is not None and len(maybe):
-            maybe = maybe[where(verts[faces[maybe]].mean(axis=1))]
+            keep = where(centroids)
+            maybe, centroids = maybe[keep], centroids[keep]
         if not len(maybe):
             break
-        centroids = verts[faces[maybe]].mean(axis=1)
         on, out = project(centroids)
         far = np.einsum("ij,ij->i", centroids - on, out) > tol  # strays outward
         checked = np.concatenate([checked, face_keys[maybe[~far]]])
@@ -311,13 +312,13 @@ def _samples(solid, count=SAMPLES):
     return pts
 
 
-def _deviation(sd, solid, levels):
-    """Worst, 99th percentile and mean ||distance| - nearest |requested level|| over `_samples`."""
-    d = np.abs(sd(_samples(solid)))
-    return _summary(np.min(np.abs(d[:, None] - np.abs(np.asarray(levels))[None, :]), axis=1))
+def _off(d, distance):
+    """How far (mm) points at signed distances `d` are from the offset at `distance` (unsigned)."""
+    return np.abs(np.abs(d) - distance)
 
 
 def _summary(err):
+    """Worst, 99th percentile and mean of (n,) errors, mm."""
     return {"max": float(err.max()), "p99": float(np.quantile(err, 0.99)), "mean": float(err.mean())}
 
 

@@ -19,14 +19,10 @@ def grid_winding(vertices, faces, x, y, z):
     whose crossings do not cancel over the whole ray (which they must for a closed mesh) are
     flagged in the second return value, (len(x), len(y)) bool, and hold no reliable numbers.
     """
-    v = np.asarray(vertices, dtype=np.float64)
-    tri = v[np.asarray(faces, dtype=np.int64)]
+    tri, nz_sign = _slanted(vertices, faces)
     x, y, z = (np.asarray(a, dtype=np.float64) for a in (x, y, z))
     hx = x[1] - x[0] if len(x) > 1 else 1.0
     hy = y[1] - y[0] if len(y) > 1 else 1.0
-    nz_sign = np.sign(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2])
-    keep = nz_sign != 0  # vertical faces cross no vertical ray
-    tri, nz_sign = tri[keep], nz_sign[keep]
     # the columns under each face's box
     i0 = np.clip(np.ceil((tri[:, :, 0].min(axis=1) - x[0]) / hx), 0, len(x)).astype(np.int64)
     i1 = np.clip(np.floor((tri[:, :, 0].max(axis=1) - x[0]) / hx), -1, len(x) - 1).astype(np.int64)
@@ -39,19 +35,8 @@ def grid_winding(vertices, faces, x, y, z):
     k = np.arange(count.sum()) - np.repeat(start, count)
     ci = i0[owner] + k // np.maximum(nj[owner], 1)
     cj = j0[owner] + k % np.maximum(nj[owner], 1)
-    px, py = x[ci], y[cj]
-    t = tri[owner]
-    # barycentric coordinates of the column in the face's projection onto the xy plane
-    ax, ay = t[:, 0, 0], t[:, 0, 1]
-    e1x, e1y = t[:, 1, 0] - ax, t[:, 1, 1] - ay
-    e2x, e2y = t[:, 2, 0] - ax, t[:, 2, 1] - ay
-    det = e1x * e2y - e1y * e2x
-    dx, dy = px - ax, py - ay
-    with np.errstate(divide="ignore", invalid="ignore"):
-        b1 = (dx * e2y - dy * e2x) / det
-        b2 = (e1x * dy - e1y * dx) / det
-    hit = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
-    zc = t[hit, 0, 2] + b1[hit] * (t[hit, 1, 2] - t[hit, 0, 2]) + b2[hit] * (t[hit, 2, 2] - t[hit, 0, 2])
+    hit, zc = _vertical_hits(tri[owner], x[ci], y[cj])
+    zc = zc[hit]
     sign = nz_sign[owner[hit]].astype(np.int64)
     column = ci[hit] * len(y) + cj[hit]
     # per column, the sum of the signs of the crossings above each node
@@ -77,22 +62,36 @@ def point_winding(vertices, faces, points, chunk=2_000_000):
     """(n,) int winding numbers of (n, 3) points (see `grid_winding`), each by its own ray: every
     face is tried against every point, in chunks of `chunk` pairs, so it is meant for a few
     hundred points (cell feet), not a grid."""
-    v = np.asarray(vertices, dtype=np.float64)
-    tri = v[np.asarray(faces, dtype=np.int64)]
-    nz_sign = np.sign(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2])
-    tri, nz_sign = tri[nz_sign != 0], nz_sign[nz_sign != 0]
-    a = tri[:, 0, :2]
-    e1, e2 = tri[:, 1, :2] - a, tri[:, 2, :2] - a
-    det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    tri, nz_sign = _slanted(vertices, faces)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.zeros(len(points), dtype=np.int64)
     step = max(1, chunk // max(len(tri), 1))
     for lo in range(0, len(points), step):
         p = points[lo:lo + step]
-        d = p[:, None, :2] - a[None]                                   # (k, m, 2)
-        b1 = (d[..., 0] * e2[:, 1] - d[..., 1] * e2[:, 0]) / det
-        b2 = (e1[:, 0] * d[..., 1] - e1[:, 1] * d[..., 0]) / det
-        z = tri[:, 0, 2] + b1 * (tri[:, 1, 2] - tri[:, 0, 2]) + b2 * (tri[:, 2, 2] - tri[:, 0, 2])
-        hit = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (z > p[:, None, 2])
-        out[lo:lo + step] = (hit * nz_sign[None]).sum(axis=1)
+        hit, z = _vertical_hits(tri[None], p[:, None, 0], p[:, None, 1])   # (k, m)
+        out[lo:lo + step] = ((hit & (z > p[:, None, 2])) * nz_sign[None]).sum(axis=1)
     return out
+
+
+def _slanted(vertices, faces):
+    """The faces (m, 3, 3) a vertical ray can cross (vertical faces cross none) and the sign of
+    their normals' z: +1 where a ray going up leaves the solid, -1 where it enters."""
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = v[np.asarray(faces, dtype=np.int64)]
+    nz_sign = np.sign(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2])
+    keep = nz_sign != 0
+    return tri[keep], nz_sign[keep]
+
+
+def _vertical_hits(tri, px, py):
+    """Whether the vertical lines through (px, py) meet the faces tri (..., 3, 3), and at which z:
+    barycentric coordinates in the faces' projections onto the xy plane, broadcast together."""
+    a = tri[..., 0, :]
+    e1, e2 = tri[..., 1, :] - a, tri[..., 2, :] - a
+    det = e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0]
+    dx, dy = px - a[..., 0], py - a[..., 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        b1 = (dx * e2[..., 1] - dy * e2[..., 0]) / det
+        b2 = (e1[..., 0] * dy - e1[..., 1] * dx) / det
+    hit = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1)
+    return hit, a[..., 2] + b1 * e1[..., 2] + b2 * e2[..., 2]
