@@ -18,6 +18,8 @@ CANDIDATES = 8
 CHUNK = 12_500  # points per batch: k candidates each keep ~20 float arrays alive, per thread
 #: Batches worked on at once: numpy lets go of the interpreter in its array loops, so the
 #: closest-point arithmetic of two batches runs on two cores (the KD search alone would otherwise).
+#: Moves (mm) onto an offset small enough to be checked against the faces found before the move.
+RECHECK = 0.02
 THREADS = max(1, min(4, os.cpu_count() or 1))
 
 
@@ -46,6 +48,7 @@ class SignedDistance:
         ab, ac = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         dots = [np.einsum("ij,ij->i", u, w)[:, None] for u, w in ((ab, ab), (ab, ac), (ac, ac))]
         self.packed = np.hstack([tri[:, 0], ab, ac] + dots)
+        self.packed32 = self.packed.astype(np.float32)
         cross = np.cross(ab, ac)
         area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(area, 1e-300)[:, None]
@@ -98,7 +101,7 @@ class SignedDistance:
 
         def work(lo, hi, workers):
             p = points[lo:hi]
-            q, face, reg, d = self._nearest(p, k, workers)
+            q, face, reg, d, _ = self._nearest(p, k, workers)
             side = np.einsum("ij,ij->i", p - q, self._normal(face, reg))
             dist[lo:hi] = np.where(side > 0, -1.0, 1.0) * d
             faces[lo:hi] = face
@@ -113,10 +116,7 @@ class SignedDistance:
         out = np.empty(len(points))
 
         def work(lo, hi, workers):
-            p, f = points[lo:hi], faces[lo:hi]
-            rep = np.repeat(p, f.shape[1], axis=0)
-            q, _ = self._on_faces(rep, f.ravel())
-            out[lo:hi] = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1).min(axis=1)
+            out[lo:hi] = self._best(points[lo:hi], faces[lo:hi])[3]
 
         _each(len(points), work, step=max(1, CHUNK * CANDIDATES // faces.shape[1]))
         return out
@@ -124,7 +124,7 @@ class SignedDistance:
     def closest(self, points, k=CANDIDATES):
         """(q (n, 3), face (n,) int): the closest surface point of each of (n, 3) points and its face."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        q, face, _, _ = self._nearest(points, k)
+        q, face, _, _, _ = self._nearest(points, k)
         return q, face
 
     def project(self, points, level, k=CANDIDATES, directions=False, side=None):
@@ -134,7 +134,10 @@ class SignedDistance:
 
         A point moved away from the surface can pass the medial axis (beside a sharp edge, where
         the closest point changes), so it lands off the offset; those are projected again from
-        where they landed, which moves them toward the surface and is exact.
+        where they landed, which moves them toward the surface and is exact. A point moved by at
+        most RECHECK (97 % of those on the bunny's offsets; 1 in 5000 of them passed it) is
+        projected again against the faces its own search found, which saves a search; the rest,
+        and those that moved again, search anew.
 
         `side` (+1 inside, -1 outside) says on which side of the surface all the points lie,
         where the caller knows it better than the closest face does (a face can point the wrong
@@ -144,13 +147,24 @@ class SignedDistance:
         dirs = np.empty_like(points)
 
         def work(lo, hi, workers):
-            out[lo:hi], dirs[lo:hi], away = self._project(points[lo:hi], level, k, side, workers)
-            todo = np.nonzero(away)[0] + lo
-            for _ in range(3):
+            p = points[lo:hi]
+            found = self._nearest(p, k, workers)
+            out[lo:hi], dirs[lo:hi], away = self._project(p, level, side, *found)
+            # moved a little: again from where they landed, against the same candidate faces
+            # (those that move now passed the medial axis to one of them); moved farther (or
+            # across the surface): a new search
+            move = np.linalg.norm(out[lo:hi] - p, axis=1)
+            near = np.nonzero(away & (move <= RECHECK))[0]
+            before = out[lo:hi][near]
+            moved, dirs_moved, _ = self._project(before, level, side, *self._best(before, found[4][near]))
+            shift = np.linalg.norm(moved - before, axis=1) > 1e-6
+            out[lo + near[shift]], dirs[lo + near[shift]] = moved[shift], dirs_moved[shift]
+            todo = np.concatenate([near[shift], np.nonzero(away & (move > RECHECK))[0]]) + lo
+            for _ in range(3):  # those that moved: search anew, until they stay
                 if not len(todo):
                     break
                 before = out[todo]
-                out[todo], dirs[todo], _ = self._project(before, level, k, side, workers)
+                out[todo], dirs[todo], _ = self._project(before, level, side, *self._nearest(before, k, workers))
                 todo = todo[np.linalg.norm(out[todo] - before, axis=1) > 1e-6]
             # still moving: no point of the offset is near (a part thinner than twice an inward
             # level), so the point stays where it was
@@ -159,8 +173,10 @@ class SignedDistance:
         _each(len(points), work)
         return (out, dirs) if directions else out
 
-    def _project(self, p, level, k, side=None, workers=-1):
-        q, face, reg, dist = self._nearest(p, k, workers)
+    def _project(self, p, level, side, q, face, reg, dist, _candidates=None):
+        """(points moved onto the offset at `level`, their outward directions, (n,) bool: moved
+        away from the surface) from _nearest's result for p (closest surface points q, faces,
+        regions, distances)."""
         normal = self._normal(face, reg)
         r = p - q
         # outward direction: away from the surface for outside points, toward it for inside ones
@@ -172,18 +188,26 @@ class SignedDistance:
         return q - out_dir * level, out_dir, away
 
     def _nearest(self, p, k, workers=-1):
+        """(closest points (n, 3), faces (n,), regions (n,), distances (n,), candidate faces (n, k))
+        of points p (n, 3): the best of the faces of the k nearest surface samples."""
         _, idx = self.tree.query(p, k=k, workers=workers)
-        idx = idx.reshape(len(p), -1)
-        faces = self.owner[idx]                                     # (n, k)
-        rep = np.repeat(p, faces.shape[1], axis=0)
-        q, region = self._on_faces(rep, faces.ravel())
-        d = np.linalg.norm(rep - q, axis=1).reshape(len(p), -1)
-        best = np.argmin(d, axis=1)
-        rows = np.arange(len(p))
-        face = faces[rows, best]
-        reg = region.reshape(len(p), -1)[rows, best]
-        qb = q.reshape(len(p), -1, 3)[rows, best]
-        return qb, face, reg, d[rows, best]
+        return self._best(p, self.owner[idx.reshape(len(p), -1)])
+
+    def _best(self, p, faces):
+        """_nearest's result for points p (n, 3) among their candidate faces (n, c).
+
+        The candidates are ranked by squared distances in float32 (half the memory traffic of
+        the scattered gather; off by ~1e-4 mm, so only near-ties can swap), the closest point on
+        the best one is then found in float64."""
+        n, c = faces.shape
+        g = self.packed32[faces.ravel()]
+        rep = np.repeat(p.astype(np.float32), c, axis=0)
+        d2 = _squared_distances(rep, g)
+        d2[np.isnan(d2)] = np.inf  # a degenerate face's weights can be 0 / 0
+        order = np.argmin(d2.reshape(n, c), axis=1)
+        face = faces[np.arange(n), order]
+        q, reg = self._on_faces(p, face)
+        return q, face, reg, np.linalg.norm(p - q, axis=1), faces
 
     def _on_faces(self, p, faces):
         """closest_on_triangles of points p (n, 3) to faces (n,)."""
@@ -214,29 +238,51 @@ def closest_on_triangles(p, a, b, c):
                     np.einsum("ij,ij->i", ac, ac))
 
 
-def _closest(p, a, ab, ac, e00, e01, e11):
-    """closest_on_triangles from a corner, its edges ab, ac (n, 3) and their dot products
-    ab.ab, ab.ac, ac.ac (n,) (per face, so a caller can keep them): Ericson's regions, with the
-    six dot products with p reduced to two and the region's point as barycentric weights, so
-    only two passes over (n, 3) arrays remain."""
+def _squared_distances(p, g):
+    """(n,) squared distances of points p (n, 3) to the triangles of packed rows g (n, 12) (a
+    corner, its two edges, their dot products): _closest's regions, without forming the points."""
+    a, ab, ac, e00, e01, e11 = g[:, 0:3], g[:, 3:6], g[:, 6:9], g[:, 9], g[:, 10], g[:, 11]
     ap = p - a
     d1 = np.einsum("ij,ij->i", ab, ap)
     d2 = np.einsum("ij,ij->i", ac, ap)
+    pp = np.einsum("ij,ij->i", ap, ap)
+    v, w = _weights(d1, d2, e00, e01, e11)[:2]
+    # |ap - v ab - w ac|^2
+    return pp - 2.0 * (v * d1 + w * d2) + v * v * e00 + 2.0 * v * w * e01 + w * w * e11
+
+
+def _weights(d1, d2, e00, e01, e11, region=False):
+    """Barycentric weights (v, w) of the closest point a + v ab + w ac, from d1 = ab.ap and
+    d2 = ac.ap and the edges' dot products (all (n,)); with `region`, also its region code."""
     d3, d4 = d1 - e00, d2 - e01  # with p - b
     d5, d6 = d1 - e01, d2 - e11  # with p - c
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
     with np.errstate(divide="ignore", invalid="ignore"):
+        e43, e56 = d4 - d3, d5 - d6
         conditions = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
                       (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
-                      (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+                      (va <= 0) & (e43 >= 0) & (e56 >= 0)]
         denom = 1.0 / (va + vb + vc)
-        zero, one = np.zeros_like(d1), np.ones_like(d1)
-        v = np.select(conditions, [zero, one, zero, t_ab, zero, 1.0 - t_bc], vb * denom)
-        w = np.select(conditions, [zero, zero, one, zero, t_ac, t_bc], vc * denom)
-    region = np.select(conditions, [4, 5, 6, 1, 3, 2], 0).astype(np.int8)
+        t_bc = e43 / (e43 + e56)
+        values = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (d1 / (d1 - d3), 0.0), (0.0, d2 / (d2 - d6)),
+                  (1.0 - t_bc, t_bc)]
+        # the first region that holds wins: applied from the last, each overriding (np.where
+        # of one condition at a time is 3x faster than np.select)
+        v, w = vb * denom, vc * denom
+        for cond, (cv, cw) in zip(conditions[::-1], values[::-1]):
+            v, w = np.where(cond, cv, v), np.where(cond, cw, w)
+    if not region:
+        return v, w, None
+    return v, w, np.select(conditions, [4, 5, 6, 1, 3, 2], 0).astype(np.int8)
+
+
+def _closest(p, a, ab, ac, e00, e01, e11):
+    """closest_on_triangles from a corner, its edges ab, ac (n, 3) and their dot products
+    ab.ab, ab.ac, ac.ac (n,) (per face, so a caller can keep them): Ericson's regions, with the
+    six dot products with p reduced to two and the region's point as barycentric weights, so
+    only two passes over (n, 3) arrays remain."""
+    ap = p - a
+    v, w, region = _weights(np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap), e00, e01, e11, True)
     return a + ab * v[:, None] + ac * w[:, None], region

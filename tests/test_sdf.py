@@ -105,6 +105,27 @@ def test_screens_keep_their_thickness_along_a_concave_edge():
     assert len(shell.wall.decompose()) == 2  # the wall and its hollow, nothing loose
 
 
+def test_projections_that_pass_the_medial_axis_land_on_the_offset():
+    """Above the concave edge of an L-shaped block, a point moved out to the offset can pass the
+    plane where the closest face changes; whether it moved a little (checked against the faces
+    already found) or far (searched anew), it must end on the offset."""
+    import manifold3d as m3
+
+    from geometry.meshes import to_trimesh
+
+    block = to_trimesh(m3.Manifold.cube([30, 20, 8]) + m3.Manifold.cube([8, 20, 30]))
+    sd = SignedDistance(block)
+    rng = np.random.default_rng(5)
+    # around the concave edge along y at (8, y, 8), where the offset by 2 mm is a fillet's
+    # arc of radius 2 about the edge's normal lines' crossing at (10, y, 10)
+    angle = rng.uniform(0.0, np.pi / 2.0, 4000)
+    radius = 2.0 * np.concatenate([rng.uniform(0.99, 1.0, 2000), rng.uniform(0.5, 1.0, 2000)])
+    p = np.column_stack([10.0 - radius * np.cos(angle), rng.uniform(2, 18, 4000), 10.0 - radius * np.sin(angle)])
+    p[:, 0] += rng.normal(0.0, 0.5, 4000)  # off the crossing, so the two faces' normal lines part
+    out = sd.project(p, -2.0)
+    exact = np.abs(SignedDistance(block)(out, k=64))
+    assert np.abs(exact - 2.0).max() < 1e-4
+
 def test_marching_tetrahedra_close_every_surface():
     """Level sets of rough fields, with lattice nodes exactly on the level and solids cut by the
     lattice's border, are closed and consistently wound (manifold3d accepts them)."""
