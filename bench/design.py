@@ -61,7 +61,7 @@ def run(name, up, size):
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))
     print("%18s worst offset deviation %.3f mm (wall), %.3f mm (M'), 99 %% within %.3f mm; thinnest screen "
-          "%.2f mm outer, %.2f mm inner (asked 0.6)" % ("", info["shell"]["wall"]["max"], info["shell"]["outer"]["max"],
+          "%.3f mm outer, %.3f mm inner (asked 0.6)" % ("", info["shell"]["wall"]["max"], info["shell"]["outer"]["max"],
                                                        info["shell"]["wall"]["p99"], info["shell"]["screens"]["outer"],
                                                        info["shell"]["screens"]["inner"]))
     print("%18s volume check %.2g mm3; body %d triangles, %.1f MB STL"

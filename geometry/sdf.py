@@ -36,9 +36,10 @@ def _each(count, work, step=CHUNK):
 
 
 class SignedDistance:
-    """Signed distance to `mesh` (a closed, outward-wound trimesh.Trimesh), mm."""
+    """Signed distance to `mesh` (a closed, outward-wound trimesh.Trimesh), mm. Without `signs`,
+    only unsigned distances (`unsigned`, `closest`): the pseudonormals are not built."""
 
-    def __init__(self, mesh, spacing=SAMPLE_SPACING):
+    def __init__(self, mesh, spacing=SAMPLE_SPACING, signs=True):
         from scipy.spatial import cKDTree
 
         self.v = np.asarray(mesh.vertices, dtype=np.float64)
@@ -52,7 +53,8 @@ class SignedDistance:
         cross = np.cross(ab, ac)
         area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(area, 1e-300)[:, None]
-        self._pseudonormals(tri)
+        if signs:  # (without them, only unsigned distances)
+            self._pseudonormals(tri)
         # samples: every face's centroid, plus random points on faces larger than 2 spacing^2 (one
         # per spacing^2): small faces with two samples would crowd the k nearest with duplicates
         rng = np.random.default_rng(0)
@@ -93,6 +95,17 @@ class SignedDistance:
     def __call__(self, points, k=CANDIDATES):
         """(n,) signed distances of (n, 3) points, mm (positive inside)."""
         return self.signed_with_faces(points, k)[0]
+
+    def unsigned(self, points, k=CANDIDATES):
+        """(n,) distances of (n, 3) points to the surface, mm."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        out = np.empty(len(points))
+
+        def work(lo, hi, workers):
+            out[lo:hi] = self._nearest(points[lo:hi], k, workers)[3]
+
+        _each(len(points), work)
+        return out
 
     def signed_with_faces(self, points, k=CANDIDATES):
         """((n,) signed distances, (n,) int faces their closest points lie on) of (n, 3) points."""

@@ -19,8 +19,9 @@ from .sdf import SignedDistance
 from .winding import grid_winding
 
 
-#: Surface points measured for the deviation and screen figures (a fixed random subset).
-SAMPLES = 40000
+#: Faces of each offset measured for the deviation and screen figures: as many drawn at random
+#: as bent most.
+MEASURED = 10000
 #: Tolerance of the offsets' simplification, in grid spacings.
 SIMPLIFY = 0.02
 #: Largest sag (mm) of an offset's edge across a crease before it is split.
@@ -118,7 +119,7 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     return out
 
 
-def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=None):
+def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     """Build the shell of a closed mesh (trimesh.Trimesh, mm).
 
     Parameters
@@ -130,8 +131,6 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
     grid : float
       Spacing of the signed-distance grid, mm: the offsets' resolution (how fine a detail they
       follow); time and triangle count grow as it shrinks.
-    snap : bool
-      Move the offsets' vertices onto the exact offset surfaces.
     surface : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
     cells : ((k, 3) points, radius) in mm, where the cells' outer ends will be, if known: M' only
       bounds cells (it is not printed elsewhere), so it is refined, and the outer screen measured,
@@ -158,6 +157,7 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
         near = lambda x: np.isfinite(tree.query(x, distance_upper_bound=radius)[0])  # noqa: E731
 
     def offset(level, refine=True, where=None):
+        """(the offset at `level` as a Manifold, its measured points: see _measured)."""
         # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
         box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
         try:
@@ -166,45 +166,44 @@ def make_shell(mesh, depth, screen, grid=1.0, snap=True, surface=None, cells=Non
             raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
         # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
         # within a fiftieth of the spacing (about half the triangles go)
-        solid = solid.simplify(SIMPLIFY * grid)
-        if snap:
-            mesh_gl = solid.to_mesh()
-            # an offset farther than a lattice step lies wholly on its side of the model; nearer
-            # ones take each point's side from its closest face
-            side = np.sign(level) if abs(level) > grid else None
-            verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
-                                     directions=True, side=side)
-            faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
-            if refine:
-                verts, faces = refine_creases(verts, faces, dirs, level,
-                                              lambda x: sd.project(x, level, directions=True, side=side),
-                                              where=where)
-            solid = to_manifold((verts, faces))
-        return _clean(solid)
+        mesh_gl = solid.simplify(SIMPLIFY * grid).to_mesh()
+        # an offset farther than a lattice step lies wholly on its side of the model; nearer
+        # ones take each point's side from its closest face
+        side = np.sign(level) if abs(level) > grid else None
+        verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
+                                 directions=True, side=side)
+        faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
+        if refine:
+            verts, faces, dirs = refine_creases(verts, faces, dirs, level,
+                                                lambda x: sd.project(x, level, directions=True, side=side),
+                                                where=where)
+        return _clean(to_manifold((verts, faces))), _measured(verts, faces, dirs)
 
     # the screens thin where M' bulges out between its vertices (over concave regions) and where
     # the inner offset bulges toward M (in concave corners); the outer screen's own surface only
     # strays inward over convex regions, by grid^2 / 8R, so it is left as it is
-    outer = offset(-depth, where=near)
-    outer_screen = offset(-(depth + screen), refine=False)
-    inner = offset(screen)
+    outer, outer_at = offset(-depth, where=near)
+    outer_screen, screen_at = offset(-(depth + screen), refine=False)
+    inner, inner_at = offset(screen)
     wall = outer_screen - inner
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
             raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
-    # the wall is the outer screen's surface and the inner offset's: each sampled once, for its
+    # the wall is the outer screen's surface and the inner offset's: each measured once, for its
     # deviation and its screen (outer screen surface to M' over the cells, inner surface to M)
-    outer_pts, inner_pts = _samples(outer_screen), _samples(inner)
-    inner_d = sd(inner_pts)
     # (unsigned: where parts of a model overlap, a closest face can point the wrong way, and the
     # offsets' sides are known anyway)
-    wall_err = np.concatenate([_off(sd(outer_pts), depth + screen), _off(inner_d, screen)])
-    dev = {"outer": _summary(_off(sd(_samples(outer)), depth)), "wall": _summary(wall_err)}
-    # (nanmin: degenerate faces of a broken model give NaN normals, not distances)
-    over_cells = outer_pts if near is None else outer_pts[near(outer_pts)]
-    dev["screens"] = {"outer": float(np.nanmin(np.abs(SignedDistance(to_trimesh(outer))(over_cells))))
-                      if len(over_cells) else float(screen),
-                      "inner": float(np.nanmin(np.abs(inner_d)))}
+    inner_d = sd.unsigned(inner_at[0])
+    wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
+    dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),
+           "wall": _summary(wall_err, np.concatenate([screen_at[1], inner_at[1]]))}
+    # the outer screen is thinnest where M' bulges out or the outer screen's surface dips in: each
+    # surface's points measured against the other (over the cells only), the thinner taken
+    # (nanmin: a broken model's degenerate faces)
+    thinnest = [np.nanmin(SignedDistance(to_trimesh(to), signs=False).unsigned(pts))
+                for pts, to in ((screen_at[0], outer), (outer_at[0], outer_screen))
+                for pts in [pts if near is None else pts[near(pts)]] if len(pts)]
+    dev["screens"] = {"outer": float(min(thinnest, default=screen)), "inner": float(np.nanmin(inner_d))}
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
 
 
@@ -216,29 +215,21 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     length L whose ends' offset directions differ by theta sags about L / 2 tan(theta / 4)), and
     that sag thins a screen where the face strays outward (along the offset's direction, away
     from the model for outward offsets, toward it for inward ones). Faces with an edge sagging
-    over half of `tol` (mm) get their centroid projected; where it lies more than `tol` outward of
+    over half of `tol` (mm), whichever way the edge bends (on a saddle, a face across a convex
+    bend can still stray outward: the rocker arm's inner screen thinned to 0.547 mm where only
+    concave bends were looked at), get their centroid projected; where it lies more than `tol` outward of
     the offset, the face's edges are halved at their projected midpoints, up to `rounds` times.
     Neighbours split 1-to-2 or 3 so the surface stays closed.
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
     to (points on the offset, their directions); `where`, if given, maps (k, 3) points to a (k,)
-    bool mask of where to refine. Returns (verts, faces).
+    bool mask of where to refine. Returns (verts, faces, dirs).
     """
     checked = np.zeros(0, dtype=np.int64)  # faces whose centroid was found on the offset
     for _ in range(rounds):
         nv = len(verts)
-        ends = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)  # face edge k: (k, k + 1)
-        keys, inverse = np.unique(ends[:, 0] << 32 | ends[:, 1], return_inverse=True)
-        inverse = inverse.reshape(-1, 3)
-        a, b = keys >> 32, keys & 0xFFFFFFFF
-        length = np.linalg.norm(verts[a] - verts[b], axis=1)
-        theta = np.arccos(np.clip(np.einsum("ij,ij->i", dirs[a], dirs[b]), -1.0, 1.0))
-        # an edge's sag if the offset were a circular arc through its ends (a creased or saddle-
-        # shaped offset strays more, hence the centroid test below). Only where the offset
-        # directions converge along an edge (a concave bend) can a face stray outward; over
-        # convex bends it lies inside, which thickens the screen
-        converge = np.einsum("ij,ij->i", dirs[b] - dirs[a], verts[b] - verts[a]) < 0
-        sag = np.where(converge, length / 2.0 * np.tan(theta / 4.0), 0.0)[inverse].max(axis=1)
+        a, b, inverse = _edges(faces)
+        sag = _sag(verts, dirs, a, b)[inverse].max(axis=1)
         corners = np.sort(faces, axis=1)
         face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
         fresh = ~np.isin(face_keys, checked) if nv < 1 << 21 else True  # (one int64 per face up to 2M vertices)
@@ -256,11 +247,28 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
             break
         split = np.unique(inverse[maybe[far]])
         new_verts, new_dirs = project((verts[a[split]] + verts[b[split]]) / 2.0)
-        mid = np.full(len(keys), -1, dtype=np.int64)
+        mid = np.full(len(a), -1, dtype=np.int64)
         mid[split] = nv + np.arange(len(split))
         verts, dirs = np.vstack([verts, new_verts]), np.vstack([dirs, new_dirs])
         faces = _split_faces(faces, mid[inverse])
-    return verts, faces
+    return verts, faces, dirs
+
+
+def _edges(faces):
+    """(a, b, inverse) of a closed mesh's faces (m, 3): its edges' end vertices (k,) each, and
+    each face's edges (k, k + 1) as (m, 3) indices into them."""
+    ends = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    keys, inverse = np.unique(ends[:, 0] << 32 | ends[:, 1], return_inverse=True)
+    return keys >> 32, keys & 0xFFFFFFFF, inverse.reshape(-1, 3)
+
+
+def _sag(verts, dirs, a, b):
+    """(k,) how far (mm) the edges (a, b) stray from an offset surface through their ends, if it
+    were a circular arc (a creased or saddle-shaped offset strays more), from the unit offset
+    directions `dirs` at the ends: an edge of length L whose directions differ by theta sags
+    L / 2 tan(theta / 4)."""
+    theta = np.arccos(np.clip(np.einsum("ij,ij->i", dirs[a], dirs[b]), -1.0, 1.0))
+    return np.linalg.norm(verts[a] - verts[b], axis=1) / 2.0 * np.tan(theta / 4.0)
 
 
 def _split_faces(faces, mids):
@@ -300,16 +308,19 @@ def _clean(solid, crumb=0.01):
     return m3.Manifold.batch_boolean(keep, m3.OpType.Add) if len(keep) > 1 else keep[0]
 
 
-def _samples(solid, count=SAMPLES):
-    """Up to `count` points of the solid's surface, mm: triangle centroids, where a flat face
-    strays most from a curved offset (the vertices lie on it), a fixed random subset of them."""
-    mesh = solid.to_mesh()
-    verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
-    tris = np.asarray(mesh.tri_verts, dtype=np.int64)
-    pts = verts[tris].mean(axis=1)
-    if len(pts) > count:
-        pts = pts[np.random.default_rng(0).choice(len(pts), count, replace=False)]
-    return pts
+def _measured(verts, faces, dirs, count=MEASURED):
+    """(points (n, 3), (n,) bool: drawn at random) where an offset surface (verts (v, 3), faces
+    (f, 3), unit offset directions (v, 3)) is measured: the centroids of `count` faces drawn at
+    random (for the typical error) and of the `count` faces whose edges bend most (for the worst:
+    the vertices lie on the offset, a flat face strays most where it bends; on the bunny these
+    find the worst of all faces where 40 000 random ones miss it)."""
+    a, b, inverse = _edges(faces)
+    bend = _sag(verts, dirs, a, b)[inverse].max(axis=1)
+    drawn = np.random.default_rng(0).permutation(len(faces))[:count]
+    bent = np.argsort(-bend, kind="stable")[:count]
+    bent = bent[~np.isin(bent, drawn)]
+    pick = np.concatenate([drawn, bent])
+    return verts[faces[pick]].mean(axis=1), np.arange(len(pick)) < len(drawn)
 
 
 def _off(d, distance):
@@ -317,9 +328,9 @@ def _off(d, distance):
     return np.abs(np.abs(d) - distance)
 
 
-def _summary(err):
-    """Worst, 99th percentile and mean of (n,) errors, mm."""
-    return {"max": float(err.max()), "p99": float(np.quantile(err, 0.99)), "mean": float(err.mean())}
+def _summary(err, drawn):
+    """Worst of (n,) errors (mm), and the 99th percentile and mean of those `drawn` at random."""
+    return {"max": float(err.max()), "p99": float(np.quantile(err[drawn], 0.99)), "mean": float(err[drawn].mean())}
 
 
 def as_trimesh(solid):

@@ -1,6 +1,7 @@
 """Signed distance and shell offsets against shapes whose distances are known exactly."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -150,3 +151,26 @@ def test_marching_tetrahedra_close_every_surface():
                              np.full(3, -8.0), 1.0, 0.0)
     ball = trimesh.Trimesh(verts, faces, process=False)
     assert ball.is_watertight and ball.volume == pytest.approx(4 / 3 * math.pi * 6.0 ** 3, rel=0.03)
+
+
+def test_reported_screens_are_the_thinnest_over_all_faces():
+    """The rocker arm's offsets bend along saddles, where a face across a convex bend strays
+    outward too; its screens hold 0.55 mm over every face of the wall, and the figures the shell
+    reports are the thinnest found over all faces (not a rosier sample)."""
+    from geometry.load import load_model
+    from geometry.meshes import to_trimesh
+    from geometry.shell import make_shell
+
+    from conftest import MODELS
+
+    mesh, _ = load_model(os.path.join(MODELS, "rocker-arm.obj"), size=60.0, up="z")
+    sd = SignedDistance(mesh)
+    shell = make_shell(mesh, depth=4.0, screen=0.6, surface=sd)
+    wall = to_trimesh(shell.wall)
+    centres = wall.triangles_center
+    d = sd(centres)
+    inner = d[d > 0].min()  # the hollow's surface, inside the model
+    outer = SignedDistance(to_trimesh(shell.outer), signs=False).unsigned(centres[d < 0]).min()
+    assert min(inner, outer) >= 0.55
+    assert shell.deviation["screens"]["inner"] == pytest.approx(inner, abs=2e-3)
+    assert shell.deviation["screens"]["outer"] <= outer + 2e-3
