@@ -1,6 +1,6 @@
 """OctoPrint-Magnetophoretic: an OctoPrint plugin and CLI for printing magnetophoretic displays."""
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 setup(
     name="OctoPrint-Magnetophoretic",
@@ -16,6 +16,9 @@ setup(
     include_package_data=True,
     package_data={"octoprint_magnetophoretic": ["templates/*", "static/**/*", "translations/**/*"]},
     zip_safe=False,
+    # closest points on a mesh in C (about 3x the numpy search's speed); optional: where it does
+    # not build (no compiler), geometry.sdf falls back to numpy
+    ext_modules=[Extension("geometry._bvh", ["geometry/_bvh.c"], optional=True, extra_compile_args=["-O3"])],
     install_requires=[
         "trimesh>=4.0",
         "manifold3d>=3.0",

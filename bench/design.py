@@ -5,6 +5,8 @@ The 60 mm Stanford bunny (z up, base on the bed) with 4 mm hexagons, 1 mm gap, 4
 cells shrunk or dropped, the injectable share with a 14 Ga needle on 0.2 mm layers, the worst
 offset deviation, pairs closer than the minimum wall, and the body's triangle count and STL size.
 Targets (issue): <= 10 s and <= 600 MB for the bunny, worst screen >= 0.55 mm, <= 200k triangles.
+
+`--numpy` measures the fallback used where geometry._bvh (C) was not built.
 """
 
 import io
@@ -34,6 +36,7 @@ def run(name, up, size):
     from geometry.load import load_model
     from geometry.meshes import to_manifold
 
+    cpu = time.process_time()
     marks = [("start", time.perf_counter())]
 
     def say(stage):
@@ -44,6 +47,7 @@ def run(name, up, size):
     body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                                     progress=lambda stage: None if stage == "shell" else say(stage))
     say("end")
+    cpu = time.process_time() - cpu
     names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "body": "body boolean+tray"}
     per_stage = ["%s %.1f s" % (names[a], tb - ta) for (a, ta), (_, tb) in zip(marks, marks[1:])]
     total = marks[-1][1] - marks[0][1]
@@ -56,7 +60,7 @@ def run(name, up, size):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); peak RSS %4.0f MB" % (name, total, ", ".join(per_stage), rss_mb()))
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB" % (name, total, ", ".join(per_stage), cpu, rss_mb()))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))
@@ -80,6 +84,12 @@ def preview_time():
 
 
 def main():
+    import geometry.sdf
+
+    if "--numpy" in sys.argv[1:]:
+        geometry.sdf._bvh = None
+    print("closest points: %s; CPU time is printed beside wall time (this VM's wall time moves with "
+          "other guests' load)" % ("C (geometry._bvh)" if geometry.sdf._bvh else "numpy fallback"))
     preview_time()
     for name, up, size in CASES:
         run(name, up, size)

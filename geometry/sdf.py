@@ -1,9 +1,11 @@
-"""Signed distance from a closed triangle mesh, for points in bulk (numpy, no Python loop per point).
+"""Signed distance from a closed triangle mesh, for points in bulk (no Python loop per point).
 
-Candidates come from a KD-tree over dense surface samples, each tagged with its triangle; the
-distance is exact to the best candidate (closest point on a triangle, Ericson's regions) and the
-sign follows the angle-weighted pseudonormal of the feature the closest point lies on (face, edge
-or vertex), which is exact for closed meshes (Baerentzen and Aanaes). Positive inside.
+The closest point comes from a bounding volume hierarchy in C (`_bvh`, exact) where it was built
+at install; otherwise from a KD-tree over dense surface samples, each tagged with its triangle,
+with the distance exact to the best candidate (closest point on a triangle, Ericson's regions,
+in numpy). The sign follows the angle-weighted pseudonormal of the feature the closest point lies
+on (face, edge or vertex), which is exact for closed meshes (Baerentzen and Aanaes). Positive
+inside.
 """
 
 import os
@@ -11,21 +13,30 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-#: Surface sample spacing of the candidate search, mm.
+try:
+    from . import _bvh  # compiled by setup.py where a C compiler is at hand (optional)
+except ImportError:
+    _bvh = None
+
+#: Surface sample spacing (mm) of the candidate search and of the samples `shell` marks its
+#: lattice with.
 SAMPLE_SPACING = 0.5
-#: Nearest samples whose triangles are tried per point.
+#: Nearest samples whose triangles are tried per point (the search without `_bvh`).
 CANDIDATES = 8
 CHUNK = 12_500  # points per batch: k candidates each keep ~20 float arrays alive, per thread
-#: Batches worked on at once: numpy lets go of the interpreter in its array loops, so the
-#: closest-point arithmetic of two batches runs on two cores (the KD search alone would otherwise).
-#: Moves (mm) onto an offset small enough to be checked against the faces found before the move.
+#: Moves (mm) onto an offset small enough to be checked against the faces found before the move
+#: (the search without `_bvh`; with it, a new query costs less than the check).
 RECHECK = 0.02
+#: Batches worked on at once: `_bvh` and numpy let go of the interpreter, so two batches run on
+#: two cores.
 THREADS = max(1, min(4, os.cpu_count() or 1))
 
 
 def _each(count, work, step=CHUNK):
     """work(lo, hi, workers) over [0, count) in batches of `step`, on THREADS threads; `workers`
     is what the batch may give the KD search (all cores when the batches run one at a time)."""
+    # (at least one batch per thread, unless they would be tiny)
+    step = max(1, min(step, max(-(-count // THREADS), 2000)))
     spans = [(lo, min(lo + step, count)) for lo in range(0, count, step)]
     if THREADS == 1 or len(spans) < 2:
         for lo, hi in spans:
@@ -65,9 +76,10 @@ class SignedDistance:
         r1[flip], r2[flip] = 1.0 - r1[flip], 1.0 - r2[flip]
         t = tri[owner]
         pts = t[:, 0] + (t[:, 1] - t[:, 0]) * r1[:, None] + (t[:, 2] - t[:, 0]) * r2[:, None]
-        pts = np.vstack([pts, tri.mean(axis=1)])
+        self.samples = np.vstack([pts, tri.mean(axis=1)])
         self.owner = np.concatenate([owner, np.arange(len(self.f))])
-        self.tree = cKDTree(pts, balanced_tree=False, compact_nodes=False)
+        self._bvh = _bvh.build(np.ascontiguousarray(tri)) if _bvh is not None else None
+        self.tree = None if self._bvh is not None else cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
 
     def _pseudonormals(self, tri):
         nf = len(self.f)
@@ -147,10 +159,10 @@ class SignedDistance:
 
         A point moved away from the surface can pass the medial axis (beside a sharp edge, where
         the closest point changes), so it lands off the offset; those are projected again from
-        where they landed, which moves them toward the surface and is exact. A point moved by at
-        most RECHECK (97 % of those on the bunny's offsets; 1 in 5000 of them passed it) is
-        projected again against the faces its own search found, which saves a search; the rest,
-        and those that moved again, search anew.
+        where they landed, which moves them toward the surface and is exact. Without `_bvh`, a
+        point moved by at most RECHECK (97 % of those on the bunny's offsets; 1 in 5000 of them
+        passed it) is projected again against the faces its own search found, which saves a
+        search; the rest, and those that moved again, search anew.
 
         `side` (+1 inside, -1 outside) says on which side of the surface all the points lie,
         where the caller knows it better than the closest face does (a face can point the wrong
@@ -163,16 +175,19 @@ class SignedDistance:
             p = points[lo:hi]
             found = self._nearest(p, k, workers)
             out[lo:hi], dirs[lo:hi], away = self._project(p, level, side, *found)
-            # moved a little: again from where they landed, against the same candidate faces
-            # (those that move now passed the medial axis to one of them); moved farther (or
-            # across the surface): a new search
-            move = np.linalg.norm(out[lo:hi] - p, axis=1)
-            near = np.nonzero(away & (move <= RECHECK))[0]
-            before = out[lo:hi][near]
-            moved, dirs_moved, _ = self._project(before, level, side, *self._best(before, found[4][near]))
-            shift = np.linalg.norm(moved - before, axis=1) > 1e-6
-            out[lo + near[shift]], dirs[lo + near[shift]] = moved[shift], dirs_moved[shift]
-            todo = np.concatenate([near[shift], np.nonzero(away & (move > RECHECK))[0]]) + lo
+            todo = np.nonzero(away)[0]
+            if found[4] is not None:
+                # moved a little: again from where they landed, against the same candidate faces
+                # (those that move now passed the medial axis to one of them); moved farther (or
+                # across the surface): a new search
+                near = away & (np.linalg.norm(out[lo:hi] - p, axis=1) <= RECHECK)
+                at = np.nonzero(near)[0]
+                before = out[lo:hi][at]
+                moved, dirs_moved, _ = self._project(before, level, side, *self._best(before, found[4][at]))
+                shift = np.linalg.norm(moved - before, axis=1) > 1e-6
+                out[lo + at[shift]], dirs[lo + at[shift]] = moved[shift], dirs_moved[shift]
+                todo = np.concatenate([at[shift], np.nonzero(away & ~near)[0]])
+            todo = todo + lo
             for _ in range(3):  # those that moved: search anew, until they stay
                 if not len(todo):
                     break
@@ -202,7 +217,14 @@ class SignedDistance:
 
     def _nearest(self, p, k, workers=-1):
         """(closest points (n, 3), faces (n,), regions (n,), distances (n,), candidate faces (n, k))
-        of points p (n, 3): the best of the faces of the k nearest surface samples."""
+        of points p (n, 3): the best of the faces of the k nearest surface samples; with `_bvh`,
+        the closest of all faces (and None for the candidates)."""
+        if self._bvh is not None:
+            p = np.ascontiguousarray(p, dtype=np.float64)
+            q, face = np.empty_like(p), np.empty(len(p), dtype=np.int64)
+            reg, d = np.empty(len(p), dtype=np.int8), np.empty(len(p))
+            _bvh.closest(self._bvh, p, q, face, reg, d)
+            return q, face, reg, d, None
         _, idx = self.tree.query(p, k=k, workers=workers)
         return self._best(p, self.owner[idx.reshape(len(p), -1)])
 

@@ -90,7 +90,7 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     origin = pts[0]
     h = float(np.max(np.abs(pts[1] - pts[0])))  # the last axis varies fastest: its step is the spacing
     marks = np.zeros(shape, dtype=bool)
-    idx = np.round((sd.tree.data - origin) / h).astype(np.int64)
+    idx = np.round((sd.samples - origin) / h).astype(np.int64)
     ok = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
     marks[tuple(idx[ok].T)] = True
     approx = (ndimage.distance_transform_edt(~marks) * h).ravel()
@@ -225,15 +225,12 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     to (points on the offset, their directions); `where`, if given, maps (k, 3) points to a (k,)
     bool mask of where to refine. Returns (verts, faces, dirs).
     """
-    checked = np.zeros(0, dtype=np.int64)  # faces whose centroid was found on the offset
+    todo = np.arange(len(faces))  # faces to look at: all, then those that came of a split
     for _ in range(rounds):
         nv = len(verts)
-        a, b, inverse = _edges(faces)
-        sag = _sag(verts, dirs, a, b)[inverse].max(axis=1)
-        corners = np.sort(faces, axis=1)
-        face_keys = corners[:, 0] << 42 | corners[:, 1] << 21 | corners[:, 2]
-        fresh = ~np.isin(face_keys, checked) if nv < 1 << 21 else True  # (one int64 per face up to 2M vertices)
-        maybe = np.nonzero((sag > tol / 2.0) & fresh)[0]
+        f = faces[todo]
+        sag = np.max([_sag(verts, dirs, f[:, k], f[:, (k + 1) % 3]) for k in range(3)], axis=0)
+        maybe = todo[sag > tol / 2.0]
         centroids = verts[faces[maybe]].mean(axis=1)
         if where is not None and len(maybe):
             keep = where(centroids)
@@ -242,23 +239,31 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
             break
         on, out = project(centroids)
         far = np.einsum("ij,ij->i", centroids - on, out) > tol  # strays outward
-        checked = np.concatenate([checked, face_keys[maybe[~far]]])
         if not far.any():
             break
-        split = np.unique(inverse[maybe[far]])
-        new_verts, new_dirs = project((verts[a[split]] + verts[b[split]]) / 2.0)
-        mid = np.full(len(a), -1, dtype=np.int64)
-        mid[split] = nv + np.arange(len(split))
+        # the edges of the straying faces are halved, in every face that has one of them
+        keys = _edge_keys(faces)
+        split = np.unique(keys[maybe[far]])
+        new_verts, new_dirs = project((verts[split >> 32] + verts[split & 0xFFFFFFFF]) / 2.0)
+        at = np.minimum(np.searchsorted(split, keys), len(split) - 1)
+        mids = np.where(split[at] == keys, nv + at, -1)
         verts, dirs = np.vstack([verts, new_verts]), np.vstack([dirs, new_dirs])
-        faces = _split_faces(faces, mid[inverse])
+        kept = int(np.count_nonzero((mids < 0).all(axis=1)))
+        faces = _split_faces(faces, mids)
+        todo = np.arange(kept, len(faces))  # _split_faces puts the unsplit faces first
     return verts, faces, dirs
+
+
+def _edge_keys(faces):
+    """(m, 3) int64 keys of the edges (k, k + 1) of faces (m, 3): the same for both faces of an edge."""
+    ends = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2), axis=2)
+    return ends[..., 0] << 32 | ends[..., 1]
 
 
 def _edges(faces):
     """(a, b, inverse) of a closed mesh's faces (m, 3): its edges' end vertices (k,) each, and
     each face's edges (k, k + 1) as (m, 3) indices into them."""
-    ends = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    keys, inverse = np.unique(ends[:, 0] << 32 | ends[:, 1], return_inverse=True)
+    keys, inverse = np.unique(_edge_keys(faces), return_inverse=True)
     return keys >> 32, keys & 0xFFFFFFFF, inverse.reshape(-1, 3)
 
 

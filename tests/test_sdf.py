@@ -10,6 +10,20 @@ import trimesh
 from geometry.sdf import SignedDistance, closest_on_triangles
 
 
+@pytest.fixture(params=["compiled", "numpy"])
+def search(request, monkeypatch):
+    """Each test with the C closest-point search (geometry._bvh) and with its numpy fallback."""
+    import geometry.sdf as sdf
+
+    if request.param == "compiled" and sdf._bvh is None:
+        if os.environ.get("CI"):
+            pytest.fail("geometry._bvh was not built (setup.py compiles it)")
+        pytest.skip("geometry._bvh is not built")
+    if request.param == "numpy":
+        monkeypatch.setattr(sdf, "_bvh", None)
+    return request.param
+
+
 def test_closest_point_regions():
     a, b, c = (np.array([[0.0, 0, 0]]), np.array([[1.0, 0, 0]]), np.array([[0.0, 1, 0]]))
     cases = {(0.2, 0.2, 1.0): ((0.2, 0.2, 0), 0), (-1, -1, 0): ((0, 0, 0), 4), (2, -0.5, 0): ((1, 0, 0), 5),
@@ -19,7 +33,28 @@ def test_closest_point_regions():
         assert got[0] == pytest.approx(q) and reg[0] == region, p
 
 
-def test_sphere_and_torus_distances_and_signs():
+def test_compiled_search_finds_the_closest_of_all_faces(search):
+    """The C search against brute force (every point against every face): the same distances
+    and closest points, also for flat triangles (collinear corners, or all three in one point)."""
+    if search != "compiled":
+        pytest.skip("the numpy search tries the faces of the nearest samples only")
+    torus = trimesh.creation.torus(major_radius=10.0, minor_radius=3.0, major_sections=64, minor_sections=32)
+    sd = SignedDistance(torus)
+    p = np.random.default_rng(4).uniform(-16, 16, (1500, 3))
+    q, _ = sd.closest(p)
+    tri = torus.vertices[torus.faces]
+    for lo in range(0, len(p), 100):
+        rep = np.repeat(p[lo:lo + 100], len(tri), axis=0)
+        t = np.tile(tri, (len(p[lo:lo + 100]), 1, 1))
+        got, _ = closest_on_triangles(rep, t[:, 0], t[:, 1], t[:, 2])
+        d = np.linalg.norm(rep - got, axis=1).reshape(-1, len(tri))
+        assert np.linalg.norm(p[lo:lo + 100] - q[lo:lo + 100], axis=1) == pytest.approx(d.min(axis=1), abs=1e-9)
+    flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [2, 0, 0], [5, 5, 5]], [[0, 1, 2], [3, 3, 3]], process=False)
+    d = SignedDistance(flat, signs=False).unsigned(np.array([[1.0, 1, 0], [3, 0, 0], [0.5, 0, 2], [5, 5, 6]]))
+    assert d == pytest.approx([1.0, 1.0, 2.0, 1.0])
+
+
+def test_sphere_and_torus_distances_and_signs(search):
     rng = np.random.default_rng(3)
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=10.0)
     p = rng.uniform(-16, 16, (20000, 3))
@@ -106,7 +141,7 @@ def test_screens_keep_their_thickness_along_a_concave_edge():
     assert len(shell.wall.decompose()) == 2  # the wall and its hollow, nothing loose
 
 
-def test_projections_that_pass_the_medial_axis_land_on_the_offset():
+def test_projections_that_pass_the_medial_axis_land_on_the_offset(search):
     """Above the concave edge of an L-shaped block, a point moved out to the offset can pass the
     plane where the closest face changes; whether it moved a little (checked against the faces
     already found) or far (searched anew), it must end on the offset."""

@@ -70,8 +70,9 @@ def test_tile_hexagons_tile(built):
     centres = np.array([c["centre"] for c in d.cells])
     step = 6.0 * np.sqrt(3.0) / 2.0 + 1.0
     dist, _ = cKDTree(centres).query(centres, k=7)
-    # (cells at the tile's rim are clipped by its rounded edge: their centroids move)
-    inner = np.linalg.norm(centres[:, :2], axis=1) < 24.0
+    # (cells reaching over the top's edge, 30.3 mm out, are clipped where M' rounds it: their
+    # centroids move; cells within 22 mm have only whole cells around them)
+    inner = np.linalg.norm(centres[:, :2], axis=1) < 22.0
     assert inner.sum() > 40
     assert dist[inner, 1] == pytest.approx(step, rel=0.01)  # nearest neighbour at the lattice step
     assert (dist[inner, 6] < step * 1.01).all()  # six neighbours each, flat to flat
