@@ -23,7 +23,6 @@ SHRINK = (0.9, 0.8, 0.7)
 #: out along diverging normals) while their feet on M are far enough apart.
 OUTER_TAPER = (0.8, 0.6, 0.45)
 STEPS = ((1.0, 1.0),) + tuple((1.0, t) for t in OUTER_TAPER) + tuple((k, OUTER_TAPER[-1]) for k in SHRINK)
-TILE = 20.0
 #: How far (mm) a cell's surface may move when its triangles are thinned: its inner end carries
 #: the model's own triangulation, which the slicer would otherwise get in full.
 CELL_TOLERANCE = 0.01
@@ -66,7 +65,6 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     model = to_manifold(mesh)
     layer = shell.outer - model  # where cells may be: between M and M'
     spacing = largest + gap
-    tiles = _Tiles(layer)
     from . import needle
     from .injection import find_injection
 
@@ -94,7 +92,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         placed = [p for p, b in zip(placed, buried) if not b]
         if not placed:
             raise cellgeom.CellBoundsError("no cell fits the selected region")
-    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer, tiles)):
+    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer)):
         if cell is None or cell.volume() <= 1e-6:
             dropped += 1
             why["outside the wall"] += 1
@@ -109,9 +107,11 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     radius = 2.0 * spacing + min_wall
     for i, (c, n, cell, shp, sz, u) in enumerate(solids):
         near = [j for j in tree.query_ball_point(c, radius) if j < i]
+        whole = cell
         for size_step, outer in STEPS:
-            candidate = cell if (size_step, outer) == STEPS[0] else _cell(shp, sz * size_step, c, n, depth, layer,
-                                                                          tiles, outer, u)
+            # (a smaller cell lies within the hull of the whole one: clipped to that cell, not the layer)
+            candidate = cell if (size_step, outer) == STEPS[0] else _clip(_hull(shp, sz * size_step, c, n, depth, outer,
+                                                                                u), whole)
             if candidate is None:
                 break
             if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
@@ -535,15 +535,10 @@ def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):
     return m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
 
 
-def _cell(shape, size, c, n, depth, layer, tiles, outer_scale=1.0, u=None):
-    """The convex cell at foot point `c` (on M) along normal `n` (see `_hull`), clipped to `layer`."""
-    return _clip(_hull(shape, size, c, n, depth, outer_scale, u), tiles)
-
-
-def _clip(hull, tiles):
-    """A cell's hull clipped to the layer: the piece around its axis (a clip can cut off slivers
-    elsewhere), thinned, or None."""
-    pieces = parts(hull ^ tiles.around(hull))
+def _clip(hull, solid):
+    """A cell's hull clipped to `solid` (the layer, or a piece of it): the piece around its axis (a
+    clip can cut off slivers elsewhere), thinned, or None."""
+    pieces = parts(hull ^ solid)
     return _thin(max(pieces, key=lambda p: p.volume())) if pieces else None
 
 
@@ -551,10 +546,11 @@ def _thin(cell):
     return cell.simplify(CELL_TOLERANCE)
 
 
-def _cells(placed, depth, layer, tiles):
-    """`_cell` for every placed (c, n, shape, size, u) at once: the hulls that touch no other are
-    clipped to the layer in one intersection and split back apart (one boolean on the layer
-    instead of one per cell); the rest one by one."""
+def _cells(placed, depth, layer):
+    """The cells of every placed (c, n, shape, size, u): `_hull`s clipped to the layer (`_clip`).
+    The hulls that touch no other are clipped in one intersection and split back apart (one
+    boolean on the layer instead of one per cell); the rest one by one, within the layer's piece
+    inside all of them."""
     m3 = _require_manifold()
     hulls = [_hull(shp, sz, c, n, depth, u=u) for c, n, shp, sz, u in placed]
     boxes = np.array([h.bounding_box() for h in hulls])
@@ -579,29 +575,9 @@ def _cells(placed, depth, layer, tiles):
             owner = inside[np.argmin(np.linalg.norm(axes[inside] - (bb[:3] + bb[3:]) / 2.0, axis=1))]
             if owner not in pieces or piece.volume() > pieces[owner].volume():
                 pieces[owner] = piece
-    return [_thin(pieces[i]) if i in pieces else _clip(hulls[i], tiles) if not alone[i] else None
+    # the hulls that touch others, each clipped to the layer within all of them (one boolean on
+    # the layer for all, then one small one each; hull ^ (layer ^ union) is hull ^ layer)
+    touching = [i for i in range(len(hulls)) if not alone[i]]
+    near = layer ^ m3.Manifold.batch_boolean([hulls[i] for i in touching], m3.OpType.Add) if touching else None
+    return [_clip(hulls[i], near) if not alone[i] else _thin(pieces[i]) if i in pieces else None
             for i in range(len(hulls))]
-
-
-class _Tiles:
-    """Pieces of the layer around cubes of `size` mm (and `margin` beyond), each made when first
-    asked for: a cell clipped to a piece instead of the whole layer costs a fraction of the time."""
-
-    def __init__(self, layer, size=TILE, margin=8.0):
-        bb = layer.bounding_box()
-        self.layer, self.size, self.margin = layer, size, margin
-        self.lo = np.array(bb[:3])
-        self.pieces = {}
-
-    def around(self, hull):
-        """The piece of the layer that holds `hull` (or the whole layer)."""
-        m3 = _require_manifold()
-        bb = np.array(hull.bounding_box())
-        key = tuple(np.floor((bb[:3] - self.lo) / self.size).astype(int))
-        start = self.lo + np.array(key) * self.size
-        if np.any(bb[:3] < start - self.margin) or np.any(bb[3:] > start + self.size + self.margin):
-            return self.layer
-        if key not in self.pieces:
-            box = m3.Manifold.cube([self.size + 2 * self.margin] * 3).translate(list(start - self.margin))
-            self.pieces[key] = self.layer ^ box
-        return self.pieces[key]
