@@ -1,5 +1,7 @@
 """OctoPrint-Magnetophoretic: an OctoPrint plugin and CLI for printing magnetophoretic displays."""
 
+import os
+
 from setuptools import Extension, find_packages, setup
 
 setup(
@@ -18,7 +20,8 @@ setup(
     zip_safe=False,
     # closest points on a mesh in C (about 3x the numpy search's speed); optional: where it does
     # not build (no compiler), geometry.sdf falls back to numpy
-    ext_modules=[Extension("geometry._bvh", ["geometry/_bvh.c"], optional=True, extra_compile_args=["-O3"])],
+    ext_modules=[Extension("geometry._bvh", ["geometry/_bvh.c"], optional=True, extra_compile_args=["-O3"],
+                           libraries=[] if os.name == "nt" else ["m"])],
     install_requires=[
         "trimesh>=4.0",
         "manifold3d>=3.0",
