@@ -10,16 +10,23 @@ import trimesh
 from geometry.sdf import SignedDistance, closest_on_triangles
 
 
+def _require_compiled():
+    import geometry.sdf as sdf
+
+    if sdf._bvh is None:
+        if os.environ.get("CI"):
+            pytest.fail("geometry._bvh was not built (setup.py compiles it)")
+        pytest.skip("geometry._bvh is not built")
+
+
 @pytest.fixture(params=["compiled", "numpy"])
 def search(request, monkeypatch):
     """Each test with the C closest-point search (geometry._bvh) and with its numpy fallback."""
     import geometry.sdf as sdf
 
-    if request.param == "compiled" and sdf._bvh is None:
-        if os.environ.get("CI"):
-            pytest.fail("geometry._bvh was not built (setup.py compiles it)")
-        pytest.skip("geometry._bvh is not built")
-    if request.param == "numpy":
+    if request.param == "compiled":
+        _require_compiled()
+    else:
         monkeypatch.setattr(sdf, "_bvh", None)
     return request.param
 
@@ -33,11 +40,10 @@ def test_closest_point_regions():
         assert got[0] == pytest.approx(q) and reg[0] == region, p
 
 
-def test_compiled_search_finds_the_closest_of_all_faces(search):
+def test_compiled_search_finds_the_closest_of_all_faces():
     """The C search against brute force (every point against every face): the same distances
     and closest points, also for flat triangles (collinear corners, or all three in one point)."""
-    if search != "compiled":
-        pytest.skip("the numpy search tries the faces of the nearest samples only")
+    _require_compiled()
     torus = trimesh.creation.torus(major_radius=10.0, minor_radius=3.0, major_sections=64, minor_sections=32)
     sd = SignedDistance(torus)
     p = np.random.default_rng(4).uniform(-16, 16, (1500, 3))
