@@ -60,7 +60,8 @@ def run(name, up, size):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB" % (name, total, ", ".join(per_stage), cpu, rss_mb()))
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB"
+          % (name, total, ", ".join(per_stage), cpu, rss_mb()))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))

@@ -217,8 +217,9 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     from the model for outward offsets, toward it for inward ones). Faces with an edge sagging
     over half of `tol` (mm), whichever way the edge bends (on a saddle, a face across a convex
     bend can still stray outward: the rocker arm's inner screen thinned to 0.547 mm where only
-    concave bends were looked at), get their centroid projected; where it lies more than `tol` outward of
-    the offset, the face's edges are halved at their projected midpoints, up to `rounds` times.
+    concave bends were looked at), get their centroid projected; where it lies more than `tol`
+    outward of the offset, the face's edges are halved at their projected midpoints, up to
+    `rounds` times.
     Neighbours split 1-to-2 or 3 so the surface stays closed.
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
