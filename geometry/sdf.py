@@ -10,6 +10,7 @@ inside.
 
 import os
 from concurrent.futures import ThreadPoolExecutor
+from functools import cached_property
 
 import numpy as np
 
@@ -60,26 +61,42 @@ class SignedDistance:
         ab, ac = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
         dots = [np.einsum("ij,ij->i", u, w)[:, None] for u, w in ((ab, ab), (ab, ac), (ac, ac))]
         self.packed = np.hstack([tri[:, 0], ab, ac] + dots)
-        self.packed32 = self.packed.astype(np.float32)
         cross = np.cross(ab, ac)
-        area = np.linalg.norm(cross, axis=1)
-        self.fn = cross / np.maximum(area, 1e-300)[:, None]
+        self.area = np.linalg.norm(cross, axis=1)
+        self.fn = cross / np.maximum(self.area, 1e-300)[:, None]
+        self.spacing = spacing
         if signs:  # (without them, only unsigned distances)
             self._pseudonormals(tri)
-        # samples: every face's centroid, plus random points on faces larger than 2 spacing^2 (one
-        # per spacing^2): small faces with two samples would crowd the k nearest with duplicates
+        self._bvh = _bvh.build(np.ascontiguousarray(tri)) if _bvh is not None else None
+        self.tree = None
+        if self._bvh is None:
+            self.tree = cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
+
+    @cached_property
+    def packed32(self):
+        """`packed` in float32, for ranking candidate faces (the search without `_bvh`)."""
+        return self.packed.astype(np.float32)
+
+    @cached_property
+    def _sampled(self):
+        """(points (s, 3), their faces (s,)): every face's centroid, plus random points on faces
+        larger than 2 spacing^2 (one per spacing^2): small faces with two samples would crowd the
+        k nearest with duplicates."""
+        tri = self.v[self.f]
         rng = np.random.default_rng(0)
-        count = np.floor(area / 2.0 / spacing ** 2).astype(np.int64)
+        count = np.floor(self.area / 2.0 / self.spacing ** 2).astype(np.int64)
         owner = np.repeat(np.arange(len(self.f)), count)
         r1, r2 = rng.random(len(owner)), rng.random(len(owner))
         flip = r1 + r2 > 1.0
         r1[flip], r2[flip] = 1.0 - r1[flip], 1.0 - r2[flip]
         t = tri[owner]
         pts = t[:, 0] + (t[:, 1] - t[:, 0]) * r1[:, None] + (t[:, 2] - t[:, 0]) * r2[:, None]
-        self.samples = np.vstack([pts, tri.mean(axis=1)])
-        self.owner = np.concatenate([owner, np.arange(len(self.f))])
-        self._bvh = _bvh.build(np.ascontiguousarray(tri)) if _bvh is not None else None
-        self.tree = None if self._bvh is not None else cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
+        return np.vstack([pts, tri.mean(axis=1)]), np.concatenate([owner, np.arange(len(self.f))])
+
+    @property
+    def samples(self):
+        """(s, 3) points on the surface, about one per spacing^2 and one per face, mm."""
+        return self._sampled[0]
 
     def _pseudonormals(self, tri):
         nf = len(self.f)
@@ -106,7 +123,17 @@ class SignedDistance:
 
     def __call__(self, points, k=CANDIDATES):
         """(n,) signed distances of (n, 3) points, mm (positive inside)."""
-        return self.signed_with_faces(points, k)[0]
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        dist = np.empty(len(points))
+
+        def work(lo, hi, workers):
+            p = points[lo:hi]
+            q, face, reg, d, _ = self._nearest(p, k, workers)
+            side = np.einsum("ij,ij->i", p - q, self._normal(face, reg))
+            dist[lo:hi] = np.where(side > 0, -1.0, 1.0) * d
+
+        _each(len(points), work)
+        return dist
 
     def unsigned(self, points, k=CANDIDATES):
         """(n,) distances of (n, 3) points to the surface, mm."""
@@ -118,21 +145,6 @@ class SignedDistance:
 
         _each(len(points), work)
         return out
-
-    def signed_with_faces(self, points, k=CANDIDATES):
-        """((n,) signed distances, (n,) int faces their closest points lie on) of (n, 3) points."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        dist, faces = np.empty(len(points)), np.empty(len(points), dtype=np.int64)
-
-        def work(lo, hi, workers):
-            p = points[lo:hi]
-            q, face, reg, d, _ = self._nearest(p, k, workers)
-            side = np.einsum("ij,ij->i", p - q, self._normal(face, reg))
-            dist[lo:hi] = np.where(side > 0, -1.0, 1.0) * d
-            faces[lo:hi] = face
-
-        _each(len(points), work)
-        return dist, faces
 
     def distance_to_faces(self, points, faces):
         """(n,) unsigned distances of (n, 3) points to the nearest of their (n, c) candidate faces."""
@@ -149,7 +161,12 @@ class SignedDistance:
     def closest(self, points, k=CANDIDATES):
         """(q (n, 3), face (n,) int): the closest surface point of each of (n, 3) points and its face."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        q, face, _, _, _ = self._nearest(points, k)
+        q, face = np.empty_like(points), np.empty(len(points), dtype=np.int64)
+
+        def work(lo, hi, workers):
+            q[lo:hi], face[lo:hi] = self._nearest(points[lo:hi], k, workers)[:2]
+
+        _each(len(points), work)
         return q, face
 
     def project(self, points, level, k=CANDIDATES, directions=False, side=None):
@@ -226,7 +243,7 @@ class SignedDistance:
             _bvh.closest(self._bvh, p, q, face, reg, d)
             return q, face, reg, d, None
         _, idx = self.tree.query(p, k=k, workers=workers)
-        return self._best(p, self.owner[idx.reshape(len(p), -1)])
+        return self._best(p, self._sampled[1][idx.reshape(len(p), -1)])
 
     def _best(self, p, faces):
         """_nearest's result for points p (n, 3) among their candidate faces (n, c).

@@ -82,9 +82,9 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     winding numbers: right where parts of the model overlap), the distance the exact one.
 
     Which points are near comes from a Euclidean distance transform of the grid nodes that hold
-    surface samples (cheap, within a node of the truth). Near points get exact distances by KD
-    search; farther outside ones, out to `band`, exact distances to the closest faces of the
-    nearest near points (the offsets inside the model go no deeper than `inner_band`).
+    surface samples (cheap, within a node of the truth). Near points get exact distances from the
+    closest-point search; farther outside ones, out to `band`, exact distances to the closest faces
+    of the nearest near points (the offsets inside the model go no deeper than `inner_band`).
     """
     inner_band = band if inner_band is None else min(inner_band, band)
     origin = pts[0]
@@ -97,12 +97,13 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     core = approx <= inner_band + 1.5 * h
     side = np.where(inside, 1.0, -1.0)
     out = side * band
-    dist, core_face = sd.signed_with_faces(pts[core])
-    out[core] = side[core] * np.abs(dist)
+    near_pts = pts[core]
+    q, core_face = sd.closest(near_pts)
+    out[core] = side[core] * np.linalg.norm(near_pts - q, axis=1)
     exact = np.nonzero(~core & ~inside & (approx <= band + 1.5 * h))[0]
     if len(exact):
         # farther out, the closest triangle is one of those closest to the nearest core nodes
-        # of the point and of its six neighbours: exact distances without a KD search, which is
+        # of the point and of its six neighbours: exact distances without a search, which is
         # slowest far from the surface
         face_of = np.full(len(pts), -1, dtype=np.int64)
         face_of[core] = core_face
@@ -229,9 +230,7 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     todo = np.arange(len(faces))  # faces to look at: all, then those that came of a split
     for _ in range(rounds):
         nv = len(verts)
-        f = faces[todo]
-        sag = np.max([_sag(verts, dirs, f[:, k], f[:, (k + 1) % 3]) for k in range(3)], axis=0)
-        maybe = todo[sag > tol / 2.0]
+        maybe = todo[_face_sag(verts, faces[todo], dirs) > tol / 2.0]
         centroids = verts[faces[maybe]].mean(axis=1)
         if where is not None and len(maybe):
             keep = where(centroids)
@@ -261,13 +260,6 @@ def _edge_keys(faces):
     return ends[..., 0] << 32 | ends[..., 1]
 
 
-def _edges(faces):
-    """(a, b, inverse) of a closed mesh's faces (m, 3): its edges' end vertices (k,) each, and
-    each face's edges (k, k + 1) as (m, 3) indices into them."""
-    keys, inverse = np.unique(_edge_keys(faces), return_inverse=True)
-    return keys >> 32, keys & 0xFFFFFFFF, inverse.reshape(-1, 3)
-
-
 def _sag(verts, dirs, a, b):
     """(k,) how far (mm) the edges (a, b) stray from an offset surface through their ends, if it
     were a circular arc (a creased or saddle-shaped offset strays more), from the unit offset
@@ -275,6 +267,11 @@ def _sag(verts, dirs, a, b):
     L / 2 tan(theta / 4)."""
     theta = np.arccos(np.clip(np.einsum("ij,ij->i", dirs[a], dirs[b]), -1.0, 1.0))
     return np.linalg.norm(verts[a] - verts[b], axis=1) / 2.0 * np.tan(theta / 4.0)
+
+
+def _face_sag(verts, faces, dirs):
+    """(m,) the largest `_sag` of each face's three edges (faces (m, 3))."""
+    return np.max([_sag(verts, dirs, faces[:, k], faces[:, (k + 1) % 3]) for k in range(3)], axis=0)
 
 
 def _split_faces(faces, mids):
@@ -320,8 +317,7 @@ def _measured(verts, faces, dirs, count=MEASURED):
     random (for the typical error) and of the `count` faces whose edges bend most (for the worst:
     the vertices lie on the offset, a flat face strays most where it bends; on the bunny these
     find the worst of all faces where 40 000 random ones miss it)."""
-    a, b, inverse = _edges(faces)
-    bend = _sag(verts, dirs, a, b)[inverse].max(axis=1)
+    bend = _face_sag(verts, faces, dirs)
     drawn = np.random.default_rng(0).permutation(len(faces))[:count]
     bent = np.argsort(-bend, kind="stable")[:count]
     bent = bent[~np.isin(bent, drawn)]
@@ -330,7 +326,7 @@ def _measured(verts, faces, dirs, count=MEASURED):
 
 
 def _off(d, distance):
-    """How far (mm) points at signed distances `d` are from the offset at `distance` (unsigned)."""
+    """How far (mm) points at distances `d` (signed or not) are from the offset at `distance`."""
     return np.abs(np.abs(d) - distance)
 
 
