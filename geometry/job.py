@@ -134,7 +134,7 @@ def _value(p, value):
 
 
 def selections(params):
-    """(region, fine) as `design.place_cells` takes them, from checked parameters."""
+    """(region, fine) as `placement.place_cells` takes them, from checked parameters."""
     def spec(direction, angle, box):
         if direction in (None, "all") and box is None:
             return None

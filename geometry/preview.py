@@ -7,7 +7,7 @@ in the tangent plane at its centre, lifted a little off the surface so it draws 
 import numpy as np
 
 from . import cells as cellgeom
-from .design import place_cells
+from .placement import place_cells
 
 #: Lift of the outlines off the surface, mm.
 LIFT = 0.05
@@ -20,7 +20,7 @@ STATUSES = ("ok", "adjusted", "not_injectable", "too_close")
 def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL, seed=0, segments=24,
             region=None, fine=None, depth=4.0, needle_od=None, layout="spread", surface=None):
     """Cell outlines for `mesh` (trimesh.Trimesh, mm); `region`, `fine`, `layout` and `surface` as in
-    `design.place_cells` (a live UI keeps `surface` with its model: building it is half the time).
+    `placement.place_cells` (a live UI keeps `surface` with its model: building it is half the time).
 
     Returns
     -------
@@ -93,7 +93,7 @@ def predict(centres, shapes, sizes, min_wall=cellgeom.MIN_WALL, needle_od=None):
 
 def _volume(shape, size, depth):
     """Volume of a cell on a flat surface, mm³: the cross-section tapering from full size at M'
-    to `design.TAPER` at M (the frustum `design._cell` cuts from its hull)."""
+    to `design.TAPER` at M (the frustum `design._hull` makes)."""
     from .design import TAPER
 
     if size <= 0:

@@ -14,18 +14,13 @@ import tempfile
 import threading
 import zipfile
 
-from geometry.bundle import NAME_RULE, DesignError, load_design, safe_name
+from geometry.bundle import NAME_RULE, DesignError, load_design
 
 _ID = re.compile(NAME_RULE)
 _MESH = re.compile(rb"^;MESH:([^\r\n]*)", re.M)
 #: How much of a G-code file is read for its mesh names (Cura names them in the first layer).
 HEAD = 4 << 20
 MAX_BUNDLE = 200 << 20
-
-
-def safe_id(name):
-    """A design id from a file name: letters, digits, '.', '_' and '-' only, or DesignError."""
-    return safe_name(name)
 
 
 def mesh_names(path):
@@ -214,6 +209,13 @@ class DesignStore:
         if len(found) > 1:
             return None, "ambiguous"
         return (found[0], "mesh") if found else (None, None)
+
+    def json_path(self, design_id):
+        """The .design.json file of a stored design, or DesignError."""
+        path = self._json(self._check(design_id))
+        if path is None:
+            raise DesignError("there is no design %r" % design_id)
+        return path
 
     # -- internals
     def _check(self, design_id):

@@ -120,7 +120,7 @@ def test_cell_outer_ends_keep_apart_in_concave_regions():
     # the inside of a torus's hole is concave: cells' outer ends converge there
     from scipy.spatial import cKDTree
 
-    from geometry.design import place_cells
+    from geometry.placement import place_cells
 
     mesh = trimesh.creation.torus(major_radius=14.0, minor_radius=6.0, major_sections=96, minor_sections=48)
     spacing, depth = 5.0, 4.0

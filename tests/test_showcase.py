@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from conftest import ROOT
 from geometry.bundle import load_design
-from geometry.design import place_cells
+from geometry.placement import place_cells
 
 spec = importlib.util.spec_from_file_location("showcase", os.path.join(ROOT, "examples", "showcase.py"))
 showcase = importlib.util.module_from_spec(spec)

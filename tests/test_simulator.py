@@ -1,5 +1,6 @@
 """The Marlin simulator must catch what it is there to catch: break a good output, expect a failure."""
 
+import os
 import re
 
 import pytest
@@ -11,14 +12,24 @@ from octoprint_magnetophoretic.engine import inject_file
 from octoprint_magnetophoretic.engine.settings import Settings
 
 
-@pytest.fixture(scope="module")
-def processed(curaengine, panel_factory, tmp_path_factory):
-    design = panel_factory(shape="square", size=4.0)
-    d = load_design(design)
+SAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+
+
+@pytest.fixture(scope="module", params=["sample", "sliced"])
+def processed(request, tmp_path_factory):
+    """The committed sample (Cura output kept in the repository: runs without CuraEngine) and a
+    panel sliced now by the real CuraEngine."""
     tmp = tmp_path_factory.mktemp("sim")
-    src = curaengine.slice_models([d.folder + "/" + d.body_file], str(tmp / "in.gcode"))
+    if request.param == "sample":
+        design = os.path.join(SAMPLE, "panel.design.json")
+        src = os.path.join(SAMPLE, "panel.gcode")
+    else:
+        curaengine = request.getfixturevalue("curaengine")
+        design = request.getfixturevalue("panel_factory")(shape="square", size=4.0)
+        d = load_design(design)
+        src = curaengine.slice_models([d.folder + "/" + d.body_file], str(tmp / "in.gcode"))
     out = str(tmp / "out.gcode")
-    report = inject_file(src, d, Settings(), out)
+    report = inject_file(src, load_design(design), Settings(), out)
     return design, src, out, report, open(out).read()
 
 

@@ -321,7 +321,13 @@ def _coerce(key, value):
         close = [k for k in BY_KEY if k.split(".")[-1] == key.split(".")[-1]]
         hint = " (did you mean %s?)" % ", ".join(close) if close else ""
         raise SettingsError("unknown setting %s%s" % (shown(key), hint))
-    kind = spec.kind
+    return check_value(spec, value)
+
+
+def check_value(spec, value):
+    """`value` as the type of the row `spec` (a `Setting`), within its bounds, or SettingsError:
+    the one coercion of every settings table (the engine's and the plugin's own)."""
+    key, kind = spec.key, spec.kind
     try:
         if kind == "bool":
             if isinstance(value, str):

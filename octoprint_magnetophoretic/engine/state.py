@@ -99,12 +99,10 @@ class Tracker:
         elif cmd == "M83":
             s.absolute_e = False
         elif cmd == "G92":
+            # Marlin 2.0 (G92.cpp) sets only the axes given with a value: a bare G92 changes nothing
             for axis in "XYZE":
                 if axis in words and words[axis] is not None:
                     setattr(s, axis.lower(), words[axis])
-            if not words:
-                s.x = s.y = s.z = 0.0
-                s.e = 0.0
         elif cmd == "G10":
             s.fw_retracted = True
         elif cmd == "G11":

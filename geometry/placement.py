@@ -1,0 +1,334 @@
+"""Where the cells go: centres, normals and in-plane orientations over a model's surface, spread
+evenly or grown as a lattice, limited to a region and finer inside another. Placement only: the
+cells' solids are `design`'s business.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import cells as cellgeom
+from .sdf import SignedDistance
+
+
+class Placed(NamedTuple):
+    """One placed cell (a tuple, so `c, n, shape, size, u = placed` still reads it)."""
+
+    centre: np.ndarray   # (3,) on the model's surface M, mm
+    normal: np.ndarray   # (3,) unit, outwards
+    shape: str           # cells.SHAPES
+    size: float          # mm (diameter, side or width across corners)
+    u: np.ndarray        # (3,) unit, normal to `normal`: the outline's x axis
+
+
+LAYOUTS = ("spread", "grid")
+
+
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread", surface=None):
+    """Cell centres over the surface: [Placed], where `u` is the cell's in-plane orientation (the
+    outline's x axis, a unit vector normal to `normal`).
+
+    `region` and `fine` select part of the surface, each by a box {"box": [lo (3,), hi (3,)]} (mm)
+    and/or a direction {"direction": (3,), "angle": degrees} that the surface must face. Cells lie
+    only in `region` (default: everywhere); inside `fine` ({"size": mm, "shape": optional, plus a
+    selection}) they take the finer size, and coarse cells keep clear of them.
+
+    `layout` 'spread': an even, irregular spread (see `_spread`; with `depth` (mm) the cells' outer
+    ends keep their distance too), each cell oriented by the world Z. 'grid': a lattice grown over
+    the surface (see `_grow`) whose rows follow it, so squares form grids and hexagons tile.
+
+    `surface` : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
+    """
+    if layout not in LAYOUTS:
+        raise cellgeom.CellBoundsError("layout must be one of %s, not %r" % (", ".join(LAYOUTS), layout))
+    surface = surface or SignedDistance(mesh)
+
+    def cells_of(shp, sz, spec, offset):
+        if layout == "grid":
+            c, n, u = _grow(mesh, surface, shp, float(sz), gap, spec, seed + offset)
+        else:
+            c, n = _spread(mesh, surface, float(sz) + gap, seed + offset, depth=depth)
+            u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
+        return c, n, u
+
+    coarse_c, coarse_n, coarse_u = cells_of(shape, size, region, 0)
+    keep = _selects(region, coarse_c, coarse_n)
+    out = []
+    if fine:
+        fshape = fine.get("shape", shape)
+        fsize = float(fine["size"])
+        both = None if layout != "grid" else _intersect(region, fine)
+        fine_c, fine_n, fine_u = cells_of(fshape, fsize, both, 1)
+        fkeep = _selects(region, fine_c, fine_n) & _selects(fine, fine_c, fine_n)
+        fine_c, fine_n, fine_u = fine_c[fkeep], fine_n[fkeep], fine_u[fkeep]
+        out += [Placed(c, n, fshape, fsize, u) for c, n, u in zip(fine_c, fine_n, fine_u)]
+        keep &= ~_selects(fine, coarse_c, coarse_n)
+        if len(fine_c):
+            from scipy.spatial import cKDTree
+
+            d, _ = cKDTree(fine_c).query(coarse_c, distance_upper_bound=(size + fsize) / 2.0 + gap)
+            keep &= ~np.isfinite(d)
+    out += [Placed(c, n, shape, float(size), u) for c, n, u in zip(coarse_c[keep], coarse_n[keep], coarse_u[keep])]
+    return out
+
+
+def _intersect(a, b):
+    """A selection that holds where both `a` and `b` do (as a callable spec for `_grow`)."""
+    return {"all": [x for x in (a, b) if x]}
+
+
+def _grow(mesh, surface, shape, size, gap, spec, seed, max_seeds=64):
+    """A lattice of cell centres grown over the surface from a seed, one step at a time.
+
+    Squares step `size + gap` along two perpendicular directions, hexagons and circles along six
+    directions 60° apart (hexagons by their width across flats plus `gap`, so neighbours face
+    flat to flat). Each new centre is the surface point closest to the step taken in the tangent
+    plane of its parent, and inherits the parent's orientation turned into its own tangent plane
+    (parallel transport): on developable surfaces (a cup, a strap) the rows stay straight. Steps
+    that leave the selection, fold over an edge or come closer than 0.85 steps to a centre are
+    refused; a new seed starts wherever the lattice has not come within 1.5 steps. In a selected
+    region the first lattice is fitted: moved to take one more row or column where there is room,
+    then centred so that its margins match.
+
+    Returns centres (n, 3), normals (n, 3), orientations u (n, 3).
+    """
+    import trimesh
+
+    if shape == "square":
+        step = size + gap
+        dirs = [((1, 0), 0.0), ((0, 1), 90.0), ((-1, 0), 180.0), ((0, -1), 270.0)]
+    else:
+        step = (cellgeom.opening(shape, size) if shape == "hexagon" else size) + gap
+        dirs = [((1, 0), 0.0), ((0, 1), 60.0), ((-1, 1), 120.0), ((-1, 0), 180.0), ((0, -1), 240.0),
+                ((1, -1), 300.0)]
+    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (step / 3.0) ** 2) + 500, seed=seed)
+    dense_n = mesh.face_normals[faces]
+    todo = _selects(spec, dense, dense_n)
+    rad = np.radians([a for _, a in dirs])
+    offsets = np.column_stack([np.cos(rad), np.sin(rad)])      # lattice steps in the (u, v) frame
+    from collections import deque
+
+    from scipy.spatial import cKDTree
+
+    def component(p0, n0, u0, taken):
+        """One lattice grown from p0: (centres, normals, frames, xy (lattice position, mm))."""
+        got = {"c": [p0], "n": [n0], "u": [u0], "xy": [np.zeros(2)]}
+        buckets = {}
+
+        def near(q):
+            key = np.floor(q / step).astype(int)
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for dz in (-1, 0, 1):
+                        cell = (key[0] + dx, key[1] + dy, key[2] + dz)
+                        for other in buckets.get(cell, []) + taken.get(cell, []):
+                            if np.dot(other - q, other - q) < (0.85 * step) ** 2:
+                                return True
+            return False
+
+        buckets.setdefault(tuple(np.floor(p0 / step).astype(int)), []).append(p0)
+        queue = deque([((0, 0), 0)])
+        seen = {(0, 0)}
+        while queue:
+            (i, j), k = queue.popleft()
+            p, n, u = got["c"][k], got["n"][k], got["u"][k]
+            v = np.cross(n, u)
+            qs, fs = surface.closest(p + step * (offsets[:, :1] * u + offsets[:, 1:] * v))
+            for ((di, dj), _), off, q, f in zip(dirs, offsets, qs, fs):
+                key = (i + di, j + dj)
+                if key in seen:
+                    continue
+                seen.add(key)
+                nq = surface.fn[f]
+                if np.dot(nq, n) < 0.5 or not _selects(spec, q[None, :], nq[None, :])[0] or near(q):
+                    continue
+                uq = u - np.dot(u, nq) * nq
+                norm = np.linalg.norm(uq)
+                if norm < 1e-6:
+                    continue
+                got["c"].append(q)
+                got["n"].append(nq)
+                got["u"].append(uq / norm)
+                got["xy"].append(got["xy"][k] + step * off)
+                buckets.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
+                queue.append((key, len(got["c"]) - 1))
+        return got
+
+    def margins(got):
+        """(low, high) room left between the lattice and the selection's edge along u and v, mm."""
+        c = np.array(got["c"])
+        d, k = cKDTree(c).query(dense[todo], distance_upper_bound=1.5 * step)
+        ok = np.isfinite(d)
+        if not ok.any():
+            return np.zeros(2), np.zeros(2)
+        pts, k = dense[todo][ok], k[ok]
+        rel = pts - c[k]
+        u = np.array(got["u"])[k]
+        v = np.cross(np.array(got["n"])[k], u)
+        xy = np.array(got["xy"])[k] + np.column_stack([np.einsum("ij,ij->i", rel, u), np.einsum("ij,ij->i", rel, v)])
+        lattice = np.array(got["xy"])
+        return lattice.min(axis=0) - xy.min(axis=0), xy.max(axis=0) - lattice.max(axis=0)
+
+    def moved(p0, n0, u0, shift):
+        q, f = surface.closest((p0 + shift[0] * u0 + shift[1] * np.cross(n0, u0))[None, :])
+        nq = surface.fn[f[0]]
+        uq = u0 - np.dot(u0, nq) * nq
+        return q[0], nq, uq / max(np.linalg.norm(uq), 1e-12)
+
+    centres, normals, frames = [], [], []
+    taken = {}
+    for round_ in range(max_seeds):
+        if not todo.any():
+            break
+        idx = np.nonzero(todo)[0]
+        # the first seed: the selected point nearest the selection's centroid; later ones: the
+        # first point not yet covered
+        pick = idx[np.argmin(np.linalg.norm(dense[idx] - dense[idx].mean(axis=0), axis=1))] if not centres else idx[0]
+        seed_p, seed_n = dense[pick], dense_n[pick]
+        seed_u = _frame(seed_n)[0]
+        got = component(seed_p, seed_n, seed_u, taken)
+        if spec and round_ == 0:
+            # fit the lattice to a selected region: slide it to one edge if another row or column
+            # would fit that way, then centre it so that the margins match
+            low, high = margins(got)
+            if np.any(low + high >= step):
+                shift = np.where(low + high >= step, -low + 0.02 * step, 0.0)
+                seed_p, seed_n, seed_u = moved(seed_p, seed_n, seed_u, shift)
+                got = component(seed_p, seed_n, seed_u, taken)
+                low, high = margins(got)
+            shift = np.clip((high - low) / 2.0, -step / 2.0, step / 2.0)
+            if np.any(np.abs(shift) > 0.02 * step):
+                candidate = component(*moved(seed_p, seed_n, seed_u, shift), taken)
+                if len(candidate["c"]) >= len(got["c"]):
+                    got = candidate
+        if len(got["c"]) == 1 and any(np.dot(o - got["c"][0], o - got["c"][0]) < (0.85 * step) ** 2
+                                      for o in centres):
+            todo[pick] = False
+            continue
+        for q, nq, uq in zip(got["c"], got["n"], got["u"]):
+            centres.append(q)
+            normals.append(nq)
+            frames.append(uq)
+            taken.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
+        # dense points the lattice now covers are done
+        # (a point within 1.5 steps of a centre is a lattice's edge, not ground to seed again)
+        d, _ = cKDTree(np.array(centres)).query(dense[todo], distance_upper_bound=1.5 * step)
+        todo[np.nonzero(todo)[0][np.isfinite(d)]] = False
+        todo[pick] = False
+    if not centres:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    return np.array(centres), np.array(normals), np.array(frames)
+
+
+def _selects(spec, points, normals):
+    """Boolean mask of the points a region spec selects (all without a spec)."""
+    mask = np.ones(len(points), dtype=bool)
+    if not spec:
+        return mask
+    for part in spec.get("all", ()):
+        mask &= _selects(part, points, normals)
+    if spec.get("box") is not None:
+        lo, hi = np.asarray(spec["box"], dtype=float).reshape(2, 3)
+        mask &= np.all((points >= lo) & (points <= hi), axis=1)
+    if spec.get("direction") is not None:
+        d = np.asarray(spec["direction"], dtype=float)
+        d = d / np.linalg.norm(d)
+        mask &= normals @ d >= np.cos(np.radians(float(spec.get("angle", 60.0))))
+    return mask
+
+
+def _spread(mesh, surface, spacing, seed, iterations=16, depth=0.0):
+    """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
+
+    Poisson-disk selection from dense samples (`_poisson`), then rounds of repulsion between
+    neighbours closer than `spacing`, each point put back on the surface at its closest point
+    (an even spread close to the paper's isotropic remeshing). With `depth`, the cells' outer
+    ends (`depth` out along the normals) must keep `spacing` apart too: in concave regions they
+    converge, so cells there spread wider, and points that cannot are removed.
+    """
+    import trimesh
+    from scipy.spatial import cKDTree
+
+    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
+    chosen = _poisson(dense, 0.85 * spacing, np.random.default_rng(seed))
+    pts = dense[chosen]
+    nrm = mesh.face_normals[faces[chosen]]
+    for round_ in range(iterations):
+        feet = cKDTree(pts).query_pairs(spacing, output_type="ndarray")
+        pairs = feet
+        if depth > 0:
+            ends = cKDTree(pts + depth * nrm).query_pairs(spacing, output_type="ndarray")
+            pairs = np.unique(np.vstack([feet, ends]), axis=0) if len(ends) else feet
+            if round_ == iterations // 2 and len(ends):
+                # outer ends that repulsion has not separated by now have no room: remove one of each pair
+                gap = np.linalg.norm((pts + depth * nrm)[ends[:, 0]] - (pts + depth * nrm)[ends[:, 1]], axis=1)
+                worst = ends[gap < 0.8 * spacing]
+                drop = _cover(worst, len(pts))
+                if drop.any():
+                    pts, nrm = pts[~drop], nrm[~drop]
+                    continue
+        if len(pairs) == 0:
+            break
+        d = pts[pairs[:, 0]] - pts[pairs[:, 1]]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+        short = spacing - dist
+        if depth > 0:
+            e = (pts + depth * nrm)[pairs[:, 0]] - (pts + depth * nrm)[pairs[:, 1]]
+            short = np.maximum(short, spacing - np.linalg.norm(e, axis=1))
+        push = (d / dist[:, None]) * (np.maximum(short, 0.0) / 2.0)[:, None] * 0.7
+        move = np.zeros_like(pts)
+        np.add.at(move, pairs[:, 0], push)
+        np.add.at(move, pairs[:, 1], -push)
+        move -= np.einsum("ij,ij->i", move, nrm)[:, None] * nrm  # stay in the tangent plane
+        pts, face = surface.closest(pts + move)
+        nrm = surface.fn[face]
+    return pts, nrm
+
+
+def _cover(pairs, n):
+    """Boolean mask of points to remove so that no pair in `pairs` (m, 2) keeps both (greedy:
+    the point in most pairs first)."""
+    drop = np.zeros(n, dtype=bool)
+    pairs = [tuple(p) for p in pairs]
+    while pairs:
+        count = np.bincount(np.array(pairs).ravel(), minlength=n)
+        k = int(np.argmax(count))
+        drop[k] = True
+        pairs = [p for p in pairs if k not in p]
+    return drop
+
+
+def _poisson(points, radius, rng):
+    """Indices of a maximal-ish subset of `points` (n, 3) with no two closer than `radius`.
+
+    Parallel dart throwing on a grid of cells radius/sqrt(3) wide (one point per cell at most):
+    cells of one of the 27 (i, j, k) mod 3 classes are far enough apart to take a point each at
+    once, checked only against the points already taken.
+    """
+    from scipy.spatial import cKDTree
+
+    size = radius / np.sqrt(3.0)
+    keys = np.floor(points / size).astype(np.int64)
+    order = rng.permutation(len(points))
+    taken = np.zeros(0, dtype=np.int64)
+    for _ in range(2):  # a second round fills cells whose first candidate clashed
+        for color in range(27):
+            c = np.array([color // 9, (color // 3) % 3, color % 3])
+            sel = order[np.all(np.mod(keys[order], 3) == c, axis=1)]
+            if len(sel) == 0:
+                continue
+            if len(taken):
+                d, _ = cKDTree(points[taken]).query(points[sel], distance_upper_bound=radius)
+                sel = sel[~np.isfinite(d)]
+            # one candidate per cell: the first in random order
+            _, first = np.unique(keys[sel], axis=0, return_index=True)
+            taken = np.concatenate([taken, sel[first]])
+    return taken
+
+
+def _frame(n):
+    """Two unit vectors spanning the plane normal to `n`, oriented by the world Z (or X)."""
+    ref = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    u = np.cross(ref, n)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n, u)

@@ -1,0 +1,209 @@
+"""The plugin's HTTP layer: the SimpleApi commands, the design store's routes and the one table
+(`STATUS`) that turns a refusal into an HTTP answer. Every route checks an OctoPrint permission
+first; nothing a request names is used before `Processor.storage_path` or the store checked it.
+
+`Api` is a mixin of the plugin class (OctoPrint finds routes on the plugin object); it reaches
+the plugin's parts as `self._config`, `_store`, `_processor` and `_control`.
+"""
+
+import functools
+import os
+
+import flask
+import octoprint.plugin
+from flask_babel import gettext
+from octoprint.access.permissions import Permissions
+
+from geometry.bundle import DesignError
+from geometry.cells import CellBoundsError
+
+from . import __version__
+from .designs import DesignExists, NotOwner
+from .editor import EditorBusy, EditorError
+from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TooLarge
+
+IDENTIFIER = "magnetophoretic"
+MAX_UPLOAD = 200 << 20
+
+#: (error class, HTTP status, kind in the answer); the first class that matches decides.
+STATUS = (
+    (Forbidden, 403, "forbidden"), (NotOwner, 403, "forbidden"),
+    (NotFound, 404, "missing"),
+    (Printing, 409, "printing"), (DesignExists, 409, "exists"), (Conflict, 409, "conflict"),
+    (EditorBusy, 429, "busy"), (Busy, 429, "busy"), (EditorError, 409, "conflict"),
+    (TooLarge, 413, "too_large"),
+    (CellBoundsError, 400, "bounds"), (BadRequest, 400, "bad"), (DesignError, 400, "bad"),
+)
+
+
+class LazyPermission:
+    """A permission of this plugin: it exists once OctoPrint ran the permissions hook."""
+
+    def __init__(self, key):
+        self.key = key
+
+    def can(self):
+        perm = getattr(Permissions, "PLUGIN_%s_%s" % (IDENTIFIER.upper(), self.key), None)
+        try:
+            return bool(perm and perm.can())
+        except Exception:
+            return False
+
+
+PERM_INJECTOR = LazyPermission("INJECTOR")
+PERM_HARDWARE = LazyPermission("HARDWARE")
+
+
+def refusal(exc):
+    """The JSON answer for a refusal (an error of a class in `STATUS`)."""
+    for cls, status, kind in STATUS:
+        if isinstance(exc, cls):
+            body = {"ok": False, "kind": kind, "error": str(exc)}
+            body.update(getattr(exc, "extra", None) or {})
+            return flask.make_response(flask.jsonify(body), status)
+    raise exc
+
+
+def replies(handler):
+    """Decorate a request handler: refusals it raises become their answers."""
+
+    @functools.wraps(handler)
+    def answer(*args, **kwargs):
+        try:
+            return handler(*args, **kwargs)
+        except (Refused, DesignError, EditorError, CellBoundsError) as exc:
+            return refusal(exc)
+
+    return answer
+
+
+def require(permission):
+    """Raise Forbidden unless the current user has `permission`."""
+    if not permission.can():
+        raise Forbidden("you do not have the permission for this")
+
+
+def user_name():
+    """The name of the user behind the current request (session or API key), or None."""
+    try:
+        from flask_login import current_user
+
+        return current_user.get_name() if current_user and not current_user.is_anonymous else None
+    except Exception:
+        return None
+
+
+def upload_asked(flag):
+    """Whether the upload being handled asked to "select" or "print" its file (and may)."""
+    try:
+        if not flask.has_request_context():
+            return False
+        value = flask.request.values.get(flag, "")
+        allowed = Permissions.PRINT.can() if flag == "print" else Permissions.FILES_SELECT.can()
+        return value in ("true", "True", "yes", "1", "on") and allowed
+    except Exception:
+        return False
+
+
+class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
+    """SimpleApi commands and the design store's routes."""
+
+    COMMANDS = {
+        # command: (permission, required fields)
+        "injector_mode": (PERM_INJECTOR, ["enabled"]),
+        "prime": (PERM_INJECTOR, ["volume_ul"]),
+        "retract": (PERM_INJECTOR, ["volume_ul"]),
+        "needle": (PERM_INJECTOR, ["down"]),
+        "test_inject": (PERM_INJECTOR, ["volume_ul"]),
+        "fix_profile": (Permissions.SETTINGS, []),
+        "validate_settings": (Permissions.SETTINGS, ["settings"]),
+        "associate": (Permissions.FILES_UPLOAD, ["path"]),
+        "delete_design": (Permissions.FILES_DELETE, ["design"]),
+        "process": (Permissions.FILES_UPLOAD, ["path"]),
+    }
+
+    def is_api_protected(self):
+        return True
+
+    def is_blueprint_protected(self):
+        return True
+
+    def is_blueprint_csrf_protected(self):
+        return True
+
+    def get_api_commands(self):
+        return {command: fields for command, (_, fields) in self.COMMANDS.items()}
+
+    @replies
+    def on_api_get(self, request):
+        require(Permissions.STATUS)
+        return flask.jsonify(self.status())
+
+    @replies
+    def on_api_command(self, command, data):
+        require(self.COMMANDS[command][0])
+        if command in ("injector_mode", "prime", "retract", "needle", "test_inject"):
+            self._control.command(command, data)
+            return flask.jsonify(self.status())
+        if command == "fix_profile":
+            return flask.jsonify(self._control.fix_profile(self._printer_profile_manager))
+        if command == "validate_settings":
+            errors = self._config.validate(data.get("settings"))
+            return flask.jsonify({"ok": not errors, "errors": errors})
+        if command == "associate":
+            self._store.associate(self._processor.storage_path(data.get("path")), data.get("design"))
+            return flask.jsonify({"ok": True})
+        if command == "delete_design":
+            try:
+                self._store.delete(str(data.get("design")))
+            except DesignError as exc:
+                raise NotFound(str(exc)) from None
+            return flask.jsonify({"ok": True})
+        # process: a stored file with its design
+        return flask.jsonify(self._processor.process_stored(self._processor.storage_path(data.get("path")),
+                                                            data.get("design")))
+
+    def status(self):
+        """The injector's state and what the panels show beside it."""
+        state = self._control.state()
+        state.update({"profile_problem": self._control.profile_problem(),
+                      "volume_problem": self._control.volume_problem(),
+                      "designs": self._store.summary() if self._store else [],
+                      "printing": self._printer.is_printing() or self._printer.is_paused(),
+                      "operational": self._printer.is_operational(), "version": __version__,
+                      "permissions": {"injector": PERM_INJECTOR.can(), "hardware": PERM_HARDWARE.can()}})
+        return state
+
+    # -- the design store
+    @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def upload_design(self):
+        files = {}
+        total = 0
+        # OctoPrint's upload handler has streamed each part to a temporary file and passes
+        # <field>.name / <field>.path (it rejects clients that send such fields themselves)
+        name_suffix, path_suffix = self._config.upload_suffixes()
+        values = flask.request.values
+        for key in list(values.keys()):
+            if not key.endswith(path_suffix):
+                continue
+            field = key[: -len(path_suffix)]
+            name = values.get(field + name_suffix) or field
+            tmp = values[key]
+            total += os.path.getsize(tmp)
+            if total > MAX_UPLOAD:
+                raise TooLarge("the design bundle is larger than %d MB" % (MAX_UPLOAD >> 20))
+            files[os.path.basename(name)] = tmp  # a path: the store copies it, nothing is read into memory
+        if not files:
+            raise BadRequest("no file in the upload")
+        overwrite = str(values.get("overwrite", "")).lower() in ("1", "true", "yes")
+        design_id = self._store.add_bundle(files, owner=user_name(), overwrite=overwrite,
+                                           admin=Permissions.ADMIN.can())
+        self._notify("designs", gettext("Design %(name)s stored", name=design_id))
+        return flask.jsonify({"ok": True, "design": design_id, "designs": self._store.summary()})
+
+    @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["GET"])
+    @Permissions.FILES_LIST.require(403)
+    def list_designs(self):
+        return flask.jsonify({"designs": self._store.summary()})

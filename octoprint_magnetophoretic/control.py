@@ -1,0 +1,242 @@
+"""The injector as the plugin drives it: one locked state (injector mode, needle, active tool) that
+the serial hooks, the manual commands and print events change, and the printer profile's fit.
+
+The G-code itself comes from `injector` (pure functions of the settings); this module decides
+when to send it. No Flask here: refusals are `errors.Refused`.
+"""
+
+import json
+import os
+import threading
+
+from flask_babel import gettext
+
+from . import injector
+from .engine.settings import SettingsError
+from .engine.text import shown
+from .errors import BadRequest, Conflict
+
+FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
+MAX_MANUAL_UL = 5000
+
+
+class InjectorControl:
+    """`printer`: OctoPrint's printer; `tag`: the tag of lines this plugin sends; `publish(state)`
+    tells the browsers; `notify(level, text, **extra)` shows a message; `is_processed(payload)`
+    says whether a file was processed by this plugin; `design_for(path)` names the design a
+    stored file belongs to, or None."""
+
+    def __init__(self, config, printer, folder, tag, publish, notify, is_processed, design_for):
+        self._config = config
+        self._printer = printer
+        self._path = os.path.join(folder, "state.json")
+        self._tag = tag
+        self._publish = publish
+        self._notify = notify
+        self._is_processed = is_processed
+        self._design_for = design_for
+        self._lock = threading.RLock()
+        self._state = {"injector_mode": False, "needle_down": False, "tool": 0}
+        self.printing_processed = False
+        self._load()
+
+    # -- state
+    def state(self):
+        with self._lock:
+            return dict(self._state)
+
+    def _set(self, save=True, **changes):
+        with self._lock:
+            self._state.update(changes)
+            state = dict(self._state)
+            if save:
+                self._save()
+        self._publish(state)
+
+    def _load(self):
+        try:
+            with open(self._path, encoding="utf-8") as handle:
+                saved = json.load(handle)
+            # the bistable mount keeps its position through a reboot: the needle state is kept
+            self._state["needle_down"] = bool(saved.get("needle_down"))
+        except (OSError, ValueError, AttributeError):
+            pass
+
+    def _save(self):
+        with open(self._path + ".tmp", "w", encoding="utf-8") as handle:
+            json.dump({"needle_down": self._state["needle_down"]}, handle)
+        os.replace(self._path + ".tmp", self._path)
+
+    def _send(self, lines):
+        self._printer.commands(lines, tags={self._tag})
+
+    # -- manual commands
+    def command(self, command, data):
+        """Run a manual injector command from the panel; the new state, or Refused."""
+        printer = self._printer
+        if printer.is_printing() or printer.is_paused():
+            raise Conflict(gettext("The injector cannot be moved by hand while printing."))
+        if not printer.is_operational():
+            raise Conflict(gettext("The printer is not connected."))
+        s = self._config.engine()
+        with self._lock:
+            state = self._state
+            if command == "injector_mode":
+                on = bool(data.get("enabled"))
+                problem = self.profile_problem() if on else None
+                if problem:
+                    raise Conflict(problem)
+                self._send(injector.mode_on(s) if on else injector.mode_off(s))
+                self._set(injector_mode=on, tool=s["injector.tool"] if on else 0)
+            elif command == "needle":
+                down = bool(data.get("down"))
+                if down == state["needle_down"]:
+                    raise Conflict(gettext("The needle is already %(where)s.",
+                                           where=gettext("down") if down else gettext("up")))
+                self._send(injector.needle(s, down))
+                self._set(needle_down=down)
+            elif command in ("prime", "retract", "test_inject"):
+                if not state["injector_mode"]:
+                    raise Conflict(gettext("Switch injector mode on first."))
+                volume = _volume(data.get("volume_ul"))
+                if command == "prime":
+                    self._send(injector.dispense(s, volume))
+                elif command == "retract":
+                    self._send(injector.dispense(s, -volume))
+                else:
+                    if not state["needle_down"]:
+                        raise Conflict(gettext("Lower the needle first."))
+                    self._send(injector.test_inject(s, volume))
+            else:
+                raise BadRequest("unknown injector command %s" % shown(command))
+            return dict(self._state)
+
+    # -- print events and serial hooks
+    def on_print_started(self, payload):
+        self.printing_processed = self._is_processed(payload)
+        if not self.printing_processed:
+            return
+        problem = self.profile_problem()
+        if problem:
+            self._notify("error", problem)
+        if self.state()["needle_down"]:
+            self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
+                                          "injector panel, then resume."))
+            self._printer.pause_print()
+
+    def on_print_ended(self):
+        self.printing_processed = False
+
+    def script(self, script_name):
+        """Lines for an OctoPrint G-code script (print start, cancel, pause, resume), or None."""
+        s = self._config.engine()
+        if script_name == "beforePrintStarted":
+            job = (self._printer.get_current_job() or {}).get("file") or {}
+            payload = {"path": job.get("path"), "origin": job.get("origin")}
+            if self._is_processed(payload):
+                return injector.print_start(s)
+            if job.get("origin") == "local" and job.get("path") and self._design_for(job["path"]):
+                # ask before hours are spent on a display without liquid: pause (once OctoPrint has
+                # left its "Starting" state, which would undo an earlier pause), the UI asks
+                self._later(1.0, self._hold_unprocessed, job["path"])
+            return None
+        with self._lock:
+            down, tool = self._state["needle_down"], self._state["tool"]
+            if script_name == "afterPrintCancelled" and (self.printing_processed or down or tool):
+                lines = injector.safe_stop(s, down, tool)
+                self._set(needle_down=False, tool=0, injector_mode=False)
+                return lines
+            if script_name == "afterPrintPaused" and down:
+                return injector.pause(s, down)
+            if script_name == "beforePrintResumed" and down:
+                return injector.resume(s, down)
+        return None
+
+    def _hold_unprocessed(self, path, tries=20):
+        if self._printer.is_printing():
+            self._printer.pause_print()
+            self._notify("ask_unprocessed", gettext("%(file)s belongs to a design but has not been processed: "
+                                                    "it would print without injections. The print is paused.",
+                                                    file=path), path=path)
+        elif tries and not self._printer.is_paused():
+            self._later(0.5, self._hold_unprocessed, path, tries - 1)
+
+    @staticmethod
+    def _later(delay, function, *args):
+        timer = threading.Timer(delay, function, args)
+        timer.daemon = True
+        timer.start()
+
+    def at_command(self, parameters, tags):
+        # only the blocks of the processed file being printed say where the needle is: the same
+        # line in any other file, or typed in the terminal, would put the state out of step
+        if not (self.printing_processed and tags and "source:file" in tags):
+            return
+        word = (parameters or "").strip()
+        if word == "needle_down":
+            self._set(needle_down=True)
+        elif word == "needle_up":
+            self._set(needle_down=False)
+
+    def sent(self, gcode):
+        if gcode and gcode.startswith("T") and gcode[1:].isdigit():
+            self._set(tool=int(gcode[1:]), save=False)
+
+    def received(self, line):
+        lower = line.lower()
+        if "prevented" in lower and any(t in lower for t in FIRMWARE_TROUBLE):
+            if self._printer.is_printing():
+                self._printer.pause_print()
+            self._notify("error", gettext("The printer refused a move (%(line)s): the print was paused. Check "
+                                          "M302 / EXTRUDE_MAXLENGTH and the settings.", line=shown(line.strip(), 120)))
+
+    # -- the printer profile
+    def profile_problem(self):
+        profile = self._config.profile()
+        count = int(profile.get("extruder", {}).get("count", 1))
+        tool = self._config.engine()["injector.tool"]
+        if count <= tool:
+            return gettext("The printer profile '%(name)s' has %(count)d extruder(s): OctoPrint drops T%(tool)d, so "
+                           "the injector would never move. Set it to %(need)d extruders (shared nozzle).",
+                           name=profile.get("name", "?"), count=count, tool=tool, need=tool + 1)
+        return None
+
+    def volume_problem(self):
+        """What the printer profile's volume leaves out of the places every block goes, or None."""
+        try:
+            settings = self._config.engine()
+        except SettingsError as exc:
+            return str(exc)
+        outside = settings.outside_volume()
+        if not outside:
+            return None
+        (x0, y0, _), (x1, y1, _) = settings.volume
+        what, x, y = outside[0]
+        return gettext("The printer profile's volume (X %(x0)g..%(x1)g, Y %(y0)g..%(y1)g mm) leaves out X%(x)g "
+                       "Y%(y)g (%(what)s): designs' G-code would be refused. Set the profile to the printer's "
+                       "real size, or move the %(what)s.", x0=x0, x1=x1, y0=y0, y1=y1, x=x, y=y, what=what)
+
+    def fix_profile(self, profiles):
+        """Give the current printer profile the extruders the injector tool needs (shared nozzle)."""
+        profile = self._config.profile()
+        tool = self._config.engine()["injector.tool"]
+        extruder = dict(profile.get("extruder", {}))
+        extruder["count"] = max(int(extruder.get("count", 1)), tool + 1)
+        extruder["sharedNozzle"] = True
+        offsets = list(extruder.get("offsets") or [[0.0, 0.0]])
+        while len(offsets) < extruder["count"]:
+            offsets.append([0.0, 0.0])
+        extruder["offsets"] = offsets
+        profile = dict(profile, extruder=extruder)
+        profiles.save(profile, allow_overwrite=True, make_default=False)
+        return {"ok": True, "profile": profile.get("id"), "extruders": extruder["count"]}
+
+
+def _volume(raw):
+    try:
+        volume = float(raw)
+    except (TypeError, ValueError):
+        raise BadRequest("volume_ul must be a number") from None
+    if not 0 < volume <= MAX_MANUAL_UL:  # also refuses NaN
+        raise BadRequest("volume_ul must be between 0 and %d µl" % MAX_MANUAL_UL)
+    return volume

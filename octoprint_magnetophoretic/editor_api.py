@@ -1,0 +1,186 @@
+"""The design editor's routes (the Magnetophoretic tab): parameters, model and preview requests,
+the generation job, downloads, and the injection plan of processed files. The work itself is the
+`Editor`'s (children); these routes check permissions, paths and parameters, then delegate.
+"""
+
+import io
+import os
+import zipfile
+
+import flask
+import octoprint.plugin
+from flask_babel import gettext
+from octoprint.access.permissions import Permissions
+
+from geometry import cells as cellgeom
+from geometry import job as design_job
+from geometry import needle
+from geometry.bundle import DesignError, safe_name
+
+from . import slicer
+from .api import replies, user_name
+from .errors import BadRequest, NotFound
+from .slicing import SLICER
+
+#: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).
+MODEL_TYPES = ("stl", "obj", "3mf", "ply")
+
+
+def public(job):
+    """A job without its (large) result, for polling and socket messages."""
+    if not job:
+        return job
+    out = dict(job)
+    result = out.pop("result", None)
+    if result:
+        out["summary"] = result.get("summary")
+        out["design_id"] = result.get("design_id")
+        out["body_path"] = result.get("body_path")
+    return out
+
+
+class EditorApi(octoprint.plugin.BlueprintPlugin):
+    """Routes of the editor tab; a mixin of the plugin class (`self._editor`, `_config`, ...)."""
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/parameters", methods=["GET"])
+    @Permissions.FILES_LIST.require(403)
+    def editor_parameters(self):
+        gauge = self._config.engine()["injector.needle_gauge"]
+        params = [{"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
+                   "choices": list(p.choices) if p.choices else None, "kind": p.kind} for p in design_job.PARAMETERS]
+        return flask.jsonify({"parameters": params, "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
+                              "sizes": {shape: design_job.size_bounds(shape, gauge) for shape in cellgeom.SHAPES},
+                              "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
+                              "slicer_ready": self.is_slicer_configured(), "formats": list(MODEL_TYPES),
+                              "job": public(self._editor.job()) if self._editor else None})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/model", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)  # a preview runs native code on the server: upload rights
+    @replies
+    def editor_model(self):
+        return self._editor_request("model")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/preview", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_preview(self):
+        return self._editor_request("preview")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/generate", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_generate(self):
+        data = flask.request.get_json(silent=True) or {}
+        path, disk = self._model_path(data.get("path"))
+        settings = self._config.engine()
+        params = _params(data.get("params"), settings["injector.needle_gauge"])
+        name = safe_name(data.get("name") or os.path.splitext(os.path.basename(path))[0])
+        job = self._editor.start(disk, params, settings["injector.needle_gauge"], self._config.get("editor.max_faces"),
+                                 name, path, layer_height=slicer.DEFAULT_PROFILE["layer_height"],
+                                 timeout=self._config.get("editor.timeout"), owner=user_name())
+        return flask.jsonify(public(job))
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/job", methods=["GET"])
+    @Permissions.FILES_LIST.require(403)
+    def editor_job(self):
+        return flask.jsonify({"job": self._editor.job()})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/cancel", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_cancel(self):
+        self._editor.cancel()
+        return flask.jsonify({"ok": True})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/download/<design_id>/<kind>", methods=["GET"])
+    @Permissions.FILES_DOWNLOAD.require(403)
+    @replies
+    def editor_download(self, design_id, kind):
+        try:
+            design = self._store.get(design_id)
+            json_path = self._store.json_path(design_id)
+        except DesignError as exc:
+            raise NotFound(str(exc)) from None
+        files = {"body": design.body_file, "cells": design.cells_file, "design": os.path.basename(json_path)}
+        if kind in files:
+            return flask.send_file(os.path.join(design.folder, files[kind]), as_attachment=True,
+                                   download_name=files[kind])
+        if kind != "bundle":
+            raise NotFound("download one of body, cells, design, bundle")
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as z:
+            for name in files.values():
+                z.write(os.path.join(design.folder, name), name)
+        buffer.seek(0)
+        return flask.send_file(buffer, as_attachment=True, download_name=design_id + ".design.zip",
+                               mimetype="application/zip")
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/plan", methods=["GET"])
+    @Permissions.FILES_LIST.require(403)
+    @replies
+    def editor_plan(self):
+        """Which cells are injected after which layer, for a processed G-code file."""
+        path = self._processor.storage_path(flask.request.args.get("path"))
+        meta = self._processor.metadata(path)
+        if not meta or "plan" not in meta:
+            raise NotFound("%s has no injection plan: it was not processed" % path)
+        cells = {}
+        try:
+            cells = {c["id"]: c["centre"] for c in self._store.get(meta.get("design")).cells}
+        except DesignError:
+            pass
+        analysis = (self._file_manager.get_metadata("local", path) or {}).get("analysis") or {}
+        totals = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
+        return flask.jsonify({"path": path, "design": meta.get("design"), "plan": meta["plan"],
+                              "totals": {k: meta.get(k) for k in totals},
+                              "centres": cells, "print_time_s": analysis.get("estimatedPrintTime")})
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/processed", methods=["GET"])
+    @Permissions.FILES_LIST.require(403)
+    def editor_processed(self):
+        """Local G-code files that carry an injection plan (processed by this plugin)."""
+        return flask.jsonify({"files": self._processor.processed_files()})
+
+    def _editor_request(self, op):
+        data = flask.request.get_json(silent=True) or {}
+        path, disk = self._model_path(data.get("path"))
+        settings = self._config.engine()
+        gauge = settings["injector.needle_gauge"]
+        params = _params(data.get("params"), gauge)
+        faces = self._config.get("editor.max_faces")
+        if op == "model":
+            reply = self._editor.model(disk, params, gauge, faces, label=path)
+        else:
+            reply = self._editor.preview(disk, params, gauge, faces, settings.as_nested(),
+                                         slicer.DEFAULT_PROFILE["layer_height"], label=path)
+        if not reply.get("ok"):
+            return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds") else 500)
+        return flask.jsonify(reply)
+
+    def _model_path(self, path):
+        """(storage path, disk path) of a model file named in a request, or Refused."""
+        storage = self._processor.storage_path(path)
+        if os.path.splitext(storage)[1].lower().lstrip(".") not in MODEL_TYPES:
+            raise BadRequest("%s is not a model file (%s)" % (storage, ", ".join(MODEL_TYPES)))
+        return storage, self._file_manager.path_on_disk("local", storage)
+
+    def editor_finished(self, job, result):
+        """Store a generated design: the bundle in the design store, the body in the file list."""
+        design_id = self._store.add_folder(result["design"], owner=job.get("owner"), overwrite=True)
+        design = self._store.get(design_id)
+        target = self._processor.add_design_body(design)
+        self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
+                                        name=design_id, cells=len(design.cells), file=target))
+        return {"design_id": design_id, "body_path": target, "design": None}
+
+
+def _params(raw, gauge):
+    """Checked design parameters from a request; CellBoundsError (kind "bounds") otherwise."""
+    if raw is not None and not isinstance(raw, dict):
+        raise BadRequest("params must be an object")
+    try:
+        return design_job.check(raw or {}, needle_gauge=gauge)
+    except ValueError as exc:
+        if isinstance(exc, cellgeom.CellBoundsError):
+            raise
+        raise cellgeom.CellBoundsError(str(exc)) from None

@@ -1,0 +1,224 @@
+"""The engine's parts on synthetic states, without a slicer: the state tracker (Marlin semantics),
+the clearance field, the planner's order and syringe accounting, and the block writer (every
+block hands back the exact state the slicer's next line assumes)."""
+
+import math
+import re
+
+import pytest
+
+from marlin_sim import Hardware, Marlin
+from octoprint_magnetophoretic.engine.clearance import ClearanceError, Obstacles
+from octoprint_magnetophoretic.engine.plan import Block, Plan, PlanError, Target, _blocks, _check_tray, order_cells
+from octoprint_magnetophoretic.engine.render import RenderError, num, render_block, split_e
+from octoprint_magnetophoretic.engine.scan import Layer
+from octoprint_magnetophoretic.engine.settings import Settings
+from octoprint_magnetophoretic.engine.state import State, Tracker
+
+
+def _track(lines, state=None):
+    t = Tracker(state)
+    for line in lines:
+        t.feed(line)
+    return t.state
+
+
+# -- the tracker ------------------------------------------------------------------------------
+
+def test_tracker_follows_relative_and_absolute_moves():
+    s = _track(["G28", "G90", "G1 X10 Y20 Z0.3 F3000", "G91", "G1 X5 Y-2 Z0.2", "G90", "G1 X1"])
+    assert (s.x, s.y, s.z, s.f) == (1.0, 18.0, 0.5, 3000.0)
+
+
+def test_bare_g92_changes_nothing_as_in_marlin_2():
+    # Marlin 2.0's G92.cpp sets only the axes given with a value
+    s = _track(["G1 X10 Y20 Z5 E7", "G92"])
+    assert (s.x, s.y, s.z, s.e) == (10.0, 20.0, 5.0, 7.0)
+    s = _track(["G1 X10 Y20 Z5 E7", "G92 E0"])
+    assert (s.x, s.y, s.z, s.e) == (10.0, 20.0, 5.0, 0.0)
+
+
+def test_homing_makes_the_position_unknown():
+    s = _track(["G1 X10 Y20 Z5", "G28 Z"])
+    assert (s.x, s.y, s.z) == (10.0, 20.0, None)
+
+
+def test_tracker_counts_manual_retraction_in_both_e_modes():
+    s = _track(["M82", "G1 X1 Y1 Z0.2 E5", "G1 E4.2"])        # absolute: 0.8 mm back
+    assert math.isclose(s.retracted, 0.8)
+    s = _track(["M83", "G1 X1 Y1 Z0.2 E1", "G1 E-0.5", "G1 E-0.3", "G1 E0.2"])
+    assert math.isclose(s.retracted, 0.6) and not s.absolute_e
+    s = _track(["M83", "G1 X1 Y1 Z0.2 E1", "G1 E-0.5", "G1 X2 Y2 E0.5"])  # an extruding move primes
+    assert s.retracted == 0.0
+
+
+def test_tracker_follows_firmware_retraction_tools_and_modes():
+    s = _track(["G10", "T1", "M83"])
+    assert s.fw_retracted and s.tool == 1 and not s.absolute_e and s.absolute_xyz
+    s = _track(["G10", "G11", "G91"])
+    assert not s.fw_retracted and not s.absolute_xyz and not s.absolute_e
+
+
+# -- clearance --------------------------------------------------------------------------------
+
+FIELD = Obstacles(footprint=(50.0, 50.0, 100.0, 100.0), top=10.0, tray=(120.0, 50.0, 140.0, 70.0), tray_top=4.0)
+
+
+def test_clearance_refuses_a_move_through_the_print_and_allows_one_above():
+    with pytest.raises(ClearanceError, match="below the print"):
+        FIELD.check("t", (0.0, 75.0, 9.0), (200.0, 75.0, 9.0), "nozzle")
+    FIELD.check("t", (0.0, 75.0, 10.5), (200.0, 75.0, 10.5), "nozzle")
+    # descending diagonally: still above where it enters the footprint's margin, below later
+    with pytest.raises(ClearanceError):
+        FIELD.check("t", (40.0, 75.0, 11.0), (60.0, 75.0, 5.0), "needle tip")
+    FIELD.check("t", (40.0, 75.0, 11.0), (45.0, 75.0, 10.5), "needle tip")
+
+
+def test_the_tray_cavity_is_only_as_high_as_the_tray():
+    assert FIELD.height(130.0, 60.0) == 4.0 and FIELD.height(75.0, 75.0) == 10.0 and FIELD.height(0.0, 0.0) == 0.0
+    FIELD.check("t", (130.0, 60.0, 20.0), (130.0, 60.0, 4.5), "needle tip")
+    with pytest.raises(ClearanceError):
+        FIELD.check("t", (130.0, 60.0, 20.0), (130.0, 60.0, 3.0), "needle tip")
+
+
+# -- planning ---------------------------------------------------------------------------------
+
+def _target(i, x, y, volume=50.0, layer=0, z=5.0):
+    return Target(i, x, y, z, volume, layer, 4.0, 1.0, 0.2)
+
+
+def test_order_cells_is_a_short_permutation():
+    import random
+
+    rng = random.Random(3)
+    cells = [_target(i, rng.uniform(0, 100), rng.uniform(0, 100)) for i in range(40)]
+    route = order_cells(cells, (0.0, 0.0))
+    assert sorted(c.id for c in route) == list(range(40))
+
+    def length(order):
+        pts = [(0.0, 0.0)] + [(c.x, c.y) for c in order]
+        return sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+
+    assert length(route) <= length(sorted(cells, key=lambda c: c.id))
+    in_line = [_target(i, x, 0.0) for i, x in enumerate([30.0, 10.0, 20.0, 40.0])]
+    assert [c.x for c in order_cells(in_line, (0.0, 0.0))] == [10.0, 20.0, 30.0, 40.0]
+
+
+class _Scan:
+    def __init__(self, n):
+        self.layers = [Layer(index=i, number=i, group=0, end=0, top=0.2 * (i + 1)) for i in range(n)]
+
+
+def test_blocks_refill_before_the_syringe_would_pass_its_reserve():
+    s = Settings({"syringe.capacity_ml": 1.0, "syringe.initial_ml": 1.0, "syringe.reserve_ml": 0.1,
+                  "syringe.purge_ul": 100.0})
+    targets = [_target(i, 10.0 * i, 0.0, volume=300.0, layer=i) for i in range(4)]  # 400 µl per block
+    blocks = _blocks(_Scan(5), targets, (0.0, 0.0), s)
+    assert [b.refill for b in blocks] == [False, False, True, False]
+    assert [b.syringe_before for b in blocks] == [1000.0, 600.0, 1000.0, 600.0]
+    assert all(b.liquid == 400.0 for b in blocks)
+    with pytest.raises(PlanError, match="more than the syringe holds"):
+        _blocks(_Scan(2), [_target(0, 0, 0, volume=950.0)], (0.0, 0.0), s)
+
+
+def test_a_tray_that_would_overflow_is_refused():
+    dump = {"min": [0.0, 0.0, 0.0], "max": [10.0, 10.0, 5.0]}   # 100 mm² cavity
+    layer = Layer(index=0, number=3, group=0, end=0)
+    early = [Block(layer=layer, top=0.5, cells=[], liquid=0.0, refill=False, syringe_before=0.0)] * 2
+    _check_tray(early[:1], dump, (0.0, 0.0, 0.0), 40.0)          # 40 µl under a 50 µl rim
+    with pytest.raises(PlanError, match="overflow"):
+        _check_tray(early, dump, (0.0, 0.0, 0.0), 40.0)          # 80 µl
+
+
+# -- the block writer -------------------------------------------------------------------------
+
+def _plan():
+    return Plan(blocks=[], targets=[], skipped=[], registration=None, footprint=(80.0, 80.0, 140.0, 140.0),
+                dump_tip=(150.0, 100.0), tray=(145.0, 95.0, 155.0, 105.0), tray_top=3.0)
+
+
+def _block(cells, refill=False, top=6.0):
+    layer = Layer(index=4, number=29, group=0, end=0, top=top)
+    liquid = 100.0 + sum(c.volume for c in cells)
+    return Block(layer=layer, top=top, cells=cells, liquid=liquid, refill=refill, syringe_before=30000.0)
+
+
+STATES = {
+    "absolute E": State(x=100.0, y=110.0, z=6.0, e=1234.56789, f=1800.0),
+    "relative E": State(x=100.0, y=110.0, z=6.0, e=0.0, f=2400.0, absolute_e=False),
+    "manual retraction": State(x=120.0, y=90.0, z=6.2, e=88.1, f=2700.0, retracted=0.8),
+    "firmware retraction": State(x=100.0, y=110.0, z=6.0, e=50.0, f=1500.0, fw_retracted=True),
+    "relative XYZ": State(x=100.0, y=110.0, z=6.0, e=0.0, f=1200.0, absolute_xyz=False, absolute_e=False),
+}
+
+
+@pytest.mark.parametrize("name", sorted(STATES))
+def test_a_block_restores_the_state_the_next_line_assumes(name):
+    state = STATES[name]
+    s = Settings()
+    cells = [_target(7, 100.0, 100.0, 60.0, z=5.8), _target(8, 110.0, 120.0, 45.5, z=5.8)]
+    lines, seconds = render_block(_block(cells), state, _plan(), s)
+    after = _track(lines, state)
+    for field in ("x", "y", "z", "f", "absolute_xyz", "absolute_e", "tool", "fw_retracted"):
+        assert getattr(after, field) == getattr(state, field), field
+    assert math.isclose(after.e, state.e, abs_tol=1e-5) if state.absolute_e else True
+    assert seconds > 0
+    # the independent Marlin replay: the filament ends where the slicer left it, each cell got
+    # its volume, the needle is up again
+    sim = Marlin(Hardware(tip_offset=(s["injector.tip_offset_x"], s["injector.tip_offset_y"])))
+    sim.pos = [state.x, state.y, state.z]
+    sim.e, sim.f, sim.abs_xyz, sim.abs_e = state.e, state.f, state.absolute_xyz, state.absolute_e
+    sim.prime_max = state.retracted  # the slicer retracted this much from its furthest point
+    if state.fw_retracted:
+        sim.feed("G10")
+    sim.dump_zone = (145.0, 95.0, 155.0, 105.0)
+    before = sim.snapshot()
+    result = sim.run(lines)
+    if not state.absolute_e:
+        before.pop("e")  # relative E: the next line does not depend on the logical E
+    assert {k: v for k, v in sim.snapshot().items() if k in before} == before
+    assert not sim.needle_down and not sim.in_block
+    assert {k: round(v.volume, 2) for k, v in result.injected.items()} == {7: 60.0, 8: 45.5}
+
+
+def test_a_refill_block_parks_and_pauses_with_the_command():
+    s = Settings({"syringe.refill_command": "M600"})
+    lines, _ = render_block(_block([_target(1, 100.0, 100.0, z=5.8)], refill=True), STATES["absolute E"], _plan(), s)
+    park = "G0 X%s Y%s" % (num(s["syringe.park_x"]), num(s["syringe.park_y"]))
+    at = [i for i, line in enumerate(lines) if line.startswith(park)]
+    assert at and lines[at[0] + 2] == "M600" and any(line.startswith(";MAGNETOPHORETIC REFILL") for line in lines)
+    assert at[0] < next(i for i, line in enumerate(lines) if line.startswith("T1"))
+
+
+def test_long_e_moves_are_split_under_the_firmware_limit():
+    assert split_e(0.0, 10.0) == []
+    pieces = split_e(25.0, 10.0)
+    assert len(pieces) == 3 and math.isclose(sum(pieces), 25.0) and max(pieces) <= 10.0
+    s = Settings({"marlin.extrude_maxlength": 1.0})  # E units: one ml of liquid with M92 per tool
+    lines, _ = render_block(_block([_target(1, 100.0, 100.0, 2500.0, z=5.8)]), STATES["absolute E"], _plan(), s)
+    e_moves = [float(m) for m in re.findall(r"^G1 E(-?[\d.]+)", "\n".join(lines), re.M)]
+    assert max(abs(v) for v in e_moves) <= 1.0 + 1e-9
+    start = next(i for i, line in enumerate(lines) if line.startswith(";MAGNETOPHORETIC INJECT cell=1"))
+    push = []
+    for line in lines[start + 3:]:  # after the marker and the moves over and down to the cell
+        if not line.startswith("G1 E") or float(line.split()[1][1:]) < 0:
+            break
+        push.append(float(line.split()[1][1:]))
+    assert len(push) == 3 and math.isclose(sum(push), 2.5 + s["syringe.retract_ul"] / 1000.0)
+
+
+def test_the_writer_refuses_what_it_cannot_write_safely():
+    cell = [_target(1, 100.0, 100.0, z=5.8)]
+    with pytest.raises(RenderError, match="unknown"):
+        render_block(_block(cell), State(x=None, y=110.0, z=6.0), _plan(), Settings())
+    with pytest.raises(RenderError, match="outside the printer's volume"):
+        render_block(_block(cell), STATES["absolute E"], _plan(), Settings({"brush.x": 300.0}))
+    with pytest.raises(RenderError, match="homes an axis"):
+        render_block(_block(cell), STATES["absolute E"], _plan(), Settings({"injector.fork_down": "G28 X"}))
+    with pytest.raises(RenderError, match="below the print"):
+        # a fork move that dips into the print with the head over it
+        render_block(_block(cell), STATES["absolute E"], _plan(), Settings({"injector.fork_down": "G0 Z1"}))
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(RenderError):
+            num(bad)
+    assert num(-0.0) == "0" and num(1.5) == "1.5"
