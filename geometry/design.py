@@ -67,17 +67,16 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     layer = shell.outer - model  # where cells may be: between M and M'
     spacing = largest + gap
     from . import needle
-    from .injection import find_injection
+    from .injection import injectable as injectable_at, printed_layers
 
     # layers as a slicer will print them once the body stands on the bed (its lowest point is the
     # outer screen's)
-    z0 = shell.wall.bounding_box()[2]
-    tops = z0 + np.arange(1, int((shell.wall.bounding_box()[5] - z0) / layer_height) + 2) * layer_height
-    layers = np.column_stack([tops, np.full(len(tops), layer_height)])
+    box = shell.wall.bounding_box()
+    layers = printed_layers(box[2], box[5], layer_height)
     od = needle.outer_diameter(needle_gauge)
 
     def injectable(cell):
-        return hasattr(find_injection(cell, layers, od), "volume")
+        return injectable_at(cell, layers, od) is True
 
     solids, fixes, dropped, tapered = [], 0, 0, 0
     why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}

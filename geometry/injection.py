@@ -36,6 +36,18 @@ class NotInjectable:
     reason: str
 
 
+def printed_layers(z0, z1, layer_height):
+    """(n, 2) float: (top, thickness) mm of the layers a slicer prints from `z0` up past `z1`."""
+    tops = z0 + np.arange(1, int((z1 - z0) / layer_height) + 2) * layer_height
+    return np.column_stack([tops, np.full(len(tops), layer_height)])
+
+
+def injectable(cell, layers, needle_od, min_fill=0.8):
+    """True if `find_injection` finds a layer for `cell`, else the reason (str) it does not."""
+    found = find_injection(cell, layers, needle_od, min_fill)
+    return True if isinstance(found, Injection) else found.reason
+
+
 def find_injection(cell, layers, needle_od, min_fill=0.8):
     """Plan one cell.
 

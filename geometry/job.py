@@ -1,60 +1,72 @@
 """One design job, as the CLI and the plugin's editor both run it: parameters in, bundle out.
 
-`PARAMETERS` is the one description of a design's parameters (defaults, the paper's bounds, units,
-a one-line hint); `check` turns what a user typed into typed, bounded values or a CellBoundsError
+`PARAMETERS` is the one description of a design's parameters (`schema.Field` rows: defaults, the
+paper's bounds, units, a one-line help, the editor's label and hint); `check` turns what a user typed into typed, bounded values or a CellBoundsError
 that names the parameter; `run` loads the model, builds the design and writes the bundle.
 """
 
-from dataclasses import dataclass
-
 from . import cells as cellgeom
 from . import needle
+from .schema import N_, Field, coerce
 
 #: Facing directions a region can select, as the editor and the CLI name them.
 DIRECTIONS = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+z": (0, 0, 1),
               "-z": (0, 0, -1)}
 
 
-@dataclass(frozen=True)
-class Param:
-    key: str
-    default: object
-    lo: float = None
-    hi: float = None
-    step: float = None
-    unit: str = ""
-    hint: str = ""
-    choices: tuple = None
-    kind: str = "number"   # number | bool | vector | box | direction (a name or a vector)
+def Param(key, default, lo=None, hi=None, step=None, unit="", help="", choices=None, kind=None, label="", hint="",
+          off="never"):
+    """A design parameter as a `schema.Field` (a number unless `choices` or `kind` say otherwise)."""
+    kind = kind or ("choice" if choices else "float")
+    return Field(key, default, kind, lo, hi, unit, help, tuple(choices or ()), step, label, hint, off)
 
 
 PARAMETERS = (
-    Param("model_size", 60.0, 10.0, 250.0, 1.0, "mm", "largest extent of the model after scaling (0: as stored)"),
+    Param("model_size", 60.0, 10.0, 250.0, 1.0, "mm", "largest extent of the model after scaling (0: as stored)",
+          off=0.0, label=N_("Model size"), hint=N_("Largest extent of the model after scaling")),
     Param("scale", 1.0, 0.001, 1000.0, None, "", "uniform scale applied first (25.4 for inches)"),
-    Param("up", "z", choices=("z", "y"), hint="the model's up axis (scans often use y)"),
-    Param("rotate", None, kind="vector", unit="°", hint="rotation about X, Y, Z"),
-    Param("shape", "hexagon", choices=cellgeom.SHAPES, hint="cross-section of the cells"),
+    Param("up", "z", choices=("z", "y"), help="the model's up axis (scans often use y)",
+          label=N_("Up axis"), hint=N_("The model's up axis (scans often use Y)")),
+    Param("rotate", None, kind="vector", unit="°", help="rotation about X, Y, Z"),
+    Param("shape", "hexagon", choices=cellgeom.SHAPES, help="cross-section of the cells",
+          label=N_("Cell shape"), hint=N_("Cross-section of the cells")),
     Param("layout", "spread", choices=("spread", "grid"),
-          hint="an even spread over the whole model, or a lattice whose rows follow the surface"),
-    Param("cell_size", 4.0, 0.5, 20.0, 0.1, "mm", "diameter / side / width across corners"),
-    Param("gap", 1.0, cellgeom.MIN_WALL, 5.0, 0.1, "mm", "wall between neighbouring cells"),
-    Param("depth", 4.0, 1.0, cellgeom.MAX_DEPTH, 0.1, "mm", "how far the powder travels; at most 5 mm"),
+          help="an even spread over the whole model, or a lattice whose rows follow the surface",
+          label=N_("Layout"), hint=N_("An even spread over the whole model, or a lattice whose rows follow the "
+                                      "surface (squares in grids, hexagons tiled)")),
+    Param("cell_size", 4.0, 0.5, 20.0, 0.1, "mm", "diameter / side / width across corners",
+          label=N_("Cell size"), hint=N_("Diameter, side or width across corners; the opening must clear the needle "
+                                         "and stay within 6.5 mm")),
+    Param("gap", 1.0, cellgeom.MIN_WALL, 5.0, 0.1, "mm", "wall between neighbouring cells",
+          label=N_("Gap"), hint=N_("Wall between neighbouring cells")),
+    Param("depth", 4.0, 1.0, cellgeom.MAX_DEPTH, 0.1, "mm", "how far the powder travels; at most 5 mm",
+          label=N_("Cell depth"), hint=N_("How far the powder travels; at most 5 mm")),
     Param("screen", 0.6, cellgeom.SCREEN_RANGE[0], cellgeom.SCREEN_RANGE[1], 0.05, "mm",
-          "outer and inner screen: 2-3 layers seal the cells and stay clear"),
-    Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)"),
+          "outer and inner screen: 2-3 layers seal the cells and stay clear",
+          label=N_("Screens"), hint=N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
+    Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)",
+          label=N_("Access opening"), hint=N_("Opening through the base for the erasing magnet (0: none)")),
     Param("region", "all", choices=("all",) + tuple(DIRECTIONS), kind="direction",
-          hint="cells everywhere or on surfaces facing one way"),
-    Param("region_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from that direction"),
-    Param("region_box", None, kind="box", unit="mm", hint="cells only inside this box of the placed model"),
-    Param("fine_size", 0.0, 0.5, 20.0, 0.1, "mm", "smaller cells inside the fine region (0: off)"),
-    Param("fine_shape", None, choices=(None,) + cellgeom.SHAPES, hint="shape of the fine cells (default: the same)"),
+          help="cells everywhere or on surfaces facing one way",
+          label=N_("Region"), hint=N_("Cells everywhere, or only on surfaces facing one way")),
+    Param("region_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from that direction",
+          label=N_("Region angle"), hint=N_("How far a surface may turn from that direction")),
+    Param("region_box", None, kind="box", unit="mm", help="cells only inside this box of the placed model"),
+    Param("fine_size", 0.0, 0.5, 20.0, 0.1, "mm", "smaller cells inside the fine region (0: off)", off=0.0,
+          label=N_("Fine cell size"), hint=N_("Smaller cells in the fine region (0: off)")),
+    Param("fine_shape", None, choices=(None,) + cellgeom.SHAPES, help="shape of the fine cells (default: the same)"),
     Param("fine_region", None, choices=(None,) + tuple(DIRECTIONS), kind="direction",
-          hint="surfaces facing this way get the fine cells"),
-    Param("fine_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from the fine direction"),
-    Param("fine_box", None, kind="box", unit="mm", hint="the fine cells inside this box of the placed model"),
-    Param("dump_tray", True, kind="bool", hint="print a tray beside the model for the needle's purges"),
+          help="surfaces facing this way get the fine cells",
+          label=N_("Fine region"), hint=N_("Surfaces facing this way get the fine cells")),
+    Param("fine_angle", 60.0, 5.0, 90.0, 5.0, "°", "how far a surface may turn from the fine direction",
+          label=N_("Fine region angle"), hint=N_("How far a surface may turn from the fine direction")),
+    Param("fine_box", None, kind="box", unit="mm", help="the fine cells inside this box of the placed model"),
+    Param("dump_tray", True, kind="bool", help="print a tray beside the model for the needle's purges",
+          label=N_("Dump tray"), hint=N_("Print a tray beside the model for the needle's purges")),
     Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing: the finest detail the shell follows (finer: slower)"),
 )
+#: The parameters the editor shows, in its order (those with a label).
+SHOWN = tuple(p.key for p in PARAMETERS if p.label)
 BY_KEY = {p.key: p for p in PARAMETERS}
 
 
@@ -93,44 +105,7 @@ def check(raw, needle_gauge=14):
 
 
 def _value(p, value):
-    fail = cellgeom.CellBoundsError
-    if p.kind == "bool":
-        if isinstance(value, str):
-            return value.strip().lower() in ("1", "true", "yes", "on")
-        return bool(value)
-    if p.kind in ("vector", "box") or (p.kind == "direction" and isinstance(value, (list, tuple))):
-        if value is None:
-            return None
-        count = 6 if p.kind == "box" else 3
-        try:
-            flat = [float(v) for v in (value[0] + value[1] if p.kind == "box" and len(value) == 2 else value)]
-        except (TypeError, ValueError, IndexError):
-            raise fail("%s must be %d numbers, not %r" % (p.key, count, value)) from None
-        if len(flat) != count or not all(abs(v) < 1e6 for v in flat):
-            raise fail("%s must be %d finite numbers, not %r" % (p.key, count, value))
-        if p.kind == "box":
-            lo, hi = flat[:3], flat[3:]
-            if not all(a < b for a, b in zip(lo, hi)):
-                raise fail("%s must go from its low corner to its high corner: %r" % (p.key, value))
-            return [lo, hi]
-        if p.kind == "direction" and not any(flat):
-            raise fail("%s must not be the zero vector" % p.key)
-        return flat
-    if p.choices:
-        if value not in p.choices:
-            names = ", ".join(str(c) for c in p.choices if c is not None)
-            raise fail("%s must be one of %s, not %r" % (p.key, names, value))
-        return value
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise fail("%s must be a number (%s), not %r" % (p.key, p.unit or "no unit", value)) from None
-    if value != value or abs(value) == float("inf"):
-        raise fail("%s must be a finite number" % p.key)
-    off = p.key in ("model_size", "fine_size") and value == 0
-    if not off and not p.lo <= value <= p.hi:
-        raise fail("%s %.4g %s is outside %.4g..%.4g %s (%s)" % (p.key, value, p.unit, p.lo, p.hi, p.unit, p.hint))
-    return value
+    return coerce(p, value, cellgeom.CellBoundsError)
 
 
 def selections(params):

@@ -19,15 +19,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NICE = 10
 
 
-def spawn(module, *args, log, memory=None):
-    """Start `python -m module args...` with this checkout importable; stderr to the file `log`.
+#: The one child entry point (`worker`): every job of the plugin runs as `python -m WORKER <job>`.
+WORKER = "octoprint_magnetophoretic.worker"
+
+
+def spawn(job_name, log, memory=None):
+    """Start the worker child for `job_name` with this checkout importable; stderr to the file `log`.
 
     `memory`: the child's address space limit in bytes (RLIMIT_AS, where the system has it): a
     hostile file that would take gigabytes ends the child with a MemoryError, not the server."""
     env = dict(os.environ)
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
     with open(log, "w", encoding="utf-8") as err:
-        return subprocess.Popen([sys.executable, "-m", module, *args], stdin=subprocess.PIPE,
+        return subprocess.Popen([sys.executable, "-m", WORKER, job_name], stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE, stderr=err, env=env, text=True, bufsize=1,
                                 preexec_fn=(lambda: _limit(memory)) if hasattr(os, "nice") else None)
 
@@ -46,10 +50,10 @@ def _limit(memory):
             pass
 
 
-def run(module, job, timeout, log, memory=None, on_progress=lambda msg: None):
+def run(job_name, job, timeout, log, memory=None, on_progress=lambda msg: None):
     """One job in a new child: its result message, or {"ok": False, "kind": "internal", "error"}
     saying why there is none (it took too long, or it stopped: killed, out of memory, crashed)."""
-    proc = spawn(module, log=log, memory=memory)
+    proc = spawn(job_name, log=log, memory=memory)
     result, expired = converse(proc, job, timeout, on_progress)
     if result is None:
         reason = "it took longer than %d s" % timeout if expired else \

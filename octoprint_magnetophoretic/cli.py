@@ -30,24 +30,10 @@ def main(argv=None):
     p.add_argument("model")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--name", help="base name of the files (default: the model's)")
-    p.add_argument("--scale", type=float, default=1.0, help="uniform scale first (25.4 for inches)")
-    p.add_argument("--size", type=float, help="scale so the largest extent is this many mm")
-    p.add_argument("--up", default="z", choices=("z", "y"), help="the model's up axis")
-    p.add_argument("--rotate", type=float, nargs=3, metavar=("X", "Y", "Z"), help="rotation in degrees")
-    _cell_arguments(p, "hexagon", "--cell-size", 4.0)
-    p.add_argument("--layout", default="spread", choices=("spread", "grid"),
-                   help="an even spread, or a lattice whose rows follow the surface (squares in grids, hexagons tiled)")
-    p.add_argument("--grid", type=float, default=1.0, help="offset grid spacing, mm: the finest detail the shell follows")
-    p.add_argument("--access", type=float, default=10.0, help="diameter of the opening in the base, mm (0: none)")
-    for prefix, what in (("region", "where cells go (default: everywhere)"),
-                         ("fine", "where cells take --fine-size")):
-        p.add_argument("--%s-box" % prefix, type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
-                       help="%s: a box in the placed model's mm (centred, bottom at 0)" % what)
-        p.add_argument("--%s-dir" % prefix, type=float, nargs=3, metavar=("X", "Y", "Z"),
-                       help="%s: surfaces facing this direction" % what)
-        p.add_argument("--%s-angle" % prefix, type=float, default=60.0, help="cone half-angle of --%s-dir" % prefix)
-    p.add_argument("--fine-size", type=float, help="cell size inside the fine region, mm")
-    p.add_argument("--fine-shape", choices=("circle", "square", "hexagon"))
+    for flag, key in DESIGN_OPTIONS:
+        _option(p, flag, key)
+    _option(p, "--needle-gauge", "injector.needle_gauge")
+    p.add_argument("--no-dump-tray", action="store_true", help="do not print the tray for the needle's purges")
 
     p = sub.add_parser("panel", help="make a flat test panel design (the paper's 40 x 40 mm samples)")
     p.add_argument("-o", "--output", required=True, help="output folder")
@@ -68,15 +54,55 @@ def main(argv=None):
         _fail(_one_line(exc))
 
 
+#: The design's options: flag -> parameter; type, default, choices and help come from the
+#: parameter's row (geometry.job.PARAMETERS). --size and --fine-size default to off.
+DESIGN_OPTIONS = (
+    ("--scale", "scale"), ("--size", "model_size"), ("--up", "up"), ("--rotate", "rotate"), ("--shape", "shape"),
+    ("--cell-size", "cell_size"), ("--gap", "gap"), ("--depth", "depth"), ("--screen", "screen"),
+    ("--layout", "layout"), ("--grid", "grid"), ("--access", "access"),
+    ("--region-box", "region_box"), ("--region-dir", "region"), ("--region-angle", "region_angle"),
+    ("--fine-box", "fine_box"), ("--fine-dir", "fine_region"), ("--fine-angle", "fine_angle"),
+    ("--fine-size", "fine_size"), ("--fine-shape", "fine_shape"),
+)
+
+
+def _field(key):
+    from geometry import job
+
+    from .engine.settings import BY_KEY
+
+    return job.BY_KEY[key] if key in job.BY_KEY else BY_KEY[key]
+
+
+def _option(p, flag, key, default="schema"):
+    """An argparse option for the schema row `key` (a design parameter or an engine setting)."""
+    field = _field(key)
+    unit = " (%s)" % field.unit if field.unit and field.kind in ("float", "int", "box", "vector") else ""
+    kw = {"dest": key.replace(".", "_"), "help": (field.help or field.key) + unit}
+    if field.kind in ("vector", "direction"):  # the command line takes a direction as a vector
+        kw.update(type=float, nargs=3, metavar=("X", "Y", "Z"))
+    elif field.kind == "box":
+        kw.update(type=float, nargs=6, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"))
+    elif field.kind == "choice":
+        kw.update(choices=[c for c in field.choices if c is not None])
+    else:
+        kw.update(type=int if field.kind == "int" else float, metavar={"mm": "MM", "°": "DEG"}.get(field.unit, "N"))
+    if field.kind in ("float", "int", "choice"):
+        kw["default"] = None if field.off != "never" or field.default is None else field.default
+        if default != "schema":
+            kw["default"] = default
+    p.add_argument(flag, **kw)
+
+
 def _cell_arguments(p, shape, size_flag, depth):
-    """The cell options `design` and `panel` share (the paper's bounds are checked by geometry)."""
-    p.add_argument("--shape", default=shape, choices=("circle", "square", "hexagon"))
-    p.add_argument(size_flag, type=float, default=4.0, help="diameter / side / across corners, mm")
-    p.add_argument("--gap", type=float, default=1.0)
-    p.add_argument("--depth", type=float, default=depth)
-    p.add_argument("--screen", type=float, default=0.6)
-    p.add_argument("--needle-gauge", type=int, default=14)
-    p.add_argument("--no-dump-tray", action="store_true")
+    """The cell options of `panel` (its own defaults; help and choices from the schema)."""
+    _option(p, "--shape", "shape", shape)
+    _option(p, size_flag, "cell_size")
+    _option(p, "--gap", "gap")
+    _option(p, "--depth", "depth", depth)
+    _option(p, "--screen", "screen")
+    _option(p, "--needle-gauge", "injector.needle_gauge")
+    p.add_argument("--no-dump-tray", action="store_true", help="do not print the tray for the needle's purges")
 
 
 def _inject(args):
@@ -122,14 +148,16 @@ def _design(args):
         sys.stderr.write("%6.1f s  %s\n" % (time.time() - start, stage))
         sys.stderr.flush()
 
-    raw = {"model_size": args.size or 0, "scale": args.scale, "up": args.up, "rotate": args.rotate,
-           "shape": args.shape, "layout": args.layout, "cell_size": args.cell_size, "gap": args.gap, "depth": args.depth,
-           "screen": args.screen, "access": args.access, "grid": args.grid, "dump_tray": not args.no_dump_tray,
-           "region": args.region_dir or "all", "region_angle": args.region_angle,
-           "region_box": [args.region_box[:3], args.region_box[3:]] if args.region_box else None,
-           "fine_size": args.fine_size or 0, "fine_shape": args.fine_shape, "fine_region": args.fine_dir,
-           "fine_angle": args.fine_angle, "fine_box": [args.fine_box[:3], args.fine_box[3:]] if args.fine_box else None}
-    params = job.check(raw, needle_gauge=args.needle_gauge)
+    raw = {}
+    for _, key in DESIGN_OPTIONS:
+        value = getattr(args, key)
+        field = job.BY_KEY[key]
+        if field.kind == "box" and value:
+            value = [value[:3], value[3:]]
+        raw[key] = field.off if value is None and field.off != "never" else value
+    raw["region"] = raw["region"] or "all"
+    raw["dump_tray"] = not args.no_dump_tray
+    params = job.check(raw, needle_gauge=args.injector_needle_gauge)
     say("loading %s" % args.model)
     mesh, repairs = job.load(args.model, params)
     for repair in repairs:
@@ -150,9 +178,9 @@ def _panel(args):
     from geometry.bundle import write_design
     from geometry.panel import make_panel
 
-    body, cells, info = make_panel(width=args.width, height=args.height, shape=args.shape, size=args.size,
+    body, cells, info = make_panel(width=args.width, height=args.height, shape=args.shape, size=args.cell_size,
                                    gap=args.gap, depth=args.depth, screen=args.screen, margin=args.margin,
-                                   needle_gauge=args.needle_gauge, dump_tray=not args.no_dump_tray)
+                                   needle_gauge=args.injector_needle_gauge, dump_tray=not args.no_dump_tray)
     path = write_design(args.output, args.name, body, cells, parameters=info["parameters"], dump=info["dump"],
                         model_bounds=info["model_bounds"])
     print("%d cells; body %s, design %s" % (len(cells), os.path.join(args.output, args.name + ".body.stl"), path))

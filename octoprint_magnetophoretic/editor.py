@@ -1,5 +1,6 @@
 """The design editor's back end inside OctoPrint: a kept-alive preview process and one generation
-job at a time, both children (`editor_worker`) so the server survives whatever they do.
+job at a time, both worker children (`worker serve` / `worker generate`, the jobs in
+`editor_worker`) so the server survives whatever they do.
 
 No Flask here: the plugin's routes check permissions and paths, then call `Editor`.
 """
@@ -26,7 +27,7 @@ class EditorBusy(EditorError):
 
 
 def _child(mode, log, memory=None):
-    return children.spawn("octoprint_magnetophoretic.editor_worker", mode, log=log, memory=memory)
+    return children.spawn(mode, log=log, memory=memory)
 
 
 class PreviewWorker:

@@ -48,7 +48,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         gauge = self._config.engine()["injector.needle_gauge"]
         params = [{"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
                    "choices": list(p.choices) if p.choices else None, "kind": p.kind} for p in design_job.PARAMETERS]
-        return flask.jsonify({"parameters": params, "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
+        return flask.jsonify({"parameters": params, "shown": list(design_job.SHOWN), "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
                               "sizes": {shape: design_job.size_bounds(shape, gauge) for shape in cellgeom.SHAPES},
                               "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
                               "slicer_ready": self.is_slicer_configured(), "formats": list(MODEL_TYPES),
@@ -154,7 +154,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             reply = self._editor.preview(disk, params, gauge, faces, settings.as_nested(),
                                          slicer.DEFAULT_PROFILE["layer_height"], label=path)
         if not reply.get("ok"):
-            return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds") else 500)
+            return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds", "memory") else 500)
         return flask.jsonify(reply)
 
     def _model_path(self, path):

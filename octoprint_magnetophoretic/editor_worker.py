@@ -1,8 +1,6 @@
-"""The design editor's work, in child processes so that native code (trimesh, manifold3d, shapely)
-that aborts or runs out of memory ends the child, never the OctoPrint server.
-
-    python -m octoprint_magnetophoretic.editor_worker serve      # previews, kept alive
-    python -m octoprint_magnetophoretic.editor_worker generate   # one design, then exit
+"""The design editor's jobs, run in the worker child (`worker serve` and `worker generate`) so that
+native code (trimesh, manifold3d, shapely) that aborts or runs out of memory ends the child, never
+the OctoPrint server.
 
 `serve` reads one JSON request per line on stdin and answers one JSON line on stdout; it keeps
 the last loaded model, so a parameter change costs only the placement. Requests:
@@ -28,20 +26,6 @@ STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writ
 
 def _b64(array, dtype):
     return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
-
-
-def _error(exc, req=None):
-    """The reply for an exception; the file is named as the user knows it, not by its disk path."""
-    from geometry.cells import CellBoundsError
-    from geometry.load import ModelError
-
-    kind = "bounds" if isinstance(exc, CellBoundsError) else "model" if isinstance(exc, ModelError) else "internal"
-    text = " ".join(str(exc).split()) or exc.__class__.__name__
-    if kind == "internal":
-        text = "%s: %s" % (exc.__class__.__name__, text)
-    if req and req.get("path"):
-        text = text.replace(req["path"], req.get("label") or os.path.basename(req["path"]))
-    return {"ok": False, "error": text, "kind": kind}
 
 
 def _check_file(path, max_faces):
@@ -118,8 +102,7 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     from geometry.preview import STATUSES
     from geometry.preview import preview as outlines
 
-    from .engine.estimate import added_seconds, block_heights
-    from .engine.mixture import grams
+    from .engine.estimate import figures as estimate
     from .engine.settings import Settings
 
     region, fine = job.selections(params)
@@ -129,22 +112,18 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
-    layer = float(layer_height or 0.2)
     s = Settings.from_mapping(settings or {})
-    heights = block_heights(p["tops"][injected], layer) if injected else []
-    blocks = len(heights)
-    cell_ml = float(p["volumes"][injected].sum()) / 1000.0
-    purge_ml = blocks * s["syringe.purge_ul"] / 1000.0
-    figures = {"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES},
-               "blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
-               "mixture_g": {k: round(v, 1) for k, v in grams(cell_ml + purge_ml).items()},
-               "added_s": round(added_seconds(heights, p["volumes"][injected], params["cell_size"] + params["gap"], s))}
+    figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2),
+                       params["cell_size"] + params["gap"], s)
+    figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
     flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
     return {"outlines": _b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
             "figures": figures}
 
 
 def serve():
+    from .worker import reply
+
     session = Session()
     for line in sys.stdin:
         if not line.strip():
@@ -152,71 +131,52 @@ def serve():
         req = None
         try:
             req = json.loads(line)
-            reply = session.handle(req)
-        except MemoryError:
-            session = Session()
-            reply = {"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"}
+            answer = session.handle(req)
         except Exception as exc:  # reported to the editor, the session goes on
-            reply = _error(exc, req)
-        emit(reply)
+            if isinstance(exc, MemoryError):
+                session = Session()  # whatever it held may be half built
+            answer = reply(exc, req)
+        emit(answer)
     return 0
 
 
-def generate():
-    req = json.loads(sys.stdin.read())
+def generate(req, say):
+    """One design from `req`, its stages told through `say`; the result message (errors raise)."""
+    from geometry import job, load, needle
+    from geometry.bundle import load_design
+    from geometry.injection import injectable, printed_layers
+
     shares = dict(STAGES)
 
-    def say(stage):
-        emit({"stage": stage, "progress": shares.get(stage.split()[0], None)})
+    def stage(name):
+        say({"stage": name, "progress": shares.get(name.split()[0], None)})
 
-    try:
-        from geometry import job, load, needle
-        from geometry.injection import find_injection
-
-        params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
-        max_faces = int(req.get("max_faces") or load.MAX_FACES)
-        _check_file(req["path"], max_faces)
-        say("load")
-        mesh, repairs = job.load(req["path"], params, max_faces=max_faces)
-        path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=say,
-                                model_name=req.get("model_name"))
-        say("check")
-        # what each generated cell will be: injectable with the needle at the slicer's layers or not
-        from geometry.bundle import load_design
-
-        design = load_design(path)
-        solids = design.cell_solids()
-        layer = float(req.get("layer_height") or 0.2)
-        top = float(design.body_bounds[1][2])
-        tops = np.arange(layer, top + layer, layer)
-        layers = np.column_stack([tops, np.full(len(tops), layer)])
-        od = needle.outer_diameter(params["needle_gauge"])
-        adjusted = set(design.parameters.get("adjusted") or [])
-        shift = np.asarray(summary["shift"], dtype=float)
-        cells, positions, counts = [], [], []
-        for c in design.cells:
-            found = find_injection(solids[c["id"]], layers, od)
-            ok = hasattr(found, "volume")
-            cells.append({"id": c["id"], "status": "not_injectable" if not ok else
-                          "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
-                          "reason": None if ok else found.reason})
-            mesh_c = solids[c["id"]].to_mesh()
-            # in the model's frame, where the editor draws the model
-            positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
-            counts.append(len(positions[-1]))
-        summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
-        flat = np.vstack(positions) if positions else np.zeros((0, 3))
-        emit({"ok": True, "design": path, "summary": summary, "cells": cells,
-              "triangles": _b64(flat, "<f4"), "counts": counts,
-              "body_bounds": np.asarray(design.body_bounds).round(3).tolist()})
-        return 0
-    except MemoryError:
-        emit({"ok": False, "error": "out of memory: the model is too large for this machine", "kind": "model"})
-        return 1
-    except Exception as exc:
-        emit(_error(exc, req))
-        return 0
-
-
-if __name__ == "__main__":
-    sys.exit({"serve": serve, "generate": generate}[sys.argv[1]]())
+    params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
+    max_faces = int(req.get("max_faces") or load.MAX_FACES)
+    _check_file(req["path"], max_faces)
+    stage("load")
+    mesh, repairs = job.load(req["path"], params, max_faces=max_faces)
+    path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=stage,
+                            model_name=req.get("model_name"))
+    stage("check")
+    # what each generated cell will be: injectable with the needle at the slicer's layers or not
+    design = load_design(path)
+    solids = design.cell_solids()
+    layers = printed_layers(0.0, float(design.body_bounds[1][2]), float(req.get("layer_height") or 0.2))
+    od = needle.outer_diameter(params["needle_gauge"])
+    adjusted = set(design.parameters.get("adjusted") or [])
+    shift = np.asarray(summary["shift"], dtype=float)
+    cells, positions, counts = [], [], []
+    for c in design.cells:
+        found = injectable(solids[c["id"]], layers, od)
+        cells.append({"id": c["id"], "status": "not_injectable" if found is not True else
+                      "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
+                      "reason": None if found is True else found})
+        mesh_c = solids[c["id"]].to_mesh()
+        # in the model's frame, where the editor draws the model
+        positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
+        counts.append(len(positions[-1]))
+    summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
+    flat = np.vstack(positions) if positions else np.zeros((0, 3))
+    return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": _b64(flat, "<f4"),
+            "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist()}

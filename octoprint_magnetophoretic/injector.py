@@ -1,94 +1,68 @@
 """G-code of the injector outside injection blocks: injector mode, manual moves, print start and
-the safe stop on cancel, pause and errors. Pure functions of the settings and the known state.
+the safe stop on cancel, pause and errors. Pure functions of the settings and the known state,
+written by the same parts as the blocks (`engine.parts`) with the head's position unknown (so
+lifts are relative and no ;MAGNETOPHORETIC marks are written).
 """
 
-from .engine.render import num, split_e
+from .engine.parts import fork, syringe
+from .engine.writer import Writer
 
 
-def _units(settings, ul):
-    return ul / settings.ul_per_e_unit
-
-
-def _flow(settings, ul_per_s):
-    return num(ul_per_s / settings.ul_per_e_unit * 60.0, 4)
+def _run(settings, *phases):
+    w = Writer(settings)
+    for phase in phases:
+        phase(w)
+    return w.lines
 
 
 def mode_on(settings):
     """Injector mode: select the syringe tool, allow it to move cold, set its steps, relative E."""
-    s = settings
-    lines = []
-    if s["injector.cold_extrusion"] == "block":
-        lines.append("M302 P1")
-    if s["syringe.e_steps_mode"] == "per_tool":
-        lines.append("M92 T%d E%s" % (s["injector.tool"], num(s["syringe.steps_per_ml"], 3)))
-    lines += ["T%d%s" % (s["injector.tool"], " S1" if s["injector.no_move_tool_change"] else ""), "M83"]
-    return lines
+    return _run(settings, lambda w: syringe.select(w, settings), lambda w: w.emit("M83"))
 
 
 def mode_off(settings):
-    """Undo `mode_on`: back to the FDM tool, absolute E, cold-extrusion protection restored."""
-    s = settings
-    lines = ["T0%s" % (" S1" if s["injector.no_move_tool_change"] else ""), "M82", "G92 E0"]
-    if s["injector.cold_extrusion"] == "block":
-        lines.append("M302 P0")
-    return lines
+    """Undo `mode_on`: cold-extrusion protection restored, back to the FDM tool, absolute E."""
+    return _run(settings, lambda w: syringe.release(w, settings, 0), lambda w: (w.emit("M82"), w.emit("G92 E0")))
 
 
 def dispense(settings, ul):
     """Push (ul > 0) or pull back (ul < 0) liquid; injector mode must be on."""
-    s = settings
-    speed = s["syringe.inject_speed"] if ul > 0 else s["syringe.retract_speed"]
-    return _split(settings, _units(settings, ul), _flow(settings, speed))
+    if ul > 0:
+        return _run(settings, lambda w: syringe.push(w, settings, ul))
+    return _run(settings, lambda w: syringe.pull(w, settings, -ul))
 
 
 def test_inject(settings, ul):
     """Inject `ul` at the current position the way a block does: volume + retraction, dwell, retract."""
-    s = settings
-    r = s["syringe.retract_ul"]
-    lines = _split(settings, _units(settings, ul + r), _flow(settings, s["syringe.inject_speed"]))
-    if s["syringe.dwell_ms"]:
-        lines.append("G4 P%d" % s["syringe.dwell_ms"])
-    lines += _split(settings, _units(settings, -r), _flow(settings, s["syringe.retract_speed"]))
-    return lines
+    return _run(settings, lambda w: syringe.inject(w, settings, ul))
 
 
 def needle(settings, down):
     """Rise so the lowered needle clears what is below, then the fork moves."""
-    s = settings
-    lift = s["injector.travel_clearance"] + s["injector.tip_drop"]
-    snippet = s["injector.fork_down" if down else "injector.fork_up"]
-    return ["G91", "G0 Z%s F%s" % (num(lift), num(s["injector.z_speed"] * 60, 1)), "G90"] + _snippet(snippet)
+    return _run(settings, lambda w: w.lift(fork.lift(settings), settings["injector.z_speed"]),
+                lambda w: (fork.down if down else fork.up)(w, settings))
 
 
 def print_start(settings):
-    """Sent before the first line of a processed file: the FDM tool active, the injector's steps set."""
-    s = settings
-    lines = []
-    if s["syringe.e_steps_mode"] == "per_tool":
-        lines.append("M92 T%d E%s" % (s["injector.tool"], num(s["syringe.steps_per_ml"], 3)))
-    lines.append("T0%s" % (" S1" if s["injector.no_move_tool_change"] else ""))
-    return lines
+    """Sent before the first line of a processed file: the injector's steps set, cold-extrusion
+    protection on, the FDM tool active."""
+    return _run(settings, lambda w: syringe.set_steps(w, settings), lambda w: syringe.release(w, settings, 0))
 
 
 def safe_stop(settings, needle_down, tool, park=True):
     """After a cancel or an error: pull liquid back, raise Z, raise the needle (only if it is down),
-    back to the FDM tool, restore cold-extrusion protection, park clear of the print."""
+    restore cold-extrusion protection, back to the FDM tool, park clear of the print."""
     s = settings
-    lines = []
-    lift = s["injector.travel_clearance"] + s["injector.tip_drop"]
+    phases = []
     if tool == s["injector.tool"] or needle_down:
-        lines += ["M83"] + _split(settings, _units(settings, -s["syringe.retract_ul"]),
-                                  _flow(settings, s["syringe.retract_speed"]))
-    lines += ["G91", "G0 Z%s F%s" % (num(lift), num(s["injector.z_speed"] * 60, 1)), "G90"]
+        phases += [lambda w: w.emit("M83"), lambda w: syringe.pull(w, s, s["syringe.retract_ul"])]
+    phases.append(lambda w: w.lift(fork.lift(s), s["injector.z_speed"]))
     if needle_down:
-        lines += _snippet(s["injector.fork_up"])
-    lines.append("T0%s" % (" S1" if s["injector.no_move_tool_change"] else ""))
-    if s["injector.cold_extrusion"] == "block":
-        lines.append("M302 P0")
+        phases.append(lambda w: fork.up(w, s))
+    phases.append(lambda w: syringe.release(w, s, 0))
     if park:
-        lines.append("G0 X%s Y%s F%s" % (num(s["syringe.park_x"]), num(s["syringe.park_y"]),
-                                         num(s["injector.travel_speed"] * 60, 1)))
-    return lines
+        phases.append(lambda w: w.move(x=s["syringe.park_x"], y=s["syringe.park_y"], speed=s["injector.travel_speed"]))
+    return _run(s, *phases)
 
 
 def pause(settings, needle_down):
@@ -96,22 +70,12 @@ def pause(settings, needle_down):
     s = settings
     if not needle_down:
         return []
-    lift = s["injector.travel_clearance"] + s["injector.tip_drop"]
-    return (["M83"] + _split(settings, _units(settings, -s["syringe.retract_ul"]), _flow(settings, s["syringe.retract_speed"]))
-            + ["G91", "G0 Z%s F%s" % (num(lift), num(s["injector.z_speed"] * 60, 1)), "G90"])
+    return _run(s, lambda w: w.emit("M83"), lambda w: syringe.pull(w, s, s["syringe.retract_ul"]),
+                lambda w: w.lift(fork.lift(s), s["injector.z_speed"]))
 
 
 def resume(settings, needle_down):
     s = settings
     if not needle_down:
         return []
-    lift = s["injector.travel_clearance"] + s["injector.tip_drop"]
-    return ["G91", "G0 Z-%s F%s" % (num(lift), num(s["injector.z_speed"] * 60, 1)), "G90"]
-
-
-def _split(settings, units, feed):
-    return ["G1 E%s F%s" % (num(step, 5), feed) for step in split_e(units, settings["marlin.extrude_maxlength"])]
-
-
-def _snippet(text):
-    return [line.strip() for line in text.splitlines() if line.strip()]
+    return _run(s, lambda w: w.lift(-fork.lift(s), s["injector.z_speed"]))

@@ -15,6 +15,7 @@ from flask_babel import gettext
 from octoprint.access import ADMIN_GROUP
 from octoprint.events import Events
 
+from geometry import job as design_job
 from geometry.needle import GAUGES
 
 from . import __version__
@@ -119,7 +120,7 @@ class MagnetophoreticPlugin(
                 groups.append({"name": spec.group, "settings": []})
             groups[-1]["settings"].append(spec)
         return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__,
-                "editor_fields": [(k, label, hint) for k, (label, hint) in EDITOR_TEXT.items()],
+                "editor_fields": [(p.key, p.label, p.hint) for p in design_job.PARAMETERS if p.label],
                 "editor_choices": sorted(CHOICE_TEXT.items())}
 
     def get_assets(self):
@@ -194,30 +195,12 @@ class MagnetophoreticPlugin(
         (self._logger.warning if level in ("error", "warning") else self._logger.info)(text)
 
 
-#: The editor's fields, in the order shown: label and one-line hint (translated in the template).
-EDITOR_TEXT = {
-    "model_size": (N_("Model size"), N_("Largest extent of the model after scaling")),
-    "up": (N_("Up axis"), N_("The model's up axis (scans often use Y)")),
-    "shape": (N_("Cell shape"), N_("Cross-section of the cells")),
-    "layout": (N_("Layout"), N_("An even spread over the whole model, or a lattice whose rows follow the surface "
-                                "(squares in grids, hexagons tiled)")),
-    "cell_size": (N_("Cell size"), N_("Diameter, side or width across corners; the opening must clear the needle "
-                                      "and stay within 6.5 mm")),
-    "gap": (N_("Gap"), N_("Wall between neighbouring cells")),
-    "depth": (N_("Cell depth"), N_("How far the powder travels; at most 5 mm")),
-    "screen": (N_("Screens"), N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
-    "access": (N_("Access opening"), N_("Opening through the base for the erasing magnet (0: none)")),
-    "region": (N_("Region"), N_("Cells everywhere, or only on surfaces facing one way")),
-    "region_angle": (N_("Region angle"), N_("How far a surface may turn from that direction")),
-    "fine_size": (N_("Fine cell size"), N_("Smaller cells in the fine region (0: off)")),
-    "fine_region": (N_("Fine region"), N_("Surfaces facing this way get the fine cells")),
-    "fine_angle": (N_("Fine region angle"), N_("How far a surface may turn from the fine direction")),
-    "dump_tray": (N_("Dump tray"), N_("Print a tray beside the model for the needle's purges")),
-}
+#: What the editor's choices read as (translated in the template).
 CHOICE_TEXT = {
     "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
-    "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"), "+x": N_("facing +X"), "-x": N_("facing -X"),
-    "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"), "+z": N_("facing up"), "-z": N_("facing down"),
+    "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
+    "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
+    "+z": N_("facing up"), "-z": N_("facing down"),
 }
 
 

@@ -202,7 +202,7 @@ class Processor:
                 if "progress" in msg:
                     self._message({"type": "progress", "path": label, "progress": msg["progress"]})
 
-            result = self._child(job, timeout, "engine", progress)
+            result = self._child("inject", job, timeout, "engine", progress)
         finally:
             self._slots.release()
         if result.get("kind") == "internal" and not result.get("ok"):
@@ -212,7 +212,7 @@ class Processor:
     def check_bundle(self, design_json):
         """Read a design bundle whole in a worker child with the memory and time limits (the
         store's check): (name, body file), or DesignError with the reason."""
-        result = self._child({"check": design_json}, self._config.get("processing.timeout"), "check")
+        result = self._child("check", {"check": design_json}, self._config.get("processing.timeout"), "check")
         if not result.get("ok"):
             reason = result.get("error") or "it could not be read"
             if result.get("kind") == "internal":
@@ -220,10 +220,10 @@ class Processor:
             raise DesignError(reason)
         return result["name"], result["body_file"]
 
-    def _child(self, job, timeout, what, progress=None):
+    def _child(self, job_name, job, timeout, what, progress=None):
         log = os.path.join(self._folder, "%s-%d.log" % (what, threading.get_ident()))
         try:
-            return children.run("octoprint_magnetophoretic.worker", job, timeout, log,
+            return children.run(job_name, job, timeout, log,
                                 memory=self._config.memory("processing"), on_progress=progress)
         finally:
             _unlink(log)

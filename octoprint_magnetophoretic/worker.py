@@ -1,67 +1,114 @@
-"""Run the injection engine in its own process, for the plugin: a crash of native code (manifold3d,
-shapely) or running out of memory ends this process, never the OctoPrint server.
+"""The plugin's worker child: every piece of heavy or native work (manifold3d, shapely, trimesh)
+runs here, so a crash or running out of memory ends this process, never the OctoPrint server.
 
-Input: one JSON object on stdin: {"src", "design", "out", "settings"} to inject a G-code file, or
-{"check": DESIGN_JSON} to read a design bundle whole (record, cells, body) before the plugin stores
-it. Output: JSON lines on stdout: {"progress": 0..1} while working, then {"ok": true, "report":
-{...}} (or {"ok": true, "name", "body_file"} for a check) or {"ok": false, "error": "...", "kind":
-"foreign" | "gcode" | "design" | "settings" | "internal"}.
+    python -m octoprint_magnetophoretic.worker inject | check | generate   # one job, then exit
+    python -m octoprint_magnetophoretic.worker serve                       # editor previews, kept alive
+
+A one-shot job reads one JSON object on stdin and writes JSON lines on stdout: progress
+({"progress": 0..1} and/or {"stage"}), then one result with "ok". `serve` answers one JSON line per
+request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one table of kinds.
+
+- inject {"src", "design", "out", "settings"} -> {"ok", "report"}
+- check {"check": DESIGN_JSON} -> {"ok", "name", "body_file"}: a bundle read whole before it is stored
+- generate / serve: the design editor's jobs (`editor_worker`)
 """
 
 import json
+import os
 import sys
 
 from .children import emit
 
 
-def main():
-    job = json.loads(sys.stdin.read())
+def _kinds():
+    """(exception class, kind) in the order they are tried; the kinds the plugin tells apart:
+    foreign (not our slicer's G-code: stored unprocessed, a warning), gcode, design, settings,
+    bounds and model (the user's input: 400 in the editor), memory (a worker's limit)."""
+    from geometry.bundle import DesignError
+    from geometry.cells import CellBoundsError
+    from geometry.load import ModelError
+
+    from .engine import ForeignGcode, GcodeError
+    from .engine.render import RenderError
+    from .engine.settings import SettingsError
+
+    return ((ForeignGcode, "foreign"), (GcodeError, "gcode"), (RenderError, "gcode"), (CellBoundsError, "bounds"),
+            (ModelError, "model"), (DesignError, "design"), (SettingsError, "settings"), (MemoryError, "memory"))
+
+
+def reply(exc, req=None):
+    """The failure message for an exception; a file is named as the user knows it (`label`), never
+    by its path on the server's disk."""
+    try:
+        kinds = _kinds()
+    except Exception:  # an import failed: that is the internal error to report
+        kinds = ()
+    kind = next((k for cls, k in kinds if isinstance(exc, cls)), "internal")
+    if kind == "memory":
+        text = "it needs more memory than the plugin allows a worker (settings processing.memory_mb, editor.memory_mb)"
+    else:
+        text = " ".join(str(exc).split()) or exc.__class__.__name__
+        if kind == "internal":
+            text = "%s: %s" % (exc.__class__.__name__, text)
+    if isinstance(req, dict) and isinstance(req.get("path"), str) and req["path"]:
+        text = text.replace(req["path"], str(req.get("label") or os.path.basename(req["path"])))
+    return {"ok": False, "error": text, "kind": kind}
+
+
+def inject(job, say):
+    from geometry.bundle import load_design
+
+    from .engine import inject_file
+    from .engine.settings import Settings
 
     last = [0.0]
 
     def progress(fraction):
         if fraction - last[0] >= 0.02 or fraction >= 1.0:
             last[0] = fraction
-            emit({"progress": round(fraction, 3)})
+            say({"progress": round(fraction, 3)})
 
+    settings = Settings.from_mapping(job.get("settings") or {})
+    design = load_design(job["design"])
+    return {"ok": True, "report": inject_file(job["src"], design, settings, job["out"], progress=progress)}
+
+
+def check(job, say):
+    from geometry.bundle import load_design
+
+    design = load_design(job["check"])
+    design.cell_solids()  # proves the cells file is complete and closed
+    design.body_solid()
+    return {"ok": True, "name": design.name, "body_file": design.body_file}
+
+
+def one_shot(name):
+    job = None
     try:
-        from geometry.bundle import DesignError, load_design
-
-        from .engine import ForeignGcode, GcodeError, inject_file
-        from .engine.render import RenderError
-        from .engine.settings import Settings, SettingsError
-
-        try:
-            if "check" in job:
-                design = load_design(job["check"])
-                design.cell_solids()  # proves the cells file is complete and closed
-                design.body_solid()
-                emit({"ok": True, "name": design.name, "body_file": design.body_file})
-                return 0
-            settings = Settings.from_mapping(job.get("settings") or {})
-            design = load_design(job["design"])
-            report = inject_file(job["src"], design, settings, job["out"], progress=progress)
-        except ForeignGcode as exc:
-            emit({"ok": False, "error": str(exc), "kind": "foreign"})
-            return 0
-        except (GcodeError, RenderError) as exc:
-            emit({"ok": False, "error": str(exc), "kind": "gcode"})
-            return 0
-        except DesignError as exc:
-            emit({"ok": False, "error": str(exc), "kind": "design"})
-            return 0
-        except SettingsError as exc:
-            emit({"ok": False, "error": str(exc), "kind": "settings"})
-            return 0
-        emit({"ok": True, "report": report})
+        job = json.loads(sys.stdin.read())
+        if name == "generate":
+            from .editor_worker import generate as run
+        else:
+            run = {"inject": inject, "check": check}[name]
+        emit(run(job, emit))
         return 0
-    except MemoryError:
-        emit({"ok": False, "error": "it needs more memory than the plugin allows a worker", "kind": "design"})
-        return 1
-    except Exception as exc:  # an internal fault: reported, never raised into OctoPrint
-        emit({"ok": False, "error": "%s: %s" % (exc.__class__.__name__, exc), "kind": "internal"})
-        return 1
+    except Exception as exc:  # every failure is reported, never raised into OctoPrint
+        message = reply(exc, job)
+        emit(message)
+        return 1 if message["kind"] in ("internal", "memory") else 0
+
+
+def main(argv):
+    name = argv[1] if len(argv) > 1 else ""
+    if name == "serve":
+        from .editor_worker import serve
+
+        return serve()
+    if name in ("inject", "check", "generate"):
+        return one_shot(name)
+    sys.stderr.write("usage: python -m octoprint_magnetophoretic.worker inject|check|generate|serve\n")
+    return 2
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv))

@@ -187,19 +187,19 @@ def test_cancel_stops_the_worker_and_the_server_survives_worker_crashes(server, 
     assert server.post(EDITOR + "cancel", json={}).status_code == 200
     job = _wait_job(server)
     assert job["state"] == "cancelled"
-    assert not _children(server.proc.pid, "editor_worker generate")
+    assert not _children(server.proc.pid, "worker generate")
     # a generation child that dies (out of memory, a native abort) fails the job, not the server
     assert server.post(EDITOR + "generate", json={"path": sphere, "name": "slow", "params": params}).status_code == 200
     deadline = time.time() + 20
-    while not _children(server.proc.pid, "editor_worker generate") and time.time() < deadline:
+    while not _children(server.proc.pid, "worker generate") and time.time() < deadline:
         time.sleep(0.1)
-    for pid in _children(server.proc.pid, "editor_worker generate"):
+    for pid in _children(server.proc.pid, "worker generate"):
         os.kill(pid, signal.SIGKILL)
     job = _wait_job(server)
     assert job["state"] == "failed" and "stopped" in job["error"]
     # the preview process likewise: the next request starts a new one
     server.post(EDITOR + "preview", json={"path": sphere, "params": {"model_size": 0}})
-    for pid in _children(server.proc.pid, "editor_worker serve"):
+    for pid in _children(server.proc.pid, "worker serve"):
         os.kill(pid, signal.SIGKILL)
     r = server.post(EDITOR + "preview", json={"path": sphere, "params": {"model_size": 0}})
     if r.status_code != 200:  # the request that met the dead process says so

@@ -222,3 +222,35 @@ def test_the_writer_refuses_what_it_cannot_write_safely():
         with pytest.raises(RenderError):
             num(bad)
     assert num(-0.0) == "0" and num(1.5) == "1.5"
+
+
+# -- one set of parts for blocks, the panel and the estimate --------------------------------------
+
+def test_the_panel_injects_with_the_lines_a_block_uses():
+    from octoprint_magnetophoretic import injector
+
+    s = Settings()
+    lines, _ = render_block(_block([_target(3, 100.0, 100.0, 45.5, z=5.8)]), STATES["absolute E"], _plan(), s)
+    start = next(i for i, line in enumerate(lines) if line.startswith(";MAGNETOPHORETIC INJECT cell=3"))
+    panel = injector.test_inject(s, 45.5)
+    assert lines[start + 3:start + 3 + len(panel)] == panel
+
+
+def test_the_estimate_runs_the_block_phases_and_is_close_to_the_written_time(tmp_path):
+    import os
+
+    from geometry.bundle import load_design
+    from octoprint_magnetophoretic.engine import estimate, inject_file
+
+    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+    design = load_design(os.path.join(sample, "panel.design.json"))
+    report = inject_file(os.path.join(sample, "panel.gcode"), design, Settings(), str(tmp_path / "out.gcode"))
+    cells = report["cells"]
+    size = design.parameters.get("size") or 4.0
+    guess = estimate.added_seconds([c["z"] for c in cells], [c["volume_ul"] for c in cells], 0.2, size + 1.0,
+                                   Settings())
+    real = report["totals"]["added_time_s"]
+    assert abs(guess - real) <= 0.05 * real, (guess, real)
+    # every block costs its fixed phases: twice the wipes cost more
+    more = estimate.added_seconds([5.0], [50.0], 0.2, 5.0, Settings({"brush.wipes": 6}))
+    assert more > estimate.added_seconds([5.0], [50.0], 0.2, 5.0, Settings({"brush.wipes": 3}))

@@ -137,8 +137,8 @@ def _digest(path):
 @pytest.mark.parametrize("settings,word", [
     ("machine:\n  width: 150\n", "outside the printer's volume"),           # the brush at X228
     ("machine:\n  origin: center\n", "outside the printer's volume"),       # X0 Y0 in the middle
-    ("brush:\n  x: .nan\n", "brush.x must be a number"),
-    ("brush:\n  y: .inf\n", "brush.y must be a number"),
+    ("brush:\n  x: .nan\n", "brush.x must be a finite number"),
+    ("brush:\n  y: .inf\n", "brush.y must be a finite number"),
     ("dump:\n  source: fixed\n  x: 900\n", "outside the printer's volume"),  # a fixed dump off the bed
     ("machine:\n  height: 1e9\n", "out of range"),
 ])
@@ -171,6 +171,22 @@ def test_a_tray_moved_off_the_bed_by_hand_is_refused_before_any_move(tmp_path):
     # the sliced walls no longer match the moved design (or the tray leaves the bed): refused either way
     assert p.returncode == 2 and not out.exists(), p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("kind", ["folder", "fifo"])
+def test_an_output_that_is_not_a_regular_file_is_never_replaced(tmp_path, kind):
+    """The output is written beside and renamed over its target: a folder or a pipe (as /dev/null
+    is a device) named as the output is refused before any work, and is still there after."""
+    out = tmp_path / "out.gcode"
+    if kind == "folder":
+        out.mkdir()
+    else:
+        os.mkfifo(out)
+    p = _cli("inject", os.path.join(SAMPLE, "panel.gcode"), "--design", os.path.join(SAMPLE, "panel.design.json"),
+             "-o", str(out), "-q")
+    assert p.returncode != 0 and "not a regular file" in p.stderr, p.stderr
+    assert out.is_dir() if kind == "folder" else out.is_fifo()
+    assert [f.name for f in tmp_path.iterdir()] == ["out.gcode"]
 
 
 def test_the_writer_refuses_numbers_that_are_not_numbers():

@@ -6,8 +6,8 @@ from octoprint_magnetophoretic.engine.settings import Settings
 
 def test_mode_on_and_off_undo_each_other():
     s = Settings()
-    assert injector.mode_on(s) == ["M302 P1", "M92 T1 E1081.6", "T1 S1", "M83"]
-    assert injector.mode_off(s) == ["T0 S1", "M82", "G92 E0", "M302 P0"]
+    assert injector.mode_on(s) == ["T1 S1", "M92 T1 E1081.6", "M302 P1", "M83"]
+    assert injector.mode_off(s) == ["M302 P0", "T0 S1", "M82", "G92 E0"]
     s = Settings.from_mapping({"injector": {"cold_extrusion": "none"}, "syringe": {"e_steps_mode": "firmware"}})
     assert injector.mode_on(s) == ["T1 S1", "M83"]
 
@@ -24,7 +24,7 @@ def test_safe_stop_raises_the_needle_only_when_it_is_down():
     s = Settings()
     down = injector.safe_stop(s, needle_down=True, tool=1)
     assert down[:2] == ["M83", "G1 E-0.005 F3"]
-    assert down.index("G90") < down.index("G0 Y218 F1200") < down.index("T0 S1") < down.index("M302 P0")
+    assert down.index("G90") < down.index("G0 Y218 F1200") < down.index("M302 P0") < down.index("T0 S1")
     up = injector.safe_stop(s, needle_down=False, tool=0)
     assert "G0 Y218 F1200" not in up and "M83" not in up
     assert up[-1] == "G0 X5 Y200 F6000"

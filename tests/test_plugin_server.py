@@ -115,12 +115,13 @@ def test_injector_mode_reaches_the_printer(ready):
     assert ready.command("test_inject", volume_ul=20).status_code == 200
     assert ready.command("needle", down=False).status_code == 200
     assert ready.command("injector_mode", enabled=False).status_code == 200
-    ready.wait(lambda: "M302 P0" in sent(), 20)
+    ready.wait(lambda: "M302 P0" in sent() and "G92 E0" in sent()[sent().rindex("M302 P0"):], 20)
     log = sent()
     for line in ("M302 P1", "M92 T1 E1081.6", "T1 S1", "M83", "G1 E0.05 F1.2", "G0 Y218 F1200", "G1 E0.025 F1.2",
                  "T0 S1", "M82"):
         assert "Send: %s" % line in log or line in log, line
-    assert log.index("T1 S1") < log.index("G1 E0.05 F1.2") < log.rindex("T0 S1") < log.rindex("M302 P0")
+    # the syringe selected before it moves; protection back on after its last move, then the FDM tool
+    assert log.index("T1 S1") < log.index("G1 E0.05 F1.2") < log.rindex("M302 P0") < log.rindex("T0 S1")
 
 
 def test_print_after_upload_prints_the_processed_file_and_cancel_is_safe(ready, sliced):
@@ -136,11 +137,11 @@ def test_print_after_upload_prints_the_processed_file_and_cancel_is_safe(ready, 
     r = ready.post("/api/job", json={"command": "cancel"})
     assert r.status_code == 204
     ready.wait(lambda: _job(ready)["state"] in ("Operational", "Cancelled"), 60)
-    ready.wait(lambda: "M302 P0" in ready.serial_log()[before:], 30)
+    ready.wait(lambda: "G0 X5 Y200" in ready.serial_log()[before:], 30)
     after = ready.serial_log()[before:]
     # raised, fork moves to lift the needle, back to the FDM tool, protection restored, parked
     assert "G91" in after and "G0 Y218 F1200" in after and "T0 S1" in after and "G0 X5 Y200" in after
-    assert after.index("G0 Y218 F1200") < after.index("T0 S1") < after.index("M302 P0")
+    assert after.index("G0 Y218 F1200") < after.index("M302 P0") < after.index("T0 S1") < after.index("G0 X5 Y200")
     status = ready.get("/api/plugin/magnetophoretic").json()
     assert status["needle_down"] is False
 

@@ -23,7 +23,7 @@ def test_every_default_is_valid_and_documented():
     ({"syringe.capacity_ml": "lots"}, "a number"),
     ({"syringe.purge": 5}, "unknown setting"),
     ({"syringe": {"initial_ml": 40.0}}, "exceeds syringe.capacity_ml"),
-    ({"planning.min_fill": float("nan")}, "a number"),
+    ({"planning.min_fill": float("nan")}, "a finite number"),
     ({"injector.no_move_tool_change": "maybe"}, "true or false"),
 ])
 def test_bad_values_are_refused_with_the_limit(values, message):
@@ -56,3 +56,26 @@ def test_e_units():
     s = Settings.from_mapping({"syringe": {"e_steps_mode": "firmware", "firmware_steps_per_unit": 400,
                                            "steps_per_ml": 1000}})
     assert s.ul_per_e_unit == pytest.approx(400.0)
+
+
+def test_one_coercion_for_settings_and_design_parameters():
+    """Settings, plugin settings and design parameters are rows of one field type checked by one
+    function: the same text means the same thing everywhere, and a typo is refused, not guessed."""
+    from geometry import job
+    from geometry.cells import CellBoundsError
+    from geometry.schema import Field
+    from octoprint_magnetophoretic.config import PLUGIN_TABLE
+    from octoprint_magnetophoretic.engine.settings import TABLE
+
+    assert all(isinstance(row, Field) for row in TABLE + PLUGIN_TABLE + job.PARAMETERS)
+    with pytest.raises(CellBoundsError, match="dump_tray must be true or false"):
+        job.check({"dump_tray": "flase"})
+    with pytest.raises(SettingsError, match="injector.no_move_tool_change must be true or false"):
+        Settings({"injector.no_move_tool_change": "flase"})
+    assert job.check({"dump_tray": "no"})["dump_tray"] is False
+    assert Settings({"injector.no_move_tool_change": "no"})["injector.no_move_tool_change"] is False
+    for bad in ("nan", float("inf"), True):
+        with pytest.raises(CellBoundsError):
+            job.check({"gap": bad})
+        with pytest.raises(SettingsError):
+            Settings({"brush.x": bad})

@@ -32,6 +32,9 @@ def inject_file(gcode_path, design, settings, out_path, progress=None):
     Raises scan.GcodeError (and its subclasses) or render.RenderError with a one-line reason.
     """
     report_progress = progress or (lambda fraction: None)
+    if os.path.lexists(out_path) and not os.path.isfile(out_path):
+        # the output replaces what is there: never a device, a folder or a pipe
+        raise OSError("the output %s exists and is not a regular file" % out_path)
     scan, plan = plan_file(gcode_path, design, settings, progress=lambda f: report_progress(0.6 * f))
     if plan is None:
         if os.path.abspath(gcode_path) != os.path.abspath(out_path):

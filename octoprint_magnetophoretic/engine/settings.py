@@ -5,44 +5,26 @@ plugin builds its defaults, its settings tab and its validation from this table;
 same keys from a YAML or JSON file. Positions are printer coordinates in mm; volumes are µl.
 """
 
+import dataclasses
 import hashlib
 import json
 import re
-from dataclasses import dataclass
+
+from geometry.schema import N_, Field
+from geometry.schema import coerce as coerce_field
 
 from .text import shown
 
 SETTINGS_VERSION = 1
 
 
-def N_(text):
-    """Mark `text` for translation without translating it here (the UI translates)."""
-    return text
+# one row type for every settings table and the design parameters (geometry.schema)
+Setting = Field
 
-
-@dataclass(frozen=True)
-class Setting:
-    key: str
-    default: object
-    kind: str  # "int", "float", "bool", "choice", "text" (a G-code snippet or command)
-    lo: float = None
-    hi: float = None
-    unit: str = ""
-    help: str = ""
-    choices: tuple = ()
-
-    @property
-    def group(self):
-        return self.key.split(".", 1)[0]
-
-    @property
-    def label(self):
-        return LABELS.get(self.key, self.key)
-
-
+# the default fork moves (the same for down and up: the mount is bistable)
 _FORK = "G0 X230 Y205 F6000\nG0 Y218 F1200\nG0 Y205 F6000"
 
-TABLE = (
+_ROWS = (
     # -- injector: the syringe tool and its needle
     Setting("injector.tool", 1, "int", 1, 7, "", N_("Tool index of the syringe injector (T1 = second extruder).")),
     Setting("injector.needle_gauge", 14, "int", 10, 27, "Ga",
@@ -185,6 +167,7 @@ LABELS = {
     "machine.origin": N_("Origin"),
 }
 
+TABLE = tuple(dataclasses.replace(s, label=LABELS.get(s.key, s.key)) for s in _ROWS)
 BY_KEY = {s.key: s for s in TABLE}
 
 
@@ -325,49 +308,9 @@ def _coerce(key, value):
 
 
 def check_value(spec, value):
-    """`value` as the type of the row `spec` (a `Setting`), within its bounds, or SettingsError:
-    the one coercion of every settings table (the engine's and the plugin's own)."""
-    key, kind = spec.key, spec.kind
-    try:
-        if kind == "bool":
-            if isinstance(value, str):
-                if value.strip().lower() not in ("true", "false", "1", "0", "yes", "no", "on", "off"):
-                    raise ValueError(value)
-                value = value.strip().lower() in ("true", "1", "yes", "on")
-            elif not isinstance(value, (bool, int)):
-                raise ValueError(value)
-            return bool(value)
-        if kind == "int":
-            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
-                raise ValueError(value)
-            value = int(value)
-        elif kind == "float":
-            if isinstance(value, bool):
-                raise ValueError(value)
-            value = float(value)
-            if value != value or value in (float("inf"), float("-inf")):
-                raise ValueError(value)
-        elif kind == "choice":
-            value = str(value)
-            if value not in spec.choices:
-                raise SettingsError("%s must be one of %s, not %s" % (key, ", ".join(spec.choices), shown(value)))
-            return value
-        else:
-            if not isinstance(value, str):
-                raise ValueError(value)
-            return value.replace("\r\n", "\n")
-    except SettingsError:
-        raise
-    except (TypeError, ValueError):
-        raise SettingsError("%s must be %s, not %s" % (key, _kind_name(kind), shown(value))) from None
-    if (spec.lo is not None and value < spec.lo) or (spec.hi is not None and value > spec.hi):
-        raise SettingsError("%s = %s %s is out of range (%s..%s %s)"
-                            % (key, value, spec.unit, spec.lo, spec.hi, spec.unit))
-    return value
-
-
-def _kind_name(kind):
-    return {"int": "a whole number", "float": "a number", "bool": "true or false", "text": "text"}.get(kind, kind)
+    """`value` as the type of the row `spec`, within its bounds, or SettingsError (the plugin's
+    own table is checked with it too)."""
+    return coerce_field(spec, value, SettingsError)
 
 
 def _cross_check(v):

@@ -5,8 +5,6 @@
 $(function () {
     var BASE = "plugin/magnetophoretic/editor/";
     var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
-    var SHOWN = ["model_size", "up", "shape", "layout", "cell_size", "gap", "depth", "screen", "access", "region",
-                 "region_angle", "fine_size", "fine_region", "fine_angle", "dump_tray"];
 
     function decode(b64, Type) {
         var raw = atob(b64), bytes = new Uint8Array(raw.length);
@@ -262,10 +260,11 @@ $(function () {
             });
         };
 
-        self.makeFields = function (table) {
+        self.makeFields = function (table, shown) {
+            // the fields the editor shows, in order, come with the parameters (geometry.job.SHOWN)
             var byKey = {};
             table.forEach(function (p) { byKey[p.key] = p; });
-            var fields = SHOWN.map(function (key) {
+            var fields = shown.map(function (key) {
                 var p = byKey[key], kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
                 var f = {key: key, kind: kind, label: self.text.labels[key] || key, hint: self.text.hints[key] || "",
                          unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
@@ -577,7 +576,7 @@ $(function () {
                 self.gauge = response.gauge;
                 self.needleOd = response.needle_od;
                 self.slicerReady(!!response.slicer_ready);
-                if (!self.fields().length) self.makeFields(response.parameters);
+                if (!self.fields().length) self.makeFields(response.parameters, response.shown);
                 if (response.job) self.applyJob(response.job);
             });
             self.refreshModels();
