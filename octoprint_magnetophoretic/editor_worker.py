@@ -113,8 +113,8 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
     s = Settings.from_mapping(settings or {})
-    figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2),
-                       params["cell_size"] + params["gap"], s)
+    figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2), s,
+                       xy=p["centres"][injected, :2])
     figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
     flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
     return {"outlines": _b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,

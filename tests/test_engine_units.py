@@ -246,11 +246,10 @@ def test_the_estimate_runs_the_block_phases_and_is_close_to_the_written_time(tmp
     design = load_design(os.path.join(sample, "panel.design.json"))
     report = inject_file(os.path.join(sample, "panel.gcode"), design, Settings(), str(tmp_path / "out.gcode"))
     cells = report["cells"]
-    size = design.parameters.get("size") or 4.0
-    guess = estimate.added_seconds([c["z"] for c in cells], [c["volume_ul"] for c in cells], 0.2, size + 1.0,
-                                   Settings())
+    guess = estimate.added_seconds([c["z"] for c in cells], [c["volume_ul"] for c in cells], 0.2, Settings(),
+                                   xy=[(c["x"], c["y"]) for c in cells])
     real = report["totals"]["added_time_s"]
     assert abs(guess - real) <= 0.05 * real, (guess, real)
     # every block costs its fixed phases: twice the wipes cost more
-    more = estimate.added_seconds([5.0], [50.0], 0.2, 5.0, Settings({"brush.wipes": 6}))
-    assert more > estimate.added_seconds([5.0], [50.0], 0.2, 5.0, Settings({"brush.wipes": 3}))
+    more = estimate.added_seconds([5.0], [50.0], 0.2, Settings({"brush.wipes": 6}))
+    assert more > estimate.added_seconds([5.0], [50.0], 0.2, Settings({"brush.wipes": 3}))

@@ -1,150 +1,10 @@
 /*
  * Magnetophoretic: the design editor tab (model -> cells preview -> generate -> slice -> print).
- * The 3D view uses three.js (static/vendor/three, loaded when the tab is first shown).
+ * Its view model; the 3D view is editor_view.js, the server's routes editor_api.js, the plan chart
+ * a binding in editor_plan.js.
  */
 $(function () {
-    var BASE = "plugin/magnetophoretic/editor/";
-    var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
-
-    function decode(b64, Type) {
-        var raw = atob(b64), bytes = new Uint8Array(raw.length);
-        for (var i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
-        return new Type(bytes.buffer);
-    }
-
-    function format(text, values) {
-        return text.replace(/\{(\w+)\}/g, function (m, key) {
-            return values[key] !== undefined ? values[key] : m;
-        });
-    }
-
-    var threeLoading = null;
-    function loadThree() {
-        if (window.MagnetophoreticTHREE) return $.Deferred().resolve(window.MagnetophoreticTHREE).promise();
-        if (!threeLoading) {
-            threeLoading = $.Deferred();
-            var script = document.createElement("script");
-            script.src = BASEURL + "plugin/magnetophoretic/static/vendor/three/three.min.js";
-            script.onload = function () { threeLoading.resolve(window.MagnetophoreticTHREE); };
-            script.onerror = function () { threeLoading.reject(); };
-            document.head.appendChild(script);
-        }
-        return threeLoading.promise();
-    }
-
-    /* The 3D view: the model, cell outlines (preview) or generated cells, orbit and zoom. */
-    function View(element) {
-        var self = this;
-        self.ready = false;
-        self.init = function (THREE) {
-            self.T = THREE;
-            self.renderer = new THREE.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
-            self.renderer.setPixelRatio(window.devicePixelRatio || 1);
-            element.appendChild(self.renderer.domElement);
-            self.scene = new THREE.Scene();
-            self.scene.background = new THREE.Color(0xf4f5f7);
-            self.camera = new THREE.PerspectiveCamera(35, 1, 0.5, 5000);
-            self.camera.up.set(0, 0, 1);
-            self.scene.add(new THREE.HemisphereLight(0xffffff, 0x777788, 1.6));
-            var sun = new THREE.DirectionalLight(0xffffff, 1.4);
-            sun.position.set(1, -2, 3);
-            self.camera.add(sun);
-            self.scene.add(self.camera);
-            var grid = new THREE.GridHelper(220, 22, 0xbbbbbb, 0xdddddd);
-            grid.rotation.x = Math.PI / 2;
-            self.scene.add(grid);
-            self.controls = new THREE.OrbitControls(self.camera, self.renderer.domElement);
-            self.controls.addEventListener("change", self.render);
-            self.group = new THREE.Group();
-            self.scene.add(self.group);
-            self.ready = true;
-            self.resize();
-            $(window).on("resize", self.resize);
-        };
-        self.resize = function () {
-            if (!self.ready) return;
-            var w = element.clientWidth || 600, h = Math.max(320, Math.round(w * 0.62));
-            self.renderer.setSize(w, h);
-            self.camera.aspect = w / h;
-            self.camera.updateProjectionMatrix();
-            self.render();
-        };
-        self.render = function () {
-            if (self.ready) self.renderer.render(self.scene, self.camera);
-        };
-        self.clear = function (what) {
-            if (!self[what]) return;
-            self.group.remove(self[what]);
-            self[what].geometry.dispose();
-            self[what] = null;
-        };
-        self.setModel = function (positions, indices, bounds) {
-            var T = self.T;
-            self.clear("model");
-            var geometry = new T.BufferGeometry();
-            geometry.setAttribute("position", new T.BufferAttribute(positions, 3));
-            geometry.setIndex(new T.BufferAttribute(indices, 1));
-            geometry.computeVertexNormals();
-            self.model = new T.Mesh(geometry, new T.MeshStandardMaterial({color: 0xc9ccd1, roughness: 0.8,
-                                                                          metalness: 0.0, polygonOffset: true,
-                                                                          polygonOffsetFactor: 1}));
-            self.group.add(self.model);
-            var lo = new T.Vector3().fromArray(bounds[0]), hi = new T.Vector3().fromArray(bounds[1]);
-            var centre = lo.clone().add(hi).multiplyScalar(0.5), size = hi.clone().sub(lo).length();
-            self.controls.target.copy(centre);
-            self.camera.position.set(centre.x + size * 0.55, centre.y - size * 1.0, centre.z + size * 0.5);
-            self.camera.near = size / 100;
-            self.camera.far = size * 20;
-            self.camera.updateProjectionMatrix();
-            self.controls.update();
-            self.render();
-        };
-        self.setOutlines = function (points, counts, status) {
-            var T = self.T;
-            self.clear("outlines");
-            self.clear("cells");
-            var segments = 0, i;
-            for (i = 0; i < counts.length; i++) segments += counts[i];
-            var pos = new Float32Array(segments * 6), col = new Float32Array(segments * 6);
-            var start = 0, w = 0, c = new T.Color();
-            for (i = 0; i < counts.length; i++) {
-                c.setHex(COLOURS[status[i]] || 0x333333);
-                for (var k = 0; k < counts[i]; k++) {
-                    var a = start + k, b = start + (k + 1) % counts[i];
-                    pos.set([points[3 * a], points[3 * a + 1], points[3 * a + 2],
-                             points[3 * b], points[3 * b + 1], points[3 * b + 2]], w * 6);
-                    col.set([c.r, c.g, c.b, c.r, c.g, c.b], w * 6);
-                    w++;
-                }
-                start += counts[i];
-            }
-            var geometry = new T.BufferGeometry();
-            geometry.setAttribute("position", new T.BufferAttribute(pos, 3));
-            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
-            self.outlines = new T.LineSegments(geometry, new T.LineBasicMaterial({vertexColors: true}));
-            self.group.add(self.outlines);
-            self.render();
-        };
-        self.setCells = function (triangles, counts, status, highlight) {
-            var T = self.T;
-            self.clear("outlines");
-            self.clear("cells");
-            var col = new Float32Array(triangles.length), start = 0, c = new T.Color();
-            self.cellRanges = [];
-            for (var i = 0; i < counts.length; i++) {
-                c.setHex(highlight && highlight[i] ? 0x1f6fd6 : (COLOURS[status[i]] || 0x333333));
-                for (var k = 0; k < counts[i]; k++) col.set([c.r, c.g, c.b], (start + k) * 3);
-                start += counts[i];
-            }
-            var geometry = new T.BufferGeometry();
-            geometry.setAttribute("position", new T.BufferAttribute(triangles, 3));
-            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
-            geometry.computeVertexNormals();
-            self.cells = new T.Mesh(geometry, new T.MeshStandardMaterial({vertexColors: true, roughness: 0.6}));
-            self.group.add(self.cells);
-            self.render();
-        };
-    }
+    var M = window.MagnetophoreticEditor, View = M.View, decode = M.decode, format = M.format, api = M.api;
 
     function MagnetophoreticEditorViewModel(parameters) {
         var self = this;
@@ -243,7 +103,7 @@ $(function () {
         };
         self.downloadUrl = function (kind) {
             var r = self.result();
-            return r ? BASEURL + BASE + "download/" + encodeURIComponent(r.design_id) + "/" + kind : "#";
+            return r ? api.downloadUrl(r.design_id, kind) : "#";
         };
 
         /* -- parameters */
@@ -337,10 +197,7 @@ $(function () {
             timer = setTimeout(self.preview, 250);
         };
 
-        self.requestError = function (xhr) {
-            var body = xhr.responseJSON || {};
-            return body.error || body.description || (xhr.status + " " + xhr.statusText);
-        };
+        self.requestError = api.error;
 
         self.preview = function () {
             timer = null;
@@ -354,7 +211,7 @@ $(function () {
             self.busy(true);
             var started = Date.now();
             var modelStep = loadedKey === self.modelKey() ? $.Deferred().resolve().promise() :
-                OctoPrint.postJson(BASE + "model", data).done(function (reply) {
+                api.model(data).done(function (reply) {
                     if (mine !== sequence) return;
                     self.view.setModel(decode(reply.positions, Float32Array), decode(reply.indices, Uint32Array),
                                        reply.bounds);
@@ -362,7 +219,7 @@ $(function () {
                     loadedKey = self.modelKey();
                 });
             modelStep.then(function () {
-                return OctoPrint.postJson(BASE + "preview", data);
+                return api.preview(data);
             }).done(function (reply) {
                 if (mine !== sequence) return;  // a newer change is on its way
                 self.error("");
@@ -438,20 +295,20 @@ $(function () {
             self.result(null);
             self.processedPath("");
             self.sliceState("");
-            OctoPrint.postJson(BASE + "generate", data).done(function (job) {
+            api.generate(data).done(function (job) {
                 self.job(job);
             }).fail(function (xhr) {
                 self.error(self.requestError(xhr));
             });
         };
         self.cancel = function () {
-            OctoPrint.postJson(BASE + "cancel", {}).fail(function (xhr) { self.error(self.requestError(xhr)); });
+            api.cancel().fail(function (xhr) { self.error(self.requestError(xhr)); });
         };
         self.applyJob = function (job) {
             var before = self.job();
             self.job(job);
             if (job && job.state === "done" && (!before || before.state !== "done" || !self.result())) {
-                OctoPrint.get(BASE + "job").done(function (response) {
+                api.job().done(function (response) {
                     var full = response.job;
                     if (!full || !full.result) return;
                     var r = full.result;
@@ -506,7 +363,7 @@ $(function () {
                                                minutes: Math.round((t.added_time_s || 0) / 60)});
         });
         self.refreshProcessed = function () {
-            OctoPrint.get(BASE + "processed").done(function (response) {
+            api.processed().done(function (response) {
                 var current = self.planPath();
                 self.processedFiles(response.files);
                 if (current) self.planPath(current);
@@ -515,37 +372,12 @@ $(function () {
         self.planPath.subscribe(function (path) {
             self.plan(null);
             if (!path) return;
-            OctoPrint.get(BASE + "plan?path=" + encodeURIComponent(path)).done(function (response) {
+            api.plan(path).done(function (response) {
                 self.plan(response);
                 self.planIndex(0);
-                self.drawPlan();
             }).fail(function (xhr) { self.error(self.requestError(xhr)); });
         });
-        self.planIndex.subscribe(function () {
-            self.drawPlan();
-            self.highlightPlan();
-        });
-        self.drawPlan = function () {
-            var canvas = document.getElementById("mag-plan-canvas"), p = self.plan();
-            if (!canvas || !p) return;
-            var ctx = canvas.getContext("2d"), blocks = p.plan, w = canvas.width, h = canvas.height;
-            ctx.clearRect(0, 0, w, h);
-            if (!blocks.length) return;
-            var last = blocks[blocks.length - 1][0] + 1, most = 1, i;
-            for (i = 0; i < blocks.length; i++) most = Math.max(most, blocks[i][1].length);
-            var pick = parseInt(self.planIndex(), 10) || 0;
-            ctx.fillStyle = "#eef0f3";
-            ctx.fillRect(0, 0, w, h - 14);
-            for (i = 0; i < blocks.length; i++) {
-                var x = 4 + (w - 8) * blocks[i][0] / last, bar = (h - 20) * blocks[i][1].length / most;
-                ctx.fillStyle = i === pick ? "#1f6fd6" : "#2e9b4f";
-                ctx.fillRect(x - 1, h - 14 - bar, i === pick ? 3 : 2, bar);
-            }
-            ctx.fillStyle = "#555";
-            ctx.font = "11px sans-serif";
-            ctx.fillText("0", 2, h - 2);
-            ctx.fillText(String(last), w - 24, h - 2);
-        };
+        self.planIndex.subscribe(function () { self.highlightPlan(); });
         self.highlightPlan = function () {
             var p = self.plan(), r = self.result();
             if (!p || !r || p.design !== r.design_id || !self.view || !self.view.ready || !self.cellData) return;
@@ -560,7 +392,7 @@ $(function () {
         self.start = function () {
             if (self.view) return;
             self.view = new View(document.getElementById("mag-editor-view"));
-            loadThree().done(function (THREE) {
+            M.loadThree().done(function (THREE) {
                 self.view.init(THREE);
                 if (self.cellData) self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status);
                 self.schedulePreview();
@@ -571,7 +403,7 @@ $(function () {
 
         self.loadParameters = function () {
             if (!self.loginState.isUser()) return;
-            OctoPrint.get(BASE + "parameters").done(function (response) {
+            api.parameters().done(function (response) {
                 self.sizes = response.sizes;
                 self.gauge = response.gauge;
                 self.needleOd = response.needle_od;
@@ -612,7 +444,7 @@ $(function () {
             tries = tries === undefined ? 30 : tries;
             var path = self.expectedGcode;
             if (!path) return;
-            OctoPrint.get(BASE + "plan?path=" + encodeURIComponent(path)).done(function () {
+            api.plan(path).done(function () {
                 self.processedPath(path);
                 self.sliceState(self.msg("ready"));
                 self.refreshProcessed();

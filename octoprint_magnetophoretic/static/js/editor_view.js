@@ -1,0 +1,151 @@
+/*
+ * Magnetophoretic editor: the 3D view (three.js from static/vendor/three, loaded when the tab is
+ * first shown) and the helpers the editor's modules share, as window.MagnetophoreticEditor.
+ */
+(function () {
+    var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
+
+    function decode(b64, Type) {
+        var raw = atob(b64), bytes = new Uint8Array(raw.length);
+        for (var i = 0; i < raw.length; i++) bytes[i] = raw.charCodeAt(i);
+        return new Type(bytes.buffer);
+    }
+
+    function format(text, values) {
+        return text.replace(/\{(\w+)\}/g, function (m, key) {
+            return values[key] !== undefined ? values[key] : m;
+        });
+    }
+
+    var threeLoading = null;
+    function loadThree() {
+        if (window.MagnetophoreticTHREE) return $.Deferred().resolve(window.MagnetophoreticTHREE).promise();
+        if (!threeLoading) {
+            threeLoading = $.Deferred();
+            var script = document.createElement("script");
+            script.src = BASEURL + "plugin/magnetophoretic/static/vendor/three/three.min.js";
+            script.onload = function () { threeLoading.resolve(window.MagnetophoreticTHREE); };
+            script.onerror = function () { threeLoading.reject(); };
+            document.head.appendChild(script);
+        }
+        return threeLoading.promise();
+    }
+
+    /* The 3D view: the model, cell outlines (preview) or generated cells, orbit and zoom. */
+    function View(element) {
+        var self = this;
+        self.ready = false;
+        self.init = function (THREE) {
+            self.T = THREE;
+            self.renderer = new THREE.WebGLRenderer({antialias: true, preserveDrawingBuffer: true});
+            self.renderer.setPixelRatio(window.devicePixelRatio || 1);
+            element.appendChild(self.renderer.domElement);
+            self.scene = new THREE.Scene();
+            self.scene.background = new THREE.Color(0xf4f5f7);
+            self.camera = new THREE.PerspectiveCamera(35, 1, 0.5, 5000);
+            self.camera.up.set(0, 0, 1);
+            self.scene.add(new THREE.HemisphereLight(0xffffff, 0x777788, 1.6));
+            var sun = new THREE.DirectionalLight(0xffffff, 1.4);
+            sun.position.set(1, -2, 3);
+            self.camera.add(sun);
+            self.scene.add(self.camera);
+            var grid = new THREE.GridHelper(220, 22, 0xbbbbbb, 0xdddddd);
+            grid.rotation.x = Math.PI / 2;
+            self.scene.add(grid);
+            self.controls = new THREE.OrbitControls(self.camera, self.renderer.domElement);
+            self.controls.addEventListener("change", self.render);
+            self.group = new THREE.Group();
+            self.scene.add(self.group);
+            self.ready = true;
+            self.resize();
+            $(window).on("resize", self.resize);
+        };
+        self.resize = function () {
+            if (!self.ready) return;
+            var w = element.clientWidth || 600, h = Math.max(320, Math.round(w * 0.62));
+            self.renderer.setSize(w, h);
+            self.camera.aspect = w / h;
+            self.camera.updateProjectionMatrix();
+            self.render();
+        };
+        self.render = function () {
+            if (self.ready) self.renderer.render(self.scene, self.camera);
+        };
+        self.clear = function (what) {
+            if (!self[what]) return;
+            self.group.remove(self[what]);
+            self[what].geometry.dispose();
+            self[what] = null;
+        };
+        self.setModel = function (positions, indices, bounds) {
+            var T = self.T;
+            self.clear("model");
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(positions, 3));
+            geometry.setIndex(new T.BufferAttribute(indices, 1));
+            geometry.computeVertexNormals();
+            self.model = new T.Mesh(geometry, new T.MeshStandardMaterial({color: 0xc9ccd1, roughness: 0.8,
+                                                                          metalness: 0.0, polygonOffset: true,
+                                                                          polygonOffsetFactor: 1}));
+            self.group.add(self.model);
+            var lo = new T.Vector3().fromArray(bounds[0]), hi = new T.Vector3().fromArray(bounds[1]);
+            var centre = lo.clone().add(hi).multiplyScalar(0.5), size = hi.clone().sub(lo).length();
+            self.controls.target.copy(centre);
+            self.camera.position.set(centre.x + size * 0.55, centre.y - size * 1.0, centre.z + size * 0.5);
+            self.camera.near = size / 100;
+            self.camera.far = size * 20;
+            self.camera.updateProjectionMatrix();
+            self.controls.update();
+            self.render();
+        };
+        self.setOutlines = function (points, counts, status) {
+            var T = self.T;
+            self.clear("outlines");
+            self.clear("cells");
+            var segments = 0, i;
+            for (i = 0; i < counts.length; i++) segments += counts[i];
+            var pos = new Float32Array(segments * 6), col = new Float32Array(segments * 6);
+            var start = 0, w = 0, c = new T.Color();
+            for (i = 0; i < counts.length; i++) {
+                c.setHex(COLOURS[status[i]] || 0x333333);
+                for (var k = 0; k < counts[i]; k++) {
+                    var a = start + k, b = start + (k + 1) % counts[i];
+                    pos.set([points[3 * a], points[3 * a + 1], points[3 * a + 2],
+                             points[3 * b], points[3 * b + 1], points[3 * b + 2]], w * 6);
+                    col.set([c.r, c.g, c.b, c.r, c.g, c.b], w * 6);
+                    w++;
+                }
+                start += counts[i];
+            }
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(pos, 3));
+            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
+            self.outlines = new T.LineSegments(geometry, new T.LineBasicMaterial({vertexColors: true}));
+            self.group.add(self.outlines);
+            self.render();
+        };
+        self.setCells = function (triangles, counts, status, highlight) {
+            var T = self.T;
+            self.clear("outlines");
+            self.clear("cells");
+            var col = new Float32Array(triangles.length), start = 0, c = new T.Color();
+            self.cellRanges = [];
+            for (var i = 0; i < counts.length; i++) {
+                c.setHex(highlight && highlight[i] ? 0x1f6fd6 : (COLOURS[status[i]] || 0x333333));
+                for (var k = 0; k < counts[i]; k++) col.set([c.r, c.g, c.b], (start + k) * 3);
+                start += counts[i];
+            }
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(triangles, 3));
+            geometry.setAttribute("color", new T.BufferAttribute(col, 3));
+            geometry.computeVertexNormals();
+            self.cells = new T.Mesh(geometry, new T.MeshStandardMaterial({vertexColors: true, roughness: 0.6}));
+            self.group.add(self.cells);
+            self.render();
+        };
+    }
+
+    window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {
+        View: View, loadThree: loadThree, decode: decode, format: format, COLOURS: COLOURS
+    });
+})();
