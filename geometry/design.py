@@ -14,16 +14,10 @@ from .meshes import _require_manifold, parts, to_manifold, to_trimesh
 from .placement import _frame, place_cells
 from .sdf import SignedDistance
 from .shell import make_shell
+from .spacing import STEPS, resolve
 
 #: Inner end of a cell relative to its outer end (cells converge on convex regions).
 TAPER = 0.6
-#: Shrink steps applied to a cell too close to its neighbours before it is dropped.
-SHRINK = (0.9, 0.8, 0.7)
-#: What a cell too close to an earlier neighbour tries, in order: (size factor, outer-end factor).
-#: Tapering the outer end first: on concave regions the cells' outer ends converge (at M', `depth`
-#: out along diverging normals) while their feet on M are far enough apart.
-OUTER_TAPER = (0.8, 0.6, 0.45)
-STEPS = ((1.0, 1.0),) + tuple((1.0, t) for t in OUTER_TAPER) + tuple((k, OUTER_TAPER[-1]) for k in SHRINK)
 #: How far (mm) a cell's surface may move when its triangles are thinned: its inner end carries
 #: the model's own triangulation, which the slicer would otherwise get in full.
 CELL_TOLERANCE = 0.01
@@ -99,39 +93,37 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             continue
         solids.append((c, n, cell, shp, sz, u))
     # neighbours closer than the minimum wall: taper, then shrink the later cell about its axis, then drop it
-    solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk), or None if dropped
-    shrunk = set()
+    solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk); absent if dropped
     from scipy.spatial import cKDTree
 
     tree = cKDTree(np.array([x[0] for x in solids]))
     radius = 2.0 * spacing + min_wall
-    for i, (c, n, cell, shp, sz, u) in enumerate(solids):
-        near = [j for j in tree.query_ball_point(c, radius) if j < i]
-        whole = cell
-        for size_step, outer in STEPS:
-            # (a smaller cell lies within the hull of the whole one: clipped to that cell, not the layer)
-            candidate = cell if (size_step, outer) == STEPS[0] else _clip(_hull(shp, sz * size_step, c, n, depth, outer,
-                                                                                u), whole)
-            if candidate is None:
-                break
-            if all(kept_cell is None or candidate.min_gap(kept_cell, min_wall) >= min_wall
-                   for kept_cell in (solids_kept.get(j) for j in near)):
-                if (size_step, outer) != STEPS[0]:
-                    if not injectable(candidate):
-                        continue  # a fix that leaves the cell empty is no fix: try the next, or drop it
-                    fixes += 1
-                    shrunk.add(i)
-                    tapered += size_step == 1.0
-                cell = candidate
-                break
-        else:
-            cell = None
-        if cell is None or cell.volume() <= 1e-6:
-            dropped += 1
-            why["too close"] += 1
-            cell = None
-        solids_kept[i] = cell
-    kept = [(x[0], x[1], solids_kept[i], i in shrunk) for i, x in enumerate(solids) if solids_kept[i] is not None]
+    near = {}
+
+    def attempt(i, step):
+        c, n, whole, shp, sz, u = solids[i]
+        if i not in near:
+            near[i] = [j for j in tree.query_ball_point(c, radius) if j < i]
+        # (a smaller cell lies within the hull of the whole one: clipped to that cell, not the layer)
+        candidate = whole if step == STEPS[0] else _clip(_hull(shp, sz * step[0], c, n, depth, step[1], u), whole)
+        if candidate is None:
+            return None
+        if not all(kept is None or candidate.min_gap(kept, min_wall) >= min_wall
+                   for kept in (solids_kept.get(j) for j in near[i])):
+            return False
+        if step != STEPS[0] and not injectable(candidate):
+            return False  # a fix that leaves the cell empty is no fix: try the next, or drop it
+        if candidate.volume() > 1e-6:
+            solids_kept[i] = candidate
+        return True
+
+    chosen = resolve(len(solids), attempt)
+    shrunk = {i for i, step in enumerate(chosen) if step not in (None, STEPS[0])}
+    fixes = len(shrunk)
+    tapered = sum(1 for i in shrunk if chosen[i][0] == 1.0)
+    dropped += len(solids) - len(solids_kept)
+    why["too close"] += len(solids) - len(solids_kept)
+    kept = [(x[0], x[1], solids_kept[i], i in shrunk) for i, x in enumerate(solids) if i in solids_kept]
     wall = shell.wall
     if access > 0:
         # an opening through the base into the hollow, for the erasing magnet; cells it would cut go

@@ -53,12 +53,12 @@ def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL
 def predict(centres, shapes, sizes, min_wall=cellgeom.MIN_WALL, needle_od=None):
     """What `design` will likely do with each cell, from the distances between cell centres.
 
-    Cells are visited in order, like `design` does; a cell closer to an earlier one than their
-    half widths plus `min_wall` is shrunk by the design's steps ('adjusted') or dropped
-    ('too_close'); a shrunk cell whose opening no longer clears the needle ('not_injectable').
+    The cell policy of `design` (`spacing.resolve`) on distances between centres: a cell closer to
+    an earlier one than their half widths plus `min_wall` takes the next step ('adjusted') or is
+    dropped ('too_close'); a shrunk cell whose opening no longer clears the needle ('not_injectable').
     Returns (status list, scale (n,) float: 1, a shrink step, or 0 when dropped).
     """
-    from .design import SHRINK
+    from .spacing import resolve
 
     n = len(centres)
     status = ["ok"] * n
@@ -71,19 +71,18 @@ def predict(centres, shapes, sizes, min_wall=cellgeom.MIN_WALL, needle_od=None):
     half = np.array([(cellgeom.opening(shp, sz) + sz) / 4.0 for shp, sz in zip(shapes, sizes)])
     tree = cKDTree(centres)
     reach = 2.0 * half.max() + min_wall
-    for i in range(n):
+
+    def attempt(i, step):
+        # distances between centres on M: tapering the outer end (size factor 1) changes none of them
         near = [j for j in tree.query_ball_point(centres[i], reach) if j < i and scale[j] > 0]
-        if not near:
-            continue
         d = np.linalg.norm(centres[near] - centres[i], axis=1)
-        others = half[near] * scale[near]
-        for step in (1.0,) + SHRINK:
-            if np.all(d >= others + half[i] * step + min_wall):
-                scale[i] = step
-                break
-        else:
+        fits = bool(np.all(d >= half[near] * scale[near] + half[i] * step[0] + min_wall))
+        scale[i] = step[0] if fits else 0.0  # decided before the next cell is tried
+        return fits
+
+    for i, step in enumerate(resolve(n, attempt)):
+        if step is None:
             scale[i] = 0.0
-        if scale[i] == 0.0:
             status[i] = "too_close"
         elif scale[i] < 1.0:
             od = needle_od or 0.0

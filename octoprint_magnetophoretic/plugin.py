@@ -125,8 +125,8 @@ class MagnetophoreticPlugin(
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
-        return {"js": ["js/magnetophoretic.js", "js/editor_view.js", "js/editor_api.js", "js/editor_plan.js",
-                       "js/editor.js"], "css": ["css/magnetophoretic.css"]}
+        js = ["magnetophoretic", "editor_view", "editor_api", "editor_plan", "editor_fields", "editor"]
+        return {"js": ["js/%s.js" % name for name in js], "css": ["css/magnetophoretic.css"]}
 
     ##~~ EventHandlerPlugin
 
