@@ -1,9 +1,13 @@
-"""Benchmark of the injection engine on a large real Cura file (not a test).
+"""Benchmark of the injection engine on large real Cura files (not a test).
 
-Builds a design from the shared cow model scaled to 210 mm (cubic cells a few mm under its
-surface, cut out of the body), slices it with CuraEngine at 0.06 mm layers, 35 % infill, 3 walls (>= 50 MB of G-code),
-then, in a fresh child process, times a plain Python binary line copy of the file and
-`inject_file` on it (best of 3 each), and reports MB/s, their ratio and the child's peak RSS.
+Two cases, each sliced by CuraEngine at 0.06 mm layers:
+- cow: the shared cow model scaled to 210 mm with 250 cubic cells a few mm under its surface
+  (few cells per layer), 35 % infill, 3 walls (>= 50 MB of G-code);
+- bunny: the bundled Stanford bunny designed with the defaults (60 mm, Y up, 4 mm hexagons:
+  many cells over many layers, the hard case for planning), 60 % infill, 4 walls.
+For each, a fresh child process times a plain Python binary line copy of the file and
+`inject_file` on it (best of 3 each), and the stages of the best run (scan, plan, the rest:
+render and splice); it reports MB/s, the ratio to the copy and the child's peak RSS.
 
 Targets: ratio <= 2.0, peak RSS <= 150 MB whatever the file size. Cached in .cache/bench/.
 """
@@ -62,18 +66,44 @@ def build_design():
     return path
 
 
-def slice_design(design_path):
+def build_bunny():
+    import gzip
+    import shutil
+
+    from geometry import job
+
+    folder = os.path.join(CACHE, "bunny")
+    path = os.path.join(folder, "stanford-bunny.design.json")
+    if os.path.isfile(path):
+        return path
+    os.makedirs(folder, exist_ok=True)
+    model = os.path.join(CACHE, "stanford-bunny.obj")
+    with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, open(model, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    params = job.check({"model_size": 60, "up": "y"})
+    mesh, repairs = job.load(model, params)
+    return job.run(mesh, params, folder, "stanford-bunny", repairs=repairs)[0]
+
+
+#: name: (design builder, CuraEngine settings, smallest G-code it must give)
+CASES = {
+    "cow": (build_design, {"layer_height": 0.06, "infill_sparse_density": 35, "wall_line_count": 3}, MIN_SIZE),
+    "bunny": (build_bunny, {"layer_height": 0.06, "infill_sparse_density": 60, "wall_line_count": 4}, 0),
+}
+
+
+def slice_design(name, design_path, settings, min_size):
     import cura
     from geometry.bundle import load_design
 
-    out = os.path.join(CACHE, "cow.gcode")
-    if os.path.isfile(out) and os.path.getsize(out) >= MIN_SIZE:
+    out = os.path.join(CACHE, name + ".gcode")
+    if os.path.isfile(out) and os.path.getsize(out) >= max(min_size, 1):
         return out
     d = load_design(design_path)
     t = time.time()
-    cura.slice_models([os.path.join(d.folder, d.body_file)], out, layer_height=0.06, infill_sparse_density=35, wall_line_count=3)
-    print("sliced in %.0f s" % (time.time() - t))
-    if os.path.getsize(out) < MIN_SIZE:
+    cura.slice_models([os.path.join(d.folder, d.body_file)], out, **settings)
+    print("%s sliced in %.0f s" % (name, time.time() - t))
+    if os.path.getsize(out) < min_size:
         raise SystemExit("the benchmark G-code is only %.1f MB" % (os.path.getsize(out) / 1e6))
     return out
 
@@ -92,10 +122,26 @@ def copy():
             g.write(line)
     return time.perf_counter() - t
 def inject():
+    from octoprint_magnetophoretic.engine import plan as planning, scan
     d = load_design(design)
+    stages = {}
+    scan_file, make_plan = scan.scan_file, planning.make_plan
+    def timed(name, fn):
+        def run(*args, **kwargs):
+            t = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                stages[name] = stages.get(name, 0.0) + time.perf_counter() - t
+        return run
+    scan.scan_file, planning.make_plan = timed("scan", scan_file), timed("plan", make_plan)
+    import octoprint_magnetophoretic.engine.rewrite as rewrite
+    rewrite.scan_file, rewrite.make_plan = scan.scan_file, planning.make_plan
     t = time.perf_counter()
     report = inject_file(src, d, settings, out)
-    return time.perf_counter() - t, report
+    total = time.perf_counter() - t
+    stages["render and splice"] = total - sum(stages.values())
+    return total, report, stages
 # the 210 mm cow lies where CuraEngine's command line put it, past an Ender 3's 235 mm: a
 # large-format printer's volume (the benchmark measures throughput, not fit)
 settings = Settings.from_mapping({"dump": {"source": "fixed", "x": 40, "y": 5, "z": 10}, "brush": {"x": 215, "y": 215},
@@ -110,16 +156,16 @@ import resource
 own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 helper = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
 print(json.dumps({"copy_s": min(copies), "inject_s": best[0], "totals": best[1]["totals"], "rss": own,
-                  "helper_rss": helper}))
+                  "helper_rss": helper, "stages": best[2]}))
 """
 
 
-def main():
-    os.makedirs(CACHE, exist_ok=True)
-    design = build_design()
-    src = slice_design(design)
+def run_case(name):
+    build, slicing, min_size = CASES[name]
+    design = build()
+    src = slice_design(name, design, slicing, min_size)
     size = os.path.getsize(src)
-    out = os.path.join(CACHE, "cow.mag.gcode")
+    out = os.path.join(CACHE, name + ".mag.gcode")
     proc = subprocess.run([sys.executable, "-c", CHILD % {"root": ROOT}, src, design, out],
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if proc.returncode:
@@ -127,14 +173,22 @@ def main():
     r = json.loads(proc.stdout)
     mb = size / 1e6
     t = r["totals"]
+    print("== %s" % name)
     print("file            %.1f MB (%s)" % (mb, os.path.relpath(src, ROOT)))
     print("line copy       %.2f s  %.0f MB/s" % (r["copy_s"], mb / r["copy_s"]))
     print("inject          %.2f s  %.0f MB/s  (%d of %d cells, %d blocks)"
           % (r["inject_s"], mb / r["inject_s"], t["cells_injected"], t["cells"], t["blocks"]))
+    print("stages          %s" % ", ".join("%s %.2f s" % kv for kv in r["stages"].items()))
     print("ratio           %.2f  (target <= 2.0)" % (r["inject_s"] / r["copy_s"]))
     print("peak RSS        %.0f MB engine process, %.0f MB its forked scan helper (pages shared until "
           "written; target <= 150 MB)" % (r["rss"], r["helper_rss"]))
     os.unlink(out)
+
+
+def main():
+    os.makedirs(CACHE, exist_ok=True)
+    for name in sys.argv[1:] or CASES:
+        run_case(name)
 
 
 if __name__ == "__main__":

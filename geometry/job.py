@@ -65,6 +65,13 @@ PARAMETERS = (
           label=N_("Dump tray"), hint=N_("Print a tray beside the model for the needle's purges")),
     Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing: the finest detail the shell follows (finer: slower)"),
 )
+#: What the choices read as in the editor (translated there).
+CHOICE_TEXT = {
+    "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
+    "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
+    "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
+    "+z": N_("facing up"), "-z": N_("facing down"),
+}
 #: The parameters the editor shows, in its order (those with a label).
 SHOWN = tuple(p.key for p in PARAMETERS if p.label)
 BY_KEY = {p.key: p for p in PARAMETERS}

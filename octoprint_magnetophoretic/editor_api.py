@@ -47,8 +47,10 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     def editor_parameters(self):
         gauge = self._config.engine()["injector.needle_gauge"]
         params = [{"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
-                   "choices": list(p.choices) if p.choices else None, "kind": p.kind} for p in design_job.PARAMETERS]
-        return flask.jsonify({"parameters": params, "shown": list(design_job.SHOWN), "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
+                   "choices": list(p.choices) if p.choices else None, "kind": p.kind, "label": p.label,
+                   "hint": p.hint} for p in design_job.PARAMETERS]
+        return flask.jsonify({"parameters": params, "shown": list(design_job.SHOWN),
+                              "choice_text": design_job.CHOICE_TEXT, "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
                               "sizes": {shape: design_job.size_bounds(shape, gauge) for shape in cellgeom.SHAPES},
                               "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
                               "slicer_ready": self.is_slicer_configured(), "formats": list(MODEL_TYPES),

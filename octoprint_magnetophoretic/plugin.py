@@ -15,7 +15,6 @@ from flask_babel import gettext
 from octoprint.access import ADMIN_GROUP
 from octoprint.events import Events
 
-from geometry import job as design_job
 from geometry.needle import GAUGES
 
 from . import __version__
@@ -26,7 +25,7 @@ from .designs import DesignStore
 from .editor import Editor
 from .editor_api import MODEL_TYPES, EditorApi, public
 from .engine import settings as engine_settings
-from .engine.settings import N_, TABLE, flatten
+from .engine.settings import TABLE, flatten
 from .processing import Processor
 from .slicing import CuraSlicer
 
@@ -119,9 +118,7 @@ class MagnetophoreticPlugin(
             if not groups or groups[-1]["name"] != spec.group:
                 groups.append({"name": spec.group, "settings": []})
             groups[-1]["settings"].append(spec)
-        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__,
-                "editor_fields": [(p.key, p.label, p.hint) for p in design_job.PARAMETERS if p.label],
-                "editor_choices": sorted(CHOICE_TEXT.items())}
+        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__}
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
@@ -194,15 +191,6 @@ class MagnetophoreticPlugin(
         message.update(extra)
         self._message(message)
         (self._logger.warning if level in ("error", "warning") else self._logger.info)(text)
-
-
-#: What the editor's choices read as (translated in the template).
-CHOICE_TEXT = {
-    "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
-    "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
-    "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
-    "+z": N_("facing up"), "-z": N_("facing down"),
-}
 
 
 def load(namespace):

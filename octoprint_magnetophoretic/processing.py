@@ -165,13 +165,14 @@ class Processor:
         meta = {"design": design_id, "version": __version__,
                 "plan": [[b["layer"], b["cells"]] for b in report["blocks"]]}
         meta.update({k: t[k] for k in TOTALS})
+        text = gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid", file=target,
+                       cells=t["cells_injected"], blocks=t["blocks"], ml=t["liquid_ml"])
+        # "processed" tells the browsers the file and its plan are there: sent once the metadata is
         if self._files.file_exists("local", target) and not stored_later:
             self._files.set_additional_metadata("local", target, self._id, meta, overwrite=True)
+            self._notify("processed", text, path=target, report=t)
         else:  # the file is stored once the preprocessor returns: FileAdded sets the metadata
-            self._pending_meta[target] = meta
-        self._notify("processed", gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid",
-                                          file=target, cells=t["cells_injected"], blocks=t["blocks"],
-                                          ml=t["liquid_ml"]), path=target, report=t)
+            self._pending_meta[target] = (meta, text)
         if print_it and self._printer.is_ready():
             self._printer.select_file(self._files.path_on_disk("local", target), False, True)
         elif original and self._asked("select"):
@@ -179,9 +180,11 @@ class Processor:
 
     # -- file events
     def on_file_added(self, payload):
-        meta = self._pending_meta.pop(payload.get("path"), None)
-        if meta and payload.get("storage") == "local":
+        pending = self._pending_meta.pop(payload.get("path"), None)
+        if pending and payload.get("storage") == "local":
+            meta, text = pending
             self._files.set_additional_metadata("local", payload["path"], self._id, meta, overwrite=True)
+            self._notify("processed", text, path=payload["path"], report={k: meta[k] for k in TOTALS})
 
     def on_file_selected(self, payload):
         target = self._select_after.pop(payload.get("path"), None)

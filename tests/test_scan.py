@@ -5,7 +5,7 @@ import re
 import pytest
 
 from geometry.bundle import load_design
-from octoprint_magnetophoretic.engine import scan
+from octoprint_magnetophoretic.engine import cura, scan
 
 VARIANTS = [{}, {"relative_extrusion": True}, {"retraction_hop_enabled": True}, {"machine_firmware_retract": True},
             {"adaptive_layer_height_enabled": True}, {"adhesion_type": "raft"}]
@@ -21,7 +21,7 @@ def body(panel_factory):
 def test_fast_path_matches_exact_tracker(curaengine, body, tmp_path, monkeypatch, variant):
     src = curaengine.slice_models([body], str(tmp_path / "a.gcode"), **variant)
     fast = scan.scan_file(src)
-    monkeypatch.setattr(scan, "_SPECIAL", re.compile(rb"\n"))  # every layer takes the exact path
+    monkeypatch.setattr(cura, "_SPECIAL", re.compile(rb"\n"))  # every layer takes the exact path
     exact = scan.scan_file(src)
     assert len(fast.layers) == len(exact.layers) > 10
     assert fast.meshes == exact.meshes

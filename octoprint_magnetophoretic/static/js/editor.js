@@ -5,6 +5,31 @@
  */
 $(function () {
     var M = window.MagnetophoreticEditor, View = M.View, decode = M.decode, format = M.format, api = M.api;
+    /* What the editor says, in OctoPrint's catalogue (gettext is there once OctoPrint has started). */
+    var MESSAGES = null;
+    function messages() {
+        return MESSAGES || (MESSAGES = {
+            range: gettext("range"),
+            model: gettext("model"),
+            cells: gettext("generated cells"),
+            starting: gettext("starting"),
+            load: gettext("loading and repairing the model"),
+            shell: gettext("offsetting the shell"),
+            cellstage: gettext("placing the cells and resolving overlaps"),
+            body: gettext("subtracting the cells from the shell"),
+            writing: gettext("writing the files"),
+            check: gettext("checking injection points"),
+            done: gettext("done"),
+            failed: gettext("failed"),
+            cancelled: gettext("cancelled"),
+            slicing: gettext("slicing…"),
+            processing: gettext("sliced; adding the injections…"),
+            ready: gettext("ready to print"),
+            afterlayer: gettext("After layer {layer}: {cells} cells ({ids})"),
+            summary: gettext("{cells} cells ({adjusted} adjusted, {dropped} dropped, {injectable} injectable), {ml} ml in the cells; body {triangles} triangles; worst offset deviation {dev} mm."),
+            plantotal: gettext("{blocks} injection stops, {cells} cells, {ml} ml, {minutes} min added.")
+        });
+    }
 
     function MagnetophoreticEditorViewModel(parameters) {
         var self = this;
@@ -12,7 +37,6 @@ $(function () {
         self.printerState = parameters[1];
         self.access = parameters[2];
         self.view = null;
-        self.text = {labels: {}, hints: {}, choices: {}, msg: {}};
 
         self.models = ko.observableArray([]);
         self.modelPath = ko.observable();
@@ -75,7 +99,7 @@ $(function () {
                 self.perm("PRINT");
         });
 
-        self.msg = function (key) { return self.text.msg[key] || key; };
+        self.msg = function (key) { return messages()[key] || key; };
         self.count = function (status) {
             return self.status().filter(function (s) { return s === status; }).length;
         };
@@ -327,14 +351,13 @@ $(function () {
                 self.gauge = response.gauge;
                 self.needleOd = response.needle_od;
                 self.slicerReady(!!response.slicer_ready);
-                if (!self.fields().length) self.makeFields(response.parameters, response.shown);
+                if (!self.fields().length) self.makeFields(response.parameters, response.shown, response.choice_text);
                 if (response.job) self.applyJob(response.job);
             });
             self.refreshModels();
             self.refreshProcessed();
         };
 
-        self.readText();
         self.onStartupComplete = self.loadParameters;
         self.onUserLoggedIn = self.loadParameters;
         self.onAfterTabChange = function (current) {
@@ -356,7 +379,9 @@ $(function () {
         self.onEventSlicingDone = function (payload) {
             if (payload && self.expectedGcode && payload.gcode === self.expectedGcode) {
                 self.sliceState(self.msg("processing"));
-                setTimeout(self.checkProcessed, 1000);
+                // the server says "processed" once the file and its plan are stored; look once
+                // more later in case that message was missed (a reconnecting socket)
+                setTimeout(function () { self.checkProcessed(3); }, 10000);
             }
         };
         self.checkProcessed = function (tries) {

@@ -1,37 +1,26 @@
 /*
- * Magnetophoretic editor: the parameter fields (their labels, hints and choices from the page's
- * translated text; their order, bounds and units from the server's parameter table), the values
- * they give, and the local bounds check. Added to the editor's view model by `addFields(self)`.
+ * Magnetophoretic editor: the parameter fields (order, bounds, units, labels, hints and the words
+ * of their choices from the server's parameter rows, translated with OctoPrint's catalogue), the
+ * values they give, and the local bounds check (with the server's bounds). Added to the editor's view model by `addFields(self)`.
  */
 (function () {
     function addFields(self) {
-        self.readText = function () {
-            $("#mag-editor-text [data-field]").each(function () {
-                self.text.labels[$(this).data("field")] = $(this).attr("data-label");
-                self.text.hints[$(this).data("field")] = $(this).attr("data-hint");
-            });
-            $("#mag-editor-text [data-choice]").each(function () {
-                self.text.choices[$(this).attr("data-choice")] = $(this).attr("data-text");
-            });
-            $("#mag-editor-text [data-msg]").each(function () {
-                self.text.msg[$(this).attr("data-msg")] = $(this).attr("data-text");
-            });
-        };
-
-        self.makeFields = function (table, shown) {
+        self.makeFields = function (table, shown, choiceText) {
+            choiceText = choiceText || {};
             // the fields the editor shows, in order, come with the parameters (geometry.job.SHOWN)
             var byKey = {};
             table.forEach(function (p) { byKey[p.key] = p; });
             var fields = shown.map(function (key) {
                 var p = byKey[key], kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
-                var f = {key: key, kind: kind, label: self.text.labels[key] || key, hint: self.text.hints[key] || "",
+                // labels, hints and choices are the server's rows' words, in OctoPrint's catalogue
+                var f = {key: key, kind: kind, label: p.label ? gettext(p.label) : key, hint: p.hint ? gettext(p.hint) : "",
                          unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
                 var initial = p.default;
                 if (key === "fine_region") initial = "+z";
                 if (key === "fine_size") f.lo(0);
                 f.value = ko.observable(kind === "number" ? String(initial) : initial);
                 f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
-                    return {value: c, text: self.text.choices[c] || c};
+                    return {value: c, text: choiceText[c] ? gettext(choiceText[c]) : c};
                 });
                 f.rangeText = ko.pureComputed(function () {
                     return "(" + self.msg("range") + " " + f.lo() + "–" + f.hi() + " " + f.unit + ")";
