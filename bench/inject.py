@@ -121,27 +121,26 @@ def copy():
         for line in f:
             g.write(line)
     return time.perf_counter() - t
+import octoprint_magnetophoretic.engine.rewrite as rewrite
+stages = {}
+def timed(name, fn):
+    def run(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            stages[name] = stages.get(name, 0.0) + time.perf_counter() - t
+    return run
+# the stages of one run, timed where the engine calls them (wrapped once)
+rewrite.scan_file, rewrite.make_plan = timed("scan", rewrite.scan_file), timed("plan", rewrite.make_plan)
 def inject():
-    from octoprint_magnetophoretic.engine import plan as planning, scan
     d = load_design(design)
-    stages = {}
-    scan_file, make_plan = scan.scan_file, planning.make_plan
-    def timed(name, fn):
-        def run(*args, **kwargs):
-            t = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                stages[name] = stages.get(name, 0.0) + time.perf_counter() - t
-        return run
-    scan.scan_file, planning.make_plan = timed("scan", scan_file), timed("plan", make_plan)
-    import octoprint_magnetophoretic.engine.rewrite as rewrite
-    rewrite.scan_file, rewrite.make_plan = scan.scan_file, planning.make_plan
+    stages.clear()
     t = time.perf_counter()
     report = inject_file(src, d, settings, out)
     total = time.perf_counter() - t
     stages["render and splice"] = total - sum(stages.values())
-    return total, report, stages
+    return total, report, dict(stages)
 # the 210 mm cow lies where CuraEngine's command line put it, past an Ender 3's 235 mm: a
 # large-format printer's volume (the benchmark measures throughput, not fit)
 settings = Settings.from_mapping({"dump": {"source": "fixed", "x": 40, "y": 5, "z": 10}, "brush": {"x": 215, "y": 215},

@@ -70,8 +70,20 @@ def read_stl(path):
 
 
 def _weld(corners):
-    verts, inverse = np.unique(corners, axis=0, return_inverse=True)
-    return verts, inverse.reshape(-1, 3).astype(np.int64)
+    """(vertices (n, 3), faces (m, 3) int64) from (3m, 3) triangle corners, equal corners merged:
+    the result of np.unique(corners, axis=0, return_inverse=True), by a lexical sort on the three
+    columns (np.unique's row sort is several times slower on the half-million corners of a body)."""
+    corners = np.asarray(corners)
+    if len(corners) == 0:
+        return corners.reshape(0, 3), np.zeros((0, 3), dtype=np.int64)
+    order = np.lexsort((corners[:, 2], corners[:, 1], corners[:, 0]))
+    ranked = corners[order]
+    new = np.empty(len(ranked), dtype=bool)
+    new[0] = True
+    np.any(ranked[1:] != ranked[:-1], axis=1, out=new[1:])
+    inverse = np.empty(len(ranked), dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return ranked[new], inverse.reshape(-1, 3)
 
 
 def prism(polygon, z0, z1):
