@@ -6,7 +6,8 @@ less than `min_fill` of the cell's volume lies below. The point is the circle's 
 layer top; the volume is the cell's volume below the layer top.
 
 The opening of a layer is taken at the layer's slicing plane (its middle), which is where Cura
-cut the outline it printed.
+cut the outline it printed. `injection_window` lists every layer below the paper's that would do
+as well (the opening still wide enough, enough volume below), for plans with fewer stops.
 """
 
 from dataclasses import dataclass
@@ -110,6 +111,39 @@ def find_injection(cell, layers, needle_od, min_fill=0.8):
 
 #: How many layers the search goes down between looks at the volume below.
 CHECK_EVERY = 8
+
+
+def injection_window(cell, layers, needle_od, min_fill=0.8, highest=None):
+    """Every layer `cell` can be injected after, from the paper's (highest) down: [Injection], the
+    contiguous run of layers below the paper's whose opening stays wider than the needle while at
+    least `min_fill` of the volume lies below. NotInjectable when the paper's rule finds none.
+
+    `highest`: `find_injection`'s answer for these arguments, if the caller has it.
+    """
+    found = highest if highest is not None else find_injection(cell, layers, needle_od, min_fill)
+    if not isinstance(found, Injection):
+        return found
+    layers = np.asarray(layers, dtype=np.float64).reshape(-1, 2)
+    total = cell.volume()
+    threshold = min_fill * total
+    window = [found]
+    bottom = cell.bounding_box()[2]
+    i = found.layer - 1  # layers are in print order: the next one down
+    while i >= 0:
+        top, thick = float(layers[i, 0]), float(layers[i, 1])
+        mid = top - thick / 2.0
+        if mid <= bottom or 2.0 * np.sqrt(max(cell.slice(mid).area(), 0.0) / np.pi) <= needle_od:
+            break
+        centre, diameter = _inscribed(section_polygons(cell, mid))
+        if diameter <= needle_od:
+            break
+        volume = cell.trim_by_plane([0.0, 0.0, -1.0], -top).volume()
+        if volume < threshold:
+            break
+        window.append(Injection(layer=i, x=centre[0], y=centre[1], z=top, volume=volume, opening=diameter,
+                                fill=volume / total))
+        i -= 1
+    return window
 
 
 def _not_injectable(cell, order, stop, below, threshold, seen, needle_od, min_fill):

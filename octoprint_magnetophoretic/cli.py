@@ -129,6 +129,13 @@ def _inject(args):
     print("%d of %d cells injected in %d blocks, %.2f ml of liquid (%d refills), +%d min; %d not injectable"
           % (t["cells_injected"], t["cells"], t["blocks"], t["liquid_ml"], t["refills"],
              round(t["added_time_s"] / 60.0), t["cells_not_injectable"]))
+    strategies = report.get("strategies") or {}
+    for name, what in (("fewest_stops", "fewest stops"), ("highest", "the paper's rule (highest layers)")):
+        if len(strategies) > 1 and name in strategies:
+            s = strategies[name]
+            print("  %s: %d blocks, +%d min, %.2f ml purged, cells filled %.0f-%.0f %% (mean %.0f %%)"
+                  % (what, s["blocks"], round(s["added_time_s"] / 60.0), s["purge_ml"], 100 * (s["fill_min"] or 0),
+                     100 * (s["fill_max"] or 0), 100 * (s["fill_mean"] or 0)))
     for item in report["not_injectable"]:
         print("  cell %d: %s" % (item["id"], item["reason"]))
     for warning in report["warnings"]:

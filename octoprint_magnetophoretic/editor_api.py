@@ -134,7 +134,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         analysis = (self._file_manager.get_metadata("local", path) or {}).get("analysis") or {}
         totals = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
         return flask.jsonify({"path": path, "design": meta.get("design"), "plan": meta["plan"],
-                              "totals": {k: meta.get(k) for k in totals},
+                              "totals": {k: meta.get(k) for k in totals}, "strategies": meta.get("strategies"),
                               "centres": cells, "print_time_s": analysis.get("estimatedPrintTime")})
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/processed", methods=["GET"])

@@ -162,7 +162,7 @@ class Processor:
 
     def _after_processing(self, target, report, design_id, print_it, original=None, stored_later=False):
         t = report["totals"]
-        meta = {"design": design_id, "version": __version__,
+        meta = {"design": design_id, "version": __version__, "strategies": report.get("strategies"),
                 "plan": [[b["layer"], b["cells"]] for b in report["blocks"]]}
         meta.update({k: t[k] for k in TOTALS})
         text = gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid", file=target,

@@ -193,3 +193,49 @@ def test_dump_tray_overflow_is_refused(curaengine, panel_factory, tmp_path):
     with pytest.raises(PlanError, match="dump tray would overflow"):
         inject_file(src, load_design(design), settings, str(tmp_path / "x.gcode"))
     assert not os.path.exists(tmp_path / "x.gcode")
+
+
+@pytest.fixture(scope="module")
+def stair_design(tmp_path_factory):
+    """An upright wall of horizontal cylinders whose axes climb 0.2 mm from one to the next: the
+    paper's rule gives each height its own stop, while their windows overlap."""
+    import manifold3d as m3
+
+    from geometry.bundle import write_design
+    from geometry.meshes import to_trimesh
+    from geometry.panel import tray
+
+    width, depth, screen, height = 46.0, 3.0, 0.8, 22.0
+    plate = m3.Manifold.cube([width, depth + 2 * screen, height])
+    cells = []
+    for row, z0 in enumerate((6.0, 14.0)):
+        for i in range(7):
+            axis = z0 + 0.2 * i
+            cells.append(m3.Manifold.cylinder(depth, 2.0, 2.0, 48).rotate([-90, 0, 0]).translate([5.0 + 6.0 * i,
+                                                                                                   screen, axis]))
+    body = m3.Manifold.batch_boolean([plate] + cells, m3.OpType.Subtract)
+    t, cavity = tray(5.0, -25.0, height)
+    folder = tmp_path_factory.mktemp("stair")
+    return write_design(str(folder), "stair", to_trimesh(body + t),
+                        [(k, to_trimesh(c), (0.0, 1.0, 0.0)) for k, c in enumerate(cells)], dump=cavity,
+                        model_bounds=[[0, 0, 0], [width, depth + 2 * screen, height]])
+
+
+def test_fewest_stops_merges_overlapping_windows(curaengine, stair_design, tmp_path):
+    """planning.strategy fewest_stops: fewer blocks than the paper's rule, every cell still over the
+    minimum fill and no higher than the paper's layer, the whole file replayed by the simulator."""
+    src = _slice(curaengine, stair_design, tmp_path)
+    for name in ("highest", "fewest"):
+        (tmp_path / name).mkdir()
+    highest, _ = _process(src, stair_design, tmp_path / "highest")
+    fewest, _ = _process(src, stair_design, tmp_path / "fewest", Settings({"planning.strategy": "fewest_stops"}))
+    assert highest["totals"]["cells_injected"] == fewest["totals"]["cells_injected"] == 14
+    assert highest["totals"]["blocks"] >= 10  # the heights climb by a layer: a stop for nearly each
+    assert fewest["totals"]["blocks"] <= 4
+    paper = {c["id"]: c for c in highest["cells"]}
+    for cell in fewest["cells"]:
+        assert cell["fill"] >= 0.8 - 1e-9
+        assert cell["z"] <= paper[cell["id"]]["z"] + 1e-9
+    # fewer stops: less purged liquid and less added time
+    assert fewest["totals"]["liquid_ml"] < highest["totals"]["liquid_ml"]
+    assert fewest["totals"]["added_time_s"] < highest["totals"]["added_time_s"]

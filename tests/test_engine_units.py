@@ -253,3 +253,31 @@ def test_the_estimate_runs_the_block_phases_and_is_close_to_the_written_time(tmp
     # every block costs its fixed phases: twice the wipes cost more
     more = estimate.added_seconds([5.0], [50.0], 0.2, Settings({"brush.wipes": 6}))
     assert more > estimate.added_seconds([5.0], [50.0], 0.2, Settings({"brush.wipes": 3}))
+
+
+def test_fewest_stops_is_optimal_and_keeps_stops_high():
+    """The greedy choice over windows (intervals of layers) against every set of stops, on random
+    windows: never more stops than the best, every cell inside its window, and a stop at the top of
+    the window that opened it."""
+    import itertools
+    import random
+
+    from geometry.injection import Injection
+    from octoprint_magnetophoretic.engine.plan import fewest_stops
+
+    rng = random.Random(5)
+    for _ in range(200):
+        windows = {}
+        for cid in range(rng.randint(1, 7)):
+            top = rng.randint(0, 11)
+            bottom = rng.randint(max(0, top - 4), top)
+            windows[cid] = [Injection(k, 0.0, 0.0, 0.2 * k, 1.0, 3.0, 1.0) for k in range(top, bottom - 1, -1)]
+        chosen = fewest_stops(windows)
+        assert set(chosen) == set(windows)
+        for cid, inj in chosen.items():
+            assert windows[cid][-1].layer <= inj.layer <= windows[cid][0].layer
+        stops = {inj.layer for inj in chosen.values()}
+        best = next(n for n in range(1, 8) for combo in itertools.combinations(range(12), n)
+                    if all(any(w[-1].layer <= k <= w[0].layer for k in combo) for w in windows.values()))
+        assert len(stops) == best
+        assert all(any(w[0].layer == k for w in windows.values()) for k in stops)

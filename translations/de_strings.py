@@ -277,4 +277,7 @@ DE = {
     "Replace the stored design?": "Das gespeicherte Design ersetzen?",
     "%(file)s was stored unprocessed: several designs have its body; associate one and process it": "%(file)s wurde unverarbeitet gespeichert: mehrere Designs haben seinen Körper; ordnen Sie eines zu und verarbeiten Sie die Datei",
     "The printer profile's volume (X %(x0)g..%(x1)g, Y %(y0)g..%(y1)g mm) leaves out X%(x)g Y%(y)g (%(what)s): designs' G-code would be refused. Set the profile to the printer's real size, or move the %(what)s.": "Der Bauraum des Druckerprofils (X %(x0)g..%(x1)g, Y %(y0)g..%(y1)g mm) schließt X%(x)g Y%(y)g (%(what)s) aus: der G-Code von Designs würde abgelehnt. Stellen Sie im Profil die wirkliche Größe des Druckers ein oder verschieben Sie %(what)s.",
+    "Injection layers": "Injektionsschichten",
+    "'highest': each cell after the highest layer that leaves its opening wide enough (the paper's rule); 'fewest_stops': as few injection stops as possible, each cell still over the minimum fill.": "'highest': jede Zelle nach der höchsten Schicht, die ihre Öffnung weit genug lässt (die Regel des Papers); 'fewest_stops': so wenige Injektionsstopps wie möglich, jede Zelle weiterhin über der Mindestfüllung.",
+    "(The paper's rule, each cell at its highest layer: {blocks} stops, {minutes} min, {ml} ml purged.)": "(Die Regel des Papers, jede Zelle in ihrer höchsten Schicht: {blocks} Stopps, {minutes} min, {ml} ml gespült.)",
 }

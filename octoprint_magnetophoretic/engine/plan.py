@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry import needle
-from geometry.injection import Injection, find_injection
+from geometry.injection import Injection, find_injection, injection_window
 
 from .clearance import MARGIN, _inside
 from .registration import register
@@ -54,6 +54,7 @@ class Plan:
     tray: tuple = None                # tray cavity (minx, miny, maxx, maxy) in the print frame
     tray_top: float = None            # tray wall top, mm
     warnings: list = field(default_factory=list)
+    paper_blocks: list = None         # with fewest_stops: the blocks the paper's rule would give (to compare)
 
     @property
     def liquid_ul(self):
@@ -67,19 +68,25 @@ def make_plan(scan, design, settings):
     od = needle.outer_diameter(settings["injector.needle_gauge"])
     layers = np.array([(top, thick) for _, top, thick in reg.layers], dtype=np.float64).reshape(-1, 2)
     solids = design.cell_solids()
-    targets, skipped = [], []
+    min_fill = settings["planning.min_fill"]
+    fewest = settings["planning.strategy"] == "fewest_stops"
+    windows, skipped = {}, []
+    last = len(reg.layers) - 1
     for cell in design.cells:
         solid = solids[cell["id"]].translate(list(reg.offset))
-        found = find_injection(solid, layers, od, settings["planning.min_fill"])
-        if isinstance(found, Injection):
-            scan_layer = reg.layers[found.layer][0]
-            if scan_layer.index == reg.layers[-1][0].index:
-                skipped.append((cell["id"], "its opening is in the body's last layer, so nothing would close it"))
-                continue
-            targets.append(Target(cell["id"], found.x, found.y, found.z, found.volume, scan_layer.index,
-                                  found.opening, found.fill, layers[found.layer][1]))
-        else:
+        found = find_injection(solid, layers, od, min_fill)
+        if not isinstance(found, Injection):
             skipped.append((cell["id"], found.reason))
+        elif found.layer == last:
+            skipped.append((cell["id"], "its opening is in the body's last layer, so nothing would close it"))
+        else:
+            windows[cell["id"]] = injection_window(solid, layers, od, min_fill, found) if fewest else [found]
+    def target(cid, found):
+        return Target(cid, found.x, found.y, found.z, found.volume, reg.layers[found.layer][0].index, found.opening,
+                      found.fill, layers[found.layer][1])
+
+    chosen = fewest_stops(windows) if fewest else {cid: w[0] for cid, w in windows.items()}
+    targets = [target(cid, found) for cid, found in chosen.items()]
     footprint = tuple(scan.footprint())
     lo, hi = design.body_bounds
     body_box = (lo[0] + reg.offset[0], lo[1] + reg.offset[1], hi[0] + reg.offset[0], hi[1] + reg.offset[1])
@@ -104,8 +111,35 @@ def make_plan(scan, design, settings):
     blocks = _blocks(scan, targets, dump_tip, settings)
     if tray is not None:
         _check_tray(blocks, design.dump, reg.offset, settings["syringe.purge_ul"])
+    paper = None
+    if fewest:
+        paper_targets = [target(cid, w[0]) for cid, w in windows.items()]
+        try:
+            paper = _blocks(scan, paper_targets, dump_tip, settings)
+        except PlanError:
+            paper = None  # the paper's rule would not fit the syringe: nothing to compare with
     return Plan(blocks=blocks, targets=targets, skipped=skipped, registration=reg, footprint=footprint,
-                dump_tip=dump_tip, dump_z=dump_z, tray=tray, tray_top=tray_top, warnings=warnings)
+                dump_tip=dump_tip, dump_z=dump_z, tray=tray, tray_top=tray_top, warnings=warnings,
+                paper_blocks=paper)
+
+
+def fewest_stops(windows):
+    """{cell id: Injection}: one layer per cell from its window ({cell id: [Injection] from the
+    highest layer down, contiguous}) so that the fewest distinct layers are used.
+
+    Each window is an interval of layers; stabbing intervals with the fewest points is solved
+    exactly by the greedy choice: take the windows by their highest layer, and open a new stop at
+    a window's highest layer only when the current stop lies below the window. A stop at a
+    window's top is the highest (fullest) layer that serves it and all windows stabbed with it.
+    """
+    chosen = {}
+    stop = None
+    for cid, window in sorted(windows.items(), key=lambda item: (item[1][0].layer, item[0])):
+        top, bottom = window[0].layer, window[-1].layer
+        if stop is None or stop < bottom:
+            stop = top
+        chosen[cid] = window[top - stop]
+    return chosen
 
 
 def _blocks(scan, targets, start, settings):

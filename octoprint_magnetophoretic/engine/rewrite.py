@@ -11,7 +11,7 @@ import tempfile
 from .. import __version__
 from . import mixture
 from .plan import make_plan
-from .render import render_block, render_header
+from .render import RenderError, render_block, render_header
 from .scan import scan_file
 
 COPY_CHUNK = 1 << 20
@@ -56,7 +56,31 @@ def inject_file(gcode_path, design, settings, out_path, progress=None):
     report_progress(0.8)
     _splice(gcode_path, out_path, [(pos, _encode(lines, scan.line_ending)) for pos, lines in inserts],
             lambda f: report_progress(0.8 + 0.2 * f))
-    return _report(gcode_path, design, settings, scan, plan, block_reports, added, grams)
+    report = _report(gcode_path, design, settings, scan, plan, block_reports, added, grams)
+    report["strategies"] = _strategies(plan, added, settings)
+    return report
+
+
+def _strategies(plan, added, settings):
+    """What the chosen strategy gives, and with fewest_stops what the paper's rule would have:
+    blocks, added time (its blocks written and timed, not kept), liquid purged, fill."""
+    chosen = settings["planning.strategy"]
+    out = {chosen: _summary(plan.blocks, added, settings)}
+    if plan.paper_blocks is not None:
+        try:
+            seconds = sum(render_block(b, b.layer.state, plan, settings)[1] for b in plan.paper_blocks)
+        except RenderError:
+            return out
+        out["highest"] = _summary(plan.paper_blocks, seconds, settings)
+    return out
+
+
+def _summary(blocks, seconds, settings):
+    fills = [c.fill for b in blocks for c in b.cells]
+    return {"blocks": len(blocks), "added_time_s": round(seconds, 1),
+            "purge_ml": round(len(blocks) * settings["syringe.purge_ul"] / 1000.0, 3),
+            "fill_min": round(min(fills), 4) if fills else None, "fill_max": round(max(fills), 4) if fills else None,
+            "fill_mean": round(sum(fills) / len(fills), 4) if fills else None}
 
 
 def _encode(lines, ending):

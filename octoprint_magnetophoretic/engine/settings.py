@@ -98,6 +98,9 @@ _ROWS = (
     # -- planning
     Setting("planning.min_fill", 0.8, "float", 0.5, 1.0, "", N_(
         "Give up on a cell once less than this share of its volume lies below the opening.")),
+    Setting("planning.strategy", "highest", "choice", choices=("highest", "fewest_stops"), help=N_(
+        "'highest': each cell after the highest layer that leaves its opening wide enough (the paper's rule); "
+        "'fewest_stops': as few injection stops as possible, each cell still over the minimum fill.")),
     Setting("planning.registration_tolerance", 1.0, "float", 0.1, 20, "mm", N_(
         "How far the sliced body may differ from the design before the G-code is refused.")),
     # -- the printer's volume: no move of a block may leave it (the plugin takes it from the
@@ -159,6 +162,7 @@ LABELS = {
     "brush.wipe_length": N_("Wipe length"),
     "brush.wipe_speed": N_("Wipe speed"),
     "planning.min_fill": N_("Minimum fill"),
+    "planning.strategy": N_("Injection layers"),
     "planning.registration_tolerance": N_("Registration tolerance"),
     "marlin.extrude_maxlength": N_("Longest E move"),
     "machine.width": N_("Printer width"),

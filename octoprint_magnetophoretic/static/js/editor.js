@@ -27,7 +27,8 @@ $(function () {
             ready: gettext("ready to print"),
             afterlayer: gettext("After layer {layer}: {cells} cells ({ids})"),
             summary: gettext("{cells} cells ({adjusted} adjusted, {dropped} dropped, {injectable} injectable), {ml} ml in the cells; body {triangles} triangles; worst offset deviation {dev} mm."),
-            plantotal: gettext("{blocks} injection stops, {cells} cells, {ml} ml, {minutes} min added.")
+            plantotal: gettext("{blocks} injection stops, {cells} cells, {ml} ml, {minutes} min added."),
+            paperrule: gettext("(The paper's rule, each cell at its highest layer: {blocks} stops, {minutes} min, {ml} ml purged.)")
         });
     }
 
@@ -300,10 +301,17 @@ $(function () {
             var p = self.plan(), blocks = self.planBlocks(), i = parseInt(self.planIndex(), 10) || 0;
             if (!p || !blocks.length) return "";
             var b = blocks[Math.min(i, blocks.length - 1)], t = p.totals || {};
-            return format(self.msg("afterlayer"), {layer: b[0], cells: b[1].length, ids: b[1].join(", ")}) + " — " +
-                format(self.msg("plantotal"), {blocks: t.blocks, cells: t.cells_injected,
-                                               ml: (t.liquid_ml || 0).toFixed(2),
-                                               minutes: Math.round((t.added_time_s || 0) / 60)});
+            var text = format(self.msg("afterlayer"), {layer: b[0], cells: b[1].length, ids: b[1].join(", ")}) +
+                " — " + format(self.msg("plantotal"), {blocks: t.blocks, cells: t.cells_injected,
+                                                       ml: (t.liquid_ml || 0).toFixed(2),
+                                                       minutes: Math.round((t.added_time_s || 0) / 60)});
+            var paper = p.strategies && p.strategies.fewest_stops && p.strategies.highest;
+            if (paper) {  // planned with fewest_stops: what the paper's rule would have cost
+                text += " " + format(self.msg("paperrule"), {blocks: paper.blocks,
+                                                             minutes: Math.round(paper.added_time_s / 60),
+                                                             ml: paper.purge_ml.toFixed(2)});
+            }
+            return text;
         });
         self.refreshProcessed = function () {
             api.processed().done(function (response) {
