@@ -7,6 +7,7 @@ Files, all in the model's coordinates (mm):
   warnings and the format version.
 """
 
+import io
 import json
 import os
 import re
@@ -331,33 +332,21 @@ def read_3mf(path, arrays=False):
                 data = handle.read(MAX_3MF_MODEL + 1)
             if len(data) > MAX_3MF_MODEL:
                 raise DesignError("%s unpacks to more than %d MB" % (what, MAX_3MF_MODEL >> 20))
-            root = ElementTree.fromstring(data)
+            objects, items = _parse_model(data)
             del data
+    except DesignError:
+        raise
     except (OSError, zipfile.BadZipFile, ElementTree.ParseError, NotImplementedError, EOFError) as exc:
         raise DesignError("cannot read %s: %s" % (what, exc)) from None
-    ns = {"m": root.tag[1:].split("}")[0]} if root.tag.startswith("{") else {"m": ""}
-    q = (lambda tag: "{%s}%s" % (ns["m"], tag)) if ns["m"] else (lambda tag: tag)
+    except (TypeError, ValueError) as exc:  # a missing or non-numeric attribute
+        raise DesignError("cannot read %s: %s" % (what, str(exc)[:200])) from None
     try:
-        objects = {}
-        for obj in root.iter(q("object")):
-            mesh = obj.find(q("mesh"))
-            if mesh is None:
-                continue
-            verts = np.array([[float(v.get("x")), float(v.get("y")), float(v.get("z"))]
-                              for v in mesh.find(q("vertices"))], dtype=np.float64).reshape(-1, 3)
-            faces = np.array([[int(t.get("v1")), int(t.get("v2")), int(t.get("v3"))]
-                              for t in mesh.find(q("triangles"))], dtype=np.int64).reshape(-1, 3)
-            if not np.isfinite(verts).all() or (len(faces) and (faces.min() < 0 or faces.max() >= len(verts))):
-                raise ValueError("object %s has vertices that are not numbers or triangles without vertices"
-                                 % str(obj.get("id"))[:20])
-            objects[obj.get("id")] = (obj.get("name") or "object-%s" % obj.get("id"), verts, faces)
         result = {}
-        for item in root.iter(q("item")):
-            entry = objects.get(item.get("objectid"))
+        for objectid, transform in items:
+            entry = objects.get(objectid)
             if entry is None:
                 continue
             name, verts, faces = entry
-            transform = item.get("transform")
             if transform:
                 t = np.array([float(v) for v in transform.split()]).reshape(4, 3)
                 verts = verts @ t[:3] + t[3]
@@ -367,9 +356,37 @@ def read_3mf(path, arrays=False):
                 import trimesh
 
                 result[name] = trimesh.Trimesh(verts, faces, process=False)
-    except (TypeError, ValueError) as exc:  # a missing or non-numeric attribute, a broken transform
+    except (TypeError, ValueError) as exc:  # a broken transform
         raise DesignError("cannot read %s: %s" % (what, str(exc)[:200])) from None
     return result
+
+
+def _parse_model(data):
+    """({object id: (name, vertices (n, 3) float, faces (m, 3) int)}, [(object id, transform)]) of a
+    3MF model's XML, read as a stream: each vertex and triangle element is dropped once read, so a
+    file of many cells never stands in memory as a tree."""
+    objects, items = {}, []
+    verts, faces = [], []
+    for _, elem in ElementTree.iterparse(io.BytesIO(data), events=("end",)):
+        tag = elem.tag.rsplit("}", 1)[-1]
+        if tag == "vertex":
+            verts.append((float(elem.get("x")), float(elem.get("y")), float(elem.get("z"))))
+        elif tag == "triangle":
+            faces.append((int(elem.get("v1")), int(elem.get("v2")), int(elem.get("v3"))))
+        elif tag == "object":
+            v = np.array(verts, dtype=np.float64).reshape(-1, 3)
+            f = np.array(faces, dtype=np.int64).reshape(-1, 3)
+            verts, faces = [], []
+            if not np.isfinite(v).all() or (len(f) and (f.min() < 0 or f.max() >= len(v))):
+                raise ValueError("object %s has vertices that are not numbers or triangles without vertices"
+                                 % str(elem.get("id"))[:20])
+            if len(v) or len(f):
+                objects[elem.get("id")] = (elem.get("name") or "object-%s" % elem.get("id"), v, f)
+        elif tag == "item":
+            items.append((elem.get("objectid"), elem.get("transform")))
+        if tag in ("vertex", "triangle", "object", "vertices", "triangles", "mesh"):
+            elem.clear()
+    return objects, items
 
 
 def _plain(value):
