@@ -112,7 +112,9 @@ class Editor:
         with self._lock:
             return dict(self._job) if self._job else None
 
-    def start(self, path, params, gauge, max_faces, name, model_name, layer_height=0.2, timeout=1800, owner=None):
+    def start(self, path, params, gauge, max_faces, name, model_name, layer_height=0.2, timeout=1800, owner=None,
+              settings=None):
+        """Start generating a design; `settings`: the engine settings (nested) its figures use."""
         with self._lock:
             if self._job and self._job["state"] == "running":
                 raise EditorError("a design is being generated already; cancel it or wait")
@@ -132,7 +134,7 @@ class Editor:
                 raise EditorError(self._job["error"]) from None
             self._proc = proc
         req = {"path": path, "params": params, "gauge": gauge, "max_faces": max_faces, "out": out, "name": name,
-               "model_name": model_name, "label": model_name, "layer_height": layer_height}
+               "model_name": model_name, "label": model_name, "layer_height": layer_height, "settings": settings}
         thread = threading.Thread(target=self._run, args=(job_id, proc, req, out, timeout, log), daemon=True)
         thread.start()
         self._on_update(self.job())

@@ -79,7 +79,8 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         name = safe_name(data.get("name") or os.path.splitext(os.path.basename(path))[0])
         job = self._editor.start(disk, params, settings["injector.needle_gauge"], self._config.get("editor.max_faces"),
                                  name, path, layer_height=slicer.DEFAULT_PROFILE["layer_height"],
-                                 timeout=self._config.get("editor.timeout"), owner=user_name())
+                                 timeout=self._config.get("editor.timeout"), owner=user_name(),
+                                 settings=settings.as_nested())
         return flask.jsonify(public(job))
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/job", methods=["GET"])

@@ -121,6 +121,18 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
             "figures": figures}
 
 
+def _strategy(chosen, layer_height, settings):
+    """Blocks, added time, purge and fill of one choice of layers ({cell id: Injection})."""
+    from .engine.estimate import figures
+
+    picks = list(chosen.values())
+    out = figures([i.z for i in picks], [i.volume for i in picks], layer_height, settings, xy=[(i.x, i.y) for i in picks])
+    fills = [i.fill for i in picks]
+    out.update(fill_min=round(min(fills), 3) if fills else None, fill_mean=round(sum(fills) / len(fills), 3) if fills
+               else None)
+    return out
+
+
 def serve():
     from .worker import reply
 
@@ -144,7 +156,10 @@ def generate(req, say):
     """One design from `req`, its stages told through `say`; the result message (errors raise)."""
     from geometry import job, load, needle
     from geometry.bundle import load_design
-    from geometry.injection import injectable, printed_layers
+    from geometry.injection import injection_window, printed_layers
+
+    from .engine.plan import fewest_stops
+    from .engine.settings import Settings
 
     shares = dict(STAGES)
 
@@ -166,17 +181,26 @@ def generate(req, say):
     od = needle.outer_diameter(params["needle_gauge"])
     adjusted = set(design.parameters.get("adjusted") or [])
     shift = np.asarray(summary["shift"], dtype=float)
-    cells, positions, counts = [], [], []
+    settings = Settings.from_mapping(req.get("settings") or {})
+    cells, positions, counts, windows = [], [], [], {}
     for c in design.cells:
-        found = injectable(solids[c["id"]], layers, od)
-        cells.append({"id": c["id"], "status": "not_injectable" if found is not True else
+        found = injection_window(solids[c["id"]], layers, od, settings["planning.min_fill"])
+        ok = isinstance(found, list)
+        if ok:
+            windows[c["id"]] = found
+        cells.append({"id": c["id"], "status": "not_injectable" if not ok else
                       "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
-                      "reason": None if found is True else found})
+                      "reason": None if ok else found.reason})
         mesh_c = solids[c["id"]].to_mesh()
         # in the model's frame, where the editor draws the model
         positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
         counts.append(len(positions[-1]))
     summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
+    # what the two planning strategies would give at the slicer's layer height (the editor shows both)
+    layer = float(req.get("layer_height") or 0.2)
+    summary["strategies"] = {name: _strategy(chosen, layer, settings) for name, chosen in
+                             (("highest", {cid: w[0] for cid, w in windows.items()}),
+                              ("fewest_stops", fewest_stops(windows)))}
     flat = np.vstack(positions) if positions else np.zeros((0, 3))
     return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": _b64(flat, "<f4"),
             "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist()}

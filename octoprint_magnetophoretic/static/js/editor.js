@@ -28,6 +28,7 @@ $(function () {
             afterlayer: gettext("After layer {layer}: {cells} cells ({ids})"),
             summary: gettext("{cells} cells ({adjusted} adjusted, {dropped} dropped, {injectable} injectable), {ml} ml in the cells; body {triangles} triangles; worst offset deviation {dev} mm."),
             plantotal: gettext("{blocks} injection stops, {cells} cells, {ml} ml, {minutes} min added."),
+            strategies: gettext("Injections with the paper's rule: {hblocks} stops, +{hmin} min, {hml} ml purged, cells {hfill} % full; with the fewest stops: {fblocks} stops, +{fmin} min, {fml} ml purged, cells {ffill} % full (setting Planning: Injection layers)."),
             paperrule: gettext("(The paper's rule, each cell at its highest layer: {blocks} stops, {minutes} min, {ml} ml purged.)")
         });
     }
@@ -122,9 +123,17 @@ $(function () {
             var r = self.result();
             if (!r || !r.summary) return "";
             var s = r.summary;
-            return format(self.msg("summary"), {cells: s.cells, adjusted: s.adjusted, dropped: s.dropped,
-                                                injectable: s.injectable, ml: s.liquid_ml.toFixed(2),
-                                                triangles: s.triangles, dev: s.deviation_mm.toFixed(2)});
+            var text = format(self.msg("summary"), {cells: s.cells, adjusted: s.adjusted, dropped: s.dropped,
+                                                    injectable: s.injectable, ml: s.liquid_ml.toFixed(2),
+                                                    triangles: s.triangles, dev: s.deviation_mm.toFixed(2)});
+            var h = s.strategies && s.strategies.highest, f = s.strategies && s.strategies.fewest_stops;
+            if (h && f) {  // the two planning strategies, for the setting Planning > Injection layers
+                text += " " + format(self.msg("strategies"), {
+                    hblocks: h.blocks, hmin: Math.round(h.added_s / 60), hml: h.purge_ml.toFixed(2),
+                    hfill: Math.round(100 * (h.fill_mean || 0)), fblocks: f.blocks, fmin: Math.round(f.added_s / 60),
+                    fml: f.purge_ml.toFixed(2), ffill: Math.round(100 * (f.fill_mean || 0))});
+            }
+            return text;
         };
         self.downloadUrl = function (kind) {
             var r = self.result();
