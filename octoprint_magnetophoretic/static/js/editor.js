@@ -1,7 +1,7 @@
 /*
  * Magnetophoretic: the design editor tab (model -> cells preview -> generate -> slice -> print).
- * Its view model; the 3D view is editor_view.js, the server's routes editor_api.js, the plan chart
- * a binding in editor_plan.js.
+ * Its view model; the parameter fields are editor_fields.js, the 3D view editor_view.js, the
+ * server's routes editor_api.js, the plan view and its chart editor_plan.js.
  */
 $(function () {
     var M = window.MagnetophoreticEditor, View = M.View, decode = M.decode, format = M.format, api = M.api;
@@ -301,52 +301,8 @@ $(function () {
             });
         };
 
-        /* -- layer view of a processed file's plan */
-        self.planBlocks = ko.pureComputed(function () {
-            var p = self.plan();
-            return p ? p.plan : [];
-        });
-        self.planText = ko.pureComputed(function () {
-            var p = self.plan(), blocks = self.planBlocks(), i = parseInt(self.planIndex(), 10) || 0;
-            if (!p || !blocks.length) return "";
-            var b = blocks[Math.min(i, blocks.length - 1)], t = p.totals || {};
-            var text = format(self.msg("afterlayer"), {layer: b[0], cells: b[1].length, ids: b[1].join(", ")}) +
-                " — " + format(self.msg("plantotal"), {blocks: t.blocks, cells: t.cells_injected,
-                                                       ml: (t.liquid_ml || 0).toFixed(2),
-                                                       minutes: Math.round((t.added_time_s || 0) / 60)});
-            var paper = p.strategies && p.strategies.fewest_stops && p.strategies.highest;
-            if (paper) {  // planned with fewest_stops: what the paper's rule would have cost
-                text += " " + format(self.msg("paperrule"), {blocks: paper.blocks,
-                                                             minutes: Math.round(paper.added_time_s / 60),
-                                                             ml: paper.purge_ml.toFixed(2)});
-            }
-            return text;
-        });
-        self.refreshProcessed = function () {
-            api.processed().done(function (response) {
-                var current = self.planPath();
-                self.processedFiles(response.files);
-                if (current) self.planPath(current);
-            });
-        };
-        self.planPath.subscribe(function (path) {
-            self.plan(null);
-            if (!path) return;
-            api.plan(path).done(function (response) {
-                self.plan(response);
-                self.planIndex(0);
-            }).fail(function (xhr) { self.error(self.requestError(xhr)); });
-        });
-        self.planIndex.subscribe(function () { self.highlightPlan(); });
-        self.highlightPlan = function () {
-            var p = self.plan(), r = self.result();
-            if (!p || !r || p.design !== r.design_id || !self.view || !self.view.ready || !self.cellData) return;
-            var b = p.plan[Math.min(parseInt(self.planIndex(), 10) || 0, p.plan.length - 1)];
-            var on = {};
-            b[1].forEach(function (id) { on[id] = true; });
-            var flags = self.cellIds.map(function (id) { return !!on[id]; });
-            self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status, flags);
-        };
+        /* -- layer view of a processed file's plan: editor_plan.js */
+        M.addPlan(self);
 
         /* -- lifecycle */
         self.start = function () {
