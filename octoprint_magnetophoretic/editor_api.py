@@ -20,6 +20,7 @@ from geometry.bundle import DesignError, safe_name
 from . import slicer
 from .api import replies, user_name
 from .errors import BadRequest, NotFound
+from .processing import TOTALS
 from .slicing import SLICER
 
 #: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).
@@ -133,9 +134,8 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         except DesignError:
             pass
         analysis = (self._file_manager.get_metadata("local", path) or {}).get("analysis") or {}
-        totals = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
         return flask.jsonify({"path": path, "design": meta.get("design"), "plan": meta["plan"],
-                              "totals": {k: meta.get(k) for k in totals}, "strategies": meta.get("strategies"),
+                              "totals": {k: meta.get(k) for k in TOTALS}, "strategies": meta.get("strategies"),
                               "centres": cells, "print_time_s": analysis.get("estimatedPrintTime")})
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/processed", methods=["GET"])

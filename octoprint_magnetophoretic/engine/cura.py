@@ -20,7 +20,6 @@ from .text import shown
 
 #: Where each section after the start G-code begins.
 SECTION = b"\n;LAYER:"
-_LAYER = SECTION
 # Commands that change modes or positions in ways the fast path does not follow. Cura writes
 # commands upper-case at the start of a line; anything else takes the exact path.
 _SPECIAL = re.compile(rb"\n(?:G9[0-2]|G1[01]|G[23] |G28|M8[23]|T\d)")
@@ -104,7 +103,7 @@ class Scanner:
             self.processed = True
         if b";LAYER_COUNT:" in data:
             self.groups += data.count(b";LAYER_COUNT:")
-        if not data.startswith(_LAYER):
+        if not data.startswith(SECTION):
             self._slow(data)  # start G-code
             if final:
                 raise GcodeError("the file has no ;LAYER: markers, so its layers cannot be found "
@@ -295,7 +294,7 @@ def _cura_settings(tail):
 def _layer_number(data):
     stop = data.find(b"\n", 1)
     try:
-        return int(data[len(_LAYER):stop if stop > 0 else None].strip())
+        return int(data[len(SECTION):stop if stop > 0 else None].strip())
     except ValueError:
         raise GcodeError("malformed layer marker %s" % shown(data[1:stop], 40)) from None
 

@@ -33,11 +33,6 @@ def groups(tops, layer_height):
     return dict(sorted(out.items()))
 
 
-def block_heights(tops, layer_height):
-    """Heights (mm) of the injection blocks, in print order."""
-    return [(k + 1) * layer_height for k in groups(tops, layer_height)]
-
-
 def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacing=5.0):
     """Estimated seconds the injection blocks add to a print: every block's phases on a counting
     writer, its cells in the plan's travel order (`plan.order_cells`).

@@ -57,14 +57,10 @@ class Scan:
     def footprint(self):
         """[minx, miny, maxx, maxy] of everything printed (outer walls, skirt, brim, support)."""
         return union_boxes([layer.outline for layer in self.layers if layer.outline] +
-                      [b for layer in self.layers for b in layer.walls.values()])
-
-
-#: Files at least this large are scanned by two processes (this one and a forked child).
+                           [b for layer in self.layers for b in layer.walls.values()])
 
 
 # boxes are [minx, miny, maxx, maxy] in mm; None is the empty box
-
 def grow_box(box, x0, y0, x1, y1):
     if box is None:
         return [x0, y0, x1, y1]

@@ -81,6 +81,7 @@ def make_plan(scan, design, settings):
             skipped.append((cell["id"], "its opening is in the body's last layer, so nothing would close it"))
         else:
             windows[cell["id"]] = injection_window(solid, layers, od, min_fill, found) if fewest else [found]
+
     def target(cid, found):
         return Target(cid, found.x, found.y, found.z, found.volume, reg.layers[found.layer][0].index, found.opening,
                       found.fill, layers[found.layer][1])

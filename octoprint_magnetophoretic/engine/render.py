@@ -68,11 +68,15 @@ def render_block(block, state, plan, settings):
     label = "block after layer %d" % block.layer.number
     if state.z is None or state.x is None or state.y is None:
         raise RenderError("%s: the head's position is unknown at the insertion point" % label)
-    tray_top = None if plan.tray_top is None else min(plan.tray_top, block.top)
-    obstacles = Obstacles(footprint=plan.footprint, top=block.top, tray=plan.tray, tray_top=tray_top)
+    obstacles = Obstacles(footprint=plan.footprint, top=block.top, tray=plan.tray, tray_top=_tray_top(plan, block))
     w = CheckedWriter(settings, obstacles, state, label)
     write_block(w, block, state, plan, settings)
     return w.lines, w.seconds
+
+
+def _tray_top(plan, block):
+    """How high the printed dump tray stands when `block` runs (None: no tray), mm."""
+    return None if plan.tray_top is None else min(plan.tray_top, block.top)
 
 
 def write_block(w, block, state, plan, settings):
@@ -99,8 +103,7 @@ def write_block(w, block, state, plan, settings):
     fork.down(w, s, state)
     # nothing of the block may start below the safe height the fork moves may have left
     w.move(z=max(w.z, z_down), speed=zs, why="rise after fork")
-    tray_top = None if plan.tray_top is None else min(plan.tray_top, block.top)
-    tip_z = plan.dump_z if plan.dump_z is not None else tray_top + s["dump.clearance"]
+    tip_z = plan.dump_z if plan.dump_z is not None else _tray_top(plan, block) + s["dump.clearance"]
     dump.purge(w, s, plan.dump_tip, tip_z, z_down)
     for cell in cells:
         w.mark("INJECT cell=%d volume_ul=%s x=%s y=%s z=%s" % (cell.id, num(cell.volume, 2), num(cell.x),

@@ -9,15 +9,14 @@ import os
 import pickle
 import threading
 
-from .cura import SECTION as _LAYER
+from .cura import SECTION
 from .cura import Scanner as _Scanner
 from .cura import read_header as _check_header
 from .layers import ForeignGcode, GcodeError, Layer, Scan  # noqa: F401 (this module's API)
 
 CHUNK = 4 << 20
 HEAD_BYTES = 64 << 10
-
-
+#: Files at least this large are scanned by two processes (this one and a forked child).
 PARALLEL_MIN = 24 << 20
 
 
@@ -62,14 +61,14 @@ def _feed(handle, scanner, start, stop, progress, size, final):
         if not chunk:
             scanner.section(data, pending_offset, final=final)
             return
-        cut = data.rfind(_LAYER)
+        cut = data.rfind(SECTION)
         if cut <= 0:
             pending = data
             continue
         # sections begin at b"\n;LAYER:"; keep the last (perhaps incomplete) one pending
         at = 0
         while True:
-            nxt = data.find(_LAYER, at + 1)
+            nxt = data.find(SECTION, at + 1)
             if nxt < 0 or nxt > cut:
                 break
             scanner.section(data[at:nxt], pending_offset + at, final=False)
@@ -90,7 +89,7 @@ def _split_point(handle, size):
     """Offset of the newline of a ;LAYER: marker near the middle of the file, or None."""
     handle.seek(size // 2)
     data = handle.read(CHUNK)
-    found = data.find(_LAYER)
+    found = data.find(SECTION)
     if found < 0:
         return None
     return size // 2 + found
