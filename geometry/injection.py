@@ -8,6 +8,11 @@ layer top; the volume is the cell's volume below the layer top.
 The opening of a layer is taken at the layer's slicing plane (its middle), which is where Cura
 cut the outline it printed. `injection_window` lists every layer below the paper's that would do
 as well (the opening still wide enough, enough volume below), for plans with fewer stops.
+
+The answers are those of looking at every layer (tests/test_injection.py), at a fraction of the
+cost: the volume below comes from the cell's triangles in closed form (`Surfaces`, many cells and
+heights in one pass), and cheap upper bounds on an opening (its widths, its area, its convex hull)
+rule out most sections before a circle is searched in one.
 """
 
 from dataclasses import dataclass
@@ -67,50 +72,112 @@ def find_injection(cell, layers, needle_od, min_fill=0.8):
     -------
     Injection or NotInjectable
     """
-    total = cell.volume()
-    if total <= 0:
-        return NotInjectable("the cell has no volume")
-    bbox = cell.bounding_box()
-    zmin, zmax = bbox[2], bbox[5]
+    return find_injections([cell], layers, needle_od, min_fill)[0]
+
+
+def find_injections(cells, layers, needle_od, min_fill=0.8):
+    """`find_injection` for each of `cells` ([manifold3d.Manifold]): [Injection or NotInjectable].
+
+    The search goes top down to the first opening wider than the needle. Every cell's first
+    `SEARCH_RUN` layers are bounded together (`Surfaces`: one pass over all their triangles), the
+    sections whose bound could hold the needle are searched for a circle, and the volume below
+    (which only shrinks going down) is taken at each opening found, for all cells at once. A cell
+    found deeper, or lacking the volume there, goes on alone (`_search_on`).
+    """
     layers = np.asarray(layers, dtype=np.float64).reshape(-1, 2)
     mids = layers[:, 0] - layers[:, 1] / 2.0
-    candidates = np.nonzero((mids > zmin) & (mids < zmax))[0]
-    if len(candidates) == 0:
-        return NotInjectable("no printed layer cuts the cell (%.2f..%.2f mm)" % (zmin, zmax))
-    order = candidates[np.argsort(-layers[candidates, 0], kind="stable")]
-    threshold = min_fill * total
-
-    def below(k):
-        """The cell's volume below the top of the k-th layer of `order`."""
-        top = float(layers[order[k], 0])
-        return cell.trim_by_plane([0.0, 0.0, -1.0], -top).volume() if top < zmax else total
-
-    # Top down to the first opening wider than the needle. The volume below only shrinks going
-    # down, so it is taken where an opening is wide enough (and every CHECK_EVERY layers, to stop
-    # early) instead of at every layer; and a section whose area could not hold the needle's
-    # circle (diameter <= 2 sqrt(A / pi)) is not searched for one. Same plan as looking at each.
-    skipped = []  # (k, slicing height) of sections only bounded, searched if the reason needs them
-    for k, i in enumerate(order):
-        top, thick = float(layers[i, 0]), float(layers[i, 1])
-        if k and k % CHECK_EVERY == 0 and below(k) < threshold:
-            return _not_injectable(cell, order, k, below, threshold, skipped, needle_od, min_fill)
-        mid = top - thick / 2.0
-        if 2.0 * np.sqrt(max(cell.slice(mid).area(), 0.0) / np.pi) <= needle_od:
-            skipped.append((k, mid))
+    results = [None] * len(cells)
+    searched = []  # (index, cell, total, top, order)
+    for n, cell in enumerate(cells):
+        total = cell.volume()
+        if total <= 0:
+            results[n] = NotInjectable("the cell has no volume")
             continue
-        centre, diameter = _inscribed(section_polygons(cell, mid))
-        if diameter > needle_od:
-            volume = below(k)
-            if volume < threshold:
-                return _not_injectable(cell, order, k, below, threshold, skipped, needle_od, min_fill)
-            return Injection(layer=int(i), x=centre[0], y=centre[1], z=top, volume=volume, opening=diameter,
-                             fill=volume / total)
-        skipped.append((k, mid, diameter))
-    return _not_injectable(cell, order, len(order), below, threshold, skipped, needle_od, min_fill)
+        bbox = cell.bounding_box()
+        candidates = np.nonzero((mids > bbox[2]) & (mids < bbox[5]))[0]
+        if len(candidates) == 0:
+            results[n] = NotInjectable("no printed layer cuts the cell (%.2f..%.2f mm)" % (bbox[2], bbox[5]))
+            continue
+        searched.append((n, cell, total, bbox[5], candidates[np.argsort(-layers[candidates, 0], kind="stable")]))
+    for start in range(0, len(searched), BATCH_CELLS):
+        batch = searched[start:start + BATCH_CELLS]
+        surfaces = Surfaces([b[1] for b in batch], [b[3] for b in batch], [b[2] for b in batch])
+        first = np.full((len(batch), SEARCH_RUN), np.nan)
+        for row, (_, _, _, _, order) in enumerate(batch):
+            first[row, :min(len(order), SEARCH_RUN)] = mids[order[:SEARCH_RUN]]
+        bounds = surfaces.opening_bound(first, needle_od)
+        found = []  # (row, layer index, centre, diameter)
+        for row, (n, cell, total, _, order) in enumerate(batch):
+            for k in np.nonzero(bounds[row] > needle_od)[0]:
+                centre, diameter = _inscribed(section_polygons(cell, mids[order[k]]), needle_od)
+                if diameter > needle_od:
+                    found.append((row, order[k], centre, diameter))
+                    break
+            else:
+                results[n] = _search_on(cell, total, surfaces.one(row), layers, order, SEARCH_RUN, needle_od,
+                                        min_fill)
+        if not found:
+            continue
+        tops = np.full((len(batch), 1), np.nan)
+        for row, i, _, _ in found:
+            tops[row, 0] = layers[i, 0]
+        volumes = surfaces.below(tops)[:, 0]
+        for row, i, centre, diameter in found:
+            n, cell, total, _, order = batch[row]
+            volume = float(volumes[row])
+            if volume < min_fill * total:
+                results[n] = _not_injectable(cell, total, surfaces.one(row), layers, order, needle_od, min_fill)
+            else:
+                results[n] = Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]), volume=volume,
+                                       opening=diameter, fill=volume / total)
+    return results
 
 
-#: How many layers the search goes down between looks at the volume below.
-CHECK_EVERY = 8
+#: Layers whose opening bounds are taken at once in the search down a cell.
+SEARCH_RUN = 24
+#: Cells bounded together (their triangles times SEARCH_RUN planes are in memory at once).
+BATCH_CELLS = 50
+
+
+def _search_on(cell, total, surface, layers, order, run, needle_od, min_fill):
+    """`find_injection` for a cell whose first `run` layers of `order` (top down) have no opening
+    wide enough: the next runs, each ended by a look at the volume below to stop early."""
+    mids = layers[:, 0] - layers[:, 1] / 2.0
+    threshold = min_fill * total
+    while run < len(order) and surface.below(layers[order[run - 1], 0]) >= threshold:
+        ks = np.arange(run, min(run + SEARCH_RUN, len(order)))
+        for k in ks[surface.opening_bound(mids[order[ks]], needle_od) > needle_od]:
+            centre, diameter = _inscribed(section_polygons(cell, mids[order[k]]), needle_od)
+            if diameter > needle_od:
+                i = order[k]
+                volume = surface.below(layers[i, 0])
+                if volume < threshold:
+                    break
+                return Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]), volume=volume,
+                                 opening=diameter, fill=volume / total)
+        else:
+            run += SEARCH_RUN
+            continue
+        break
+    return _not_injectable(cell, total, surface, layers, order, needle_od, min_fill)
+
+
+def _not_injectable(cell, total, surface, layers, order, needle_od, min_fill):
+    """The reason for a cell without an opening wider than the needle while `min_fill` of it lies
+    below: the widest opening over the layers with enough below (the first `enough` of `order`),
+    sections taken by falling bound until no bound beats the widest."""
+    mids = layers[:, 0] - layers[:, 1] / 2.0
+    volume = surface.below(layers[order, 0])
+    ok = volume >= min_fill * total
+    enough = len(order) if ok.all() else int(np.argmin(ok))
+    bound = surface.opening_bound(mids[order[:enough]])
+    widest = 0.0
+    for k in np.argsort(-bound, kind="stable"):
+        if bound[k] <= widest:
+            break
+        widest = max(widest, _inscribed(section_polygons(cell, mids[order[k]]), widest)[1])
+    return NotInjectable("no opening is wider than the needle (%.2f mm) while %d %% of the cell lies below; "
+                         "the widest is %.2f mm" % (needle_od, round(min_fill * 100), widest))
 
 
 def injection_window(cell, layers, needle_od, min_fill=0.8, highest=None):
@@ -125,54 +192,174 @@ def injection_window(cell, layers, needle_od, min_fill=0.8, highest=None):
         return found
     layers = np.asarray(layers, dtype=np.float64).reshape(-1, 2)
     total = cell.volume()
-    threshold = min_fill * total
+    bbox = cell.bounding_box()
+    below = np.arange(found.layer - 1, -1, -1)  # layers are in print order: the ones under it, going down
+    mids = layers[below, 0] - layers[below, 1] / 2.0
+    if (mids <= bbox[2]).any():
+        below = below[:int(np.argmax(mids <= bbox[2]))]
     window = [found]
-    bottom = cell.bounding_box()[2]
-    i = found.layer - 1  # layers are in print order: the next one down
-    while i >= 0:
-        top, thick = float(layers[i, 0]), float(layers[i, 1])
-        mid = top - thick / 2.0
-        if mid <= bottom or 2.0 * np.sqrt(max(cell.slice(mid).area(), 0.0) / np.pi) <= needle_od:
+    if len(below) == 0:
+        return window
+    surface = Surfaces([cell], [bbox[5]], [total]).one(0)
+    volume = surface.below(layers[below, 0])
+    bound = surface.opening_bound(mids[:len(below)], needle_od)
+    for k, i in enumerate(below):
+        if bound[k] <= needle_od or volume[k] < min_fill * total:
             break
-        centre, diameter = _inscribed(section_polygons(cell, mid))
+        top = float(layers[i, 0])
+        centre, diameter = _inscribed(section_polygons(cell, mids[k]), needle_od)
         if diameter <= needle_od:
             break
-        volume = cell.trim_by_plane([0.0, 0.0, -1.0], -top).volume()
-        if volume < threshold:
-            break
-        window.append(Injection(layer=i, x=centre[0], y=centre[1], z=top, volume=volume, opening=diameter,
-                                fill=volume / total))
-        i -= 1
+        window.append(Injection(layer=int(i), x=centre[0], y=centre[1], z=top, volume=float(volume[k]),
+                                opening=diameter, fill=float(volume[k]) / total))
     return window
 
 
-def _not_injectable(cell, order, stop, below, threshold, seen, needle_od, min_fill):
-    """The reason for a cell whose search ended at the `stop`-th layer of `order` without a wide
-    enough opening while `threshold` of its volume lay below: the widest opening over the layers
-    that still have it below (the first layer without it found by bisection)."""
-    lo, hi = 0, stop  # the search ended at `stop`: the layers from there down lack the volume (or end)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if below(mid) >= threshold:
-            lo = mid + 1
-        else:
-            hi = mid
-    widest = 0.0
-    for entry in seen:
-        if entry[0] < lo:
-            widest = max(widest, entry[2] if len(entry) > 2 else _inscribed(section_polygons(cell, entry[1]))[1])
-    return NotInjectable("no opening is wider than the needle (%.2f mm) while %d %% of the cell lies below; "
-                         "the widest is %.2f mm" % (needle_od, round(min_fill * 100), widest))
+#: Directions (radians) of the widths that bound an opening: no circle inside a section is wider
+#: than the section's extent along any direction.
+_WIDTH_ANGLES = np.linspace(0.0, np.pi, 12, endpoint=False)
+#: Bounds are widened by this (mm) so that rounding never skips an opening the search would take.
+_BOUND_SLACK = 1e-6
 
 
-def _inscribed(area):
-    """Centre (x, y) and diameter of the largest circle inside the shapely `area`."""
+class Surfaces:
+    """Closed cells' triangles, for quantities at many heights at once: the exact volume below a
+    plane and an upper bound on the widest circle inside a cross-section.
+
+    The volume below z = t is the divergence theorem for the field (0, 0, z - t), which vanishes on
+    the cut: the sum over the triangles' parts below the plane of (signed area in XY) x (centroid
+    z - t). A section's bound is the least of its widths over `_WIDTH_ANGLES` and the diameter of
+    the circle of its area.
+
+    `solids`: [manifold3d.Manifold]; `tops` and `totals`: their tops (mm) and volumes (mm³), all of
+    a solid being below at and above its top. Heights are given per solid: (solids, k) arrays,
+    NaN where a solid has fewer.
+    """
+
+    def __init__(self, solids, tops, totals):
+        tris = []
+        for solid in solids:
+            mesh = solid.to_mesh64()
+            verts = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+            tris.append(verts[np.asarray(mesh.tri_verts, dtype=np.int64)])
+        self.tri = np.concatenate(tris) if tris else np.zeros((0, 3, 3))      # (F, 3, 3)
+        self.owner = np.repeat(np.arange(len(tris)), [len(t) for t in tris])  # (F,) solid of each
+        a, b, c = self.tri[:, 0], self.tri[:, 1], self.tri[:, 2]
+        self.area = 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+        self.zbar = self.tri[:, :, 2].mean(axis=1)
+        self.moment = self.area * self.zbar
+        self.top = np.asarray(tops, dtype=np.float64)
+        self.total = np.asarray(totals, dtype=np.float64)
+
+    def one(self, row):
+        """The same quantities for solid `row` alone, at heights (k,)."""
+        return _One(self, row)
+
+    def _cut(self, planes):
+        """Where the planes z = planes (solids, k) cut their solid's triangles: (flat index
+        (m,) = column x solids + solid, ascending; lone corner a, the other two b and c in the
+        triangle's order (m, 3) each; a below the plane (m,) bool; triangle (m,)), and the
+        whole triangles below each plane: (sum of signed XY area, of area x centroid z), (solids, k)
+        each. Each plane separates a from b and c."""
+        planes = np.asarray(planes, dtype=np.float64)
+        solids, k = planes.shape
+        under = self.tri[:, :, 2][:, :, None] <= planes[self.owner][:, None, :]  # (F, 3, k); NaN: never
+        count = under.sum(axis=1, dtype=np.int8)                                   # (F, k)
+        col, f = np.nonzero(((count == 1) | (count == 2)).T)
+        alone_under = count[f, col] == 1
+        corner = np.argmax(under[f, :, col] == alone_under[:, None], axis=1)
+        a, b, c = self.tri[f, corner], self.tri[f, (corner + 1) % 3], self.tri[f, (corner + 2) % 3]
+        fcol, ff = np.nonzero((count == 3).T)
+        key = fcol * solids + self.owner[ff]
+        whole = [np.bincount(key, weights=w[ff], minlength=solids * k).reshape(k, solids).T
+                 for w in (self.area, self.moment)]
+        return col * solids + self.owner[f], a, b, c, alone_under, f, whole
+
+    def below(self, tops):
+        """(solids, k) float: mm³ of each solid below its heights `tops` (solids, k) mm."""
+        tops = np.asarray(tops, dtype=np.float64)
+        solids, k = tops.shape
+        flat, a, b, c, alone_under, f, (area, moment) = self._cut(tops)
+        t = tops.T.ravel()[flat]
+        pab = a + ((t - a[:, 2]) / (b[:, 2] - a[:, 2]))[:, None] * (b - a)
+        pac = a + ((t - a[:, 2]) / (c[:, 2] - a[:, 2]))[:, None] * (c - a)
+        # the corner triangle (a, pab, pac) keeps the triangle's orientation; with a above the
+        # plane the part below is the whole triangle less it
+        corner_area = 0.5 * ((pab[:, 0] - a[:, 0]) * (pac[:, 1] - a[:, 1]) - (pab[:, 1] - a[:, 1]) * (pac[:, 0] - a[:, 0]))
+        corner = corner_area * ((a[:, 2] + pab[:, 2] + pac[:, 2]) / 3.0 - t)
+        part = np.where(alone_under, corner, self.area[f] * (self.zbar[f] - t) - corner)
+        cut = np.bincount(flat, weights=part, minlength=solids * k).reshape(k, solids).T
+        volume = moment - area * tops + cut
+        return np.where(tops < self.top[:, None], volume, self.total[:, None])
+
+    def opening_bound(self, heights, floor=0.0):
+        """(solids, k) float: an upper bound (mm) on the diameter of any circle inside each
+        solid's section at its heights `heights` (solids, k) mm. Where the circle of the section's
+        area is no wider than `floor` (mm), that is the bound (the widths are not taken)."""
+        heights = np.asarray(heights, dtype=np.float64)
+        solids, k = heights.shape
+        flat, a, b, c, alone_under, _, _ = self._cut(heights)
+        out = np.zeros(solids * k)
+        if len(flat):
+            t = heights.T.ravel()[flat]
+            pab = a[:, :2] + ((t - a[:, 2]) / (b[:, 2] - a[:, 2]))[:, None] * (b[:, :2] - a[:, :2])
+            pac = a[:, :2] + ((t - a[:, 2]) / (c[:, 2] - a[:, 2]))[:, None] * (c[:, :2] - a[:, :2])
+            # a section's rim runs pac -> pab where the corner is below (the cap over the part
+            # below faces up), pab -> pac where it is above; rims are closed, so their starts are
+            # all their points
+            start = np.where(alone_under[:, None], pac, pab)
+            end = np.where(alone_under[:, None], pab, pac)
+            area = 0.5 * np.bincount(flat, weights=start[:, 0] * end[:, 1] - end[:, 0] * start[:, 1],
+                                     minlength=solids * k)
+            out = 2.0 * np.sqrt(np.maximum(area, 0.0) / np.pi)
+            wide = out[flat] > floor
+            flat, start = flat[wide], start[wide]
+            if len(flat):
+                first = np.r_[0, np.nonzero(np.diff(flat))[0] + 1]
+                width = np.full(len(first), np.inf)
+                for angle in _WIDTH_ANGLES:  # a loop of vector operations: no temporary (m, directions)
+                    proj = start[:, 0] * np.cos(angle) + start[:, 1] * np.sin(angle)
+                    np.minimum(width, np.maximum.reduceat(proj, first) - np.minimum.reduceat(proj, first), out=width)
+                at = flat[first]
+                out[at] = np.minimum(out[at], width)
+        return out.reshape(k, solids).T + _BOUND_SLACK
+
+class _One:
+    """`Surfaces` for one of its solids, at heights (k,)."""
+
+    def __init__(self, surfaces, row):
+        keep = surfaces.owner == row
+        self._s = Surfaces.__new__(Surfaces)
+        for name in ("tri", "area", "zbar", "moment"):
+            setattr(self._s, name, getattr(surfaces, name)[keep])
+        self._s.owner = np.zeros(int(keep.sum()), dtype=np.int64)
+        self._s.top, self._s.total = surfaces.top[row:row + 1], surfaces.total[row:row + 1]
+
+    def below(self, tops):
+        """mm³ below the height(s) `tops` mm: a float for a float, (k,) for (k,)."""
+        out = self._s.below(np.atleast_1d(np.asarray(tops, dtype=np.float64))[None, :])[0]
+        return float(out[0]) if np.ndim(tops) == 0 else out
+
+    def opening_bound(self, heights, floor=0.0):
+        return self._s.opening_bound(np.asarray(heights, dtype=np.float64)[None, :], floor)[0]
+
+
+def _inscribed(area, beat=None):
+    """Centre (x, y) and diameter of the largest circle inside the shapely `area`.
+
+    With `beat` (mm), parts whose convex hull holds no circle wider than `beat` are not searched
+    (a convex region of area A and perimeter P holds none wider than 4 A / P, and the hull holds
+    the part's): ((0, 0), 0) when no part is left."""
     if area.is_empty:
         return (0.0, 0.0), 0.0
     best = ((0.0, 0.0), 0.0)
     for poly in getattr(area, "geoms", [area]):
         if poly.is_empty or poly.area <= 0:
             continue
+        if beat is not None:
+            hull = poly.convex_hull
+            if 4.0 * hull.area <= (beat - _BOUND_SLACK) * hull.length:
+                continue
         centre, radius = inscribed_circle(poly, CIRCLE_TOLERANCE)
         if 2.0 * radius > best[1]:
             best = (centre, 2.0 * radius)

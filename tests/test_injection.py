@@ -67,7 +67,9 @@ def test_the_search_finds_what_looking_at_every_layer_finds(height, needle_od, m
         got = find_injection(cell, layers, needle_od, min_fill)
         if want[0] == "inject":
             assert isinstance(got, Injection), (want, got)
-            assert (got.layer, (got.x, got.y), got.volume, got.opening) == want[1:], (want, got)
+            assert (got.layer, (got.x, got.y), got.opening) == (want[1], want[2], want[4]), (want, got)
+            # the volume below by the divergence theorem on the triangles, against manifold's trim
+            assert got.volume == pytest.approx(want[3], rel=1e-6), (want, got)
         else:
             assert isinstance(got, NotInjectable), (want, got)
             assert got.reason.endswith("the widest is %.2f mm" % want[1]), (want, got)
