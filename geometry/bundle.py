@@ -15,12 +15,13 @@ import zipfile
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Dict, List, Literal, Optional, Tuple
 from xml.etree import ElementTree
+from xml.parsers import expat
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from . import __version__
-from .meshes import read_stl, to_manifold
+from .meshes import read_stl, stl_triangles, to_manifold
 
 FORMAT = "magnetophoretic-design"
 FORMAT_VERSION = 1
@@ -169,6 +170,7 @@ class Design:
     folder: str = "."
     _solids: dict = None
     _body: object = None
+    _triangles: object = None
 
     @property
     def cells_file(self):
@@ -191,6 +193,15 @@ class Design:
                 raise DesignError("%s lacks cells %s listed in the design" % (self.cells_file, missing[:10]))
             self._solids = solids
         return self._solids
+
+    def body_triangles(self):
+        """(m, 3, 3) float: the body's triangles as stored, model frame, mm (read once)."""
+        if self._triangles is None:
+            try:
+                self._triangles = stl_triangles(os.path.join(self.folder, self.body_file))
+            except (OSError, ValueError) as exc:
+                raise DesignError("cannot read the body %s: %s" % (self.body_file, exc)) from None
+        return self._triangles
 
     def body_solid(self):
         if self._body is None:
@@ -336,7 +347,7 @@ def read_3mf(path, arrays=False):
             del data
     except DesignError:
         raise
-    except (OSError, zipfile.BadZipFile, ElementTree.ParseError, NotImplementedError, EOFError) as exc:
+    except (OSError, zipfile.BadZipFile, expat.ExpatError, NotImplementedError, EOFError) as exc:
         raise DesignError("cannot read %s: %s" % (what, exc)) from None
     except (TypeError, ValueError) as exc:  # a missing or non-numeric attribute
         raise DesignError("cannot read %s: %s" % (what, str(exc)[:200])) from None
@@ -361,31 +372,111 @@ def read_3mf(path, arrays=False):
     return result
 
 
+# write_3mf's own output, exactly (what ElementTree writes for it): a model of this shape is read
+# with regular expressions and byte replacements, every other by expat. The patterns keep out
+# entities, comments and anything else an XML parser would read differently.
+_NUMBER = rb'-?[0-9]+(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?'
+_OBJECT = re.compile(
+    rb'<object id="([0-9]+)" name="([-.\w]*)" type="model"><mesh><vertices>((?:<vertex x="%s" y="%s" z="%s" />)*)'
+    rb'</vertices><triangles>((?:<triangle v1="[0-9]+" v2="[0-9]+" v3="[0-9]+" />)*)</triangles></mesh></object>'
+    % (_NUMBER, _NUMBER, _NUMBER))
+_HEAD = (b"<?xml version='1.0' encoding='utf-8'?>\n<model unit=\"millimeter\" xml:lang=\"en-US\" "
+         b"xmlns=\"http://schemas.microsoft.com/3dmanufacturing/core/2015/02\"><resources>")
+_TAIL = re.compile(rb'</resources><build>((?:<item objectid="[0-9]+" />)*)</build></model>')
+
+
+def _parse_canonical(data):
+    """`_parse_model` for a model exactly as `write_3mf` writes it (several times faster); None for
+    any other."""
+    if not data.startswith(_HEAD):
+        return None
+    end = data.rfind(b"</resources>")
+    tail = _TAIL.fullmatch(data, max(end, 0))
+    if tail is None:
+        return None
+    objects, at = {}, len(_HEAD)
+    for match in _OBJECT.finditer(data, at, end):
+        if match.start() != at:  # something else between two objects
+            return None
+        at = match.end()
+        oid, name, verts, tris = (g.decode("ascii") if i < 2 else g for i, g in enumerate(match.groups()))
+        v = _numbers(verts, (b'<vertex x="', b'" y="', b'" z="', b'" />'), np.float64)
+        f = _numbers(tris, (b'<triangle v1="', b'" v2="', b'" v3="', b'" />'), np.int64)
+        if not np.isfinite(v).all() or (len(f) and f.max() >= len(v)):
+            raise ValueError("object %s has vertices that are not numbers or triangles without vertices" % oid[:20])
+        if len(v) or len(f):
+            objects[oid] = (name or "object-%s" % oid, v, f)
+    if at != end:
+        return None
+    items = [(oid.decode("ascii"), None) for oid in re.findall(rb'objectid="([0-9]+)"', tail.group(1))]
+    return objects, items
+
+
+def _numbers(text, marks, dtype):
+    """(n, 3) array of the numbers in the canonical elements `text`, whose markup is `marks`."""
+    for mark in marks:
+        text = text.replace(mark, b" ")
+    values = np.fromstring(text.decode("ascii"), dtype=dtype, sep=" ")  # text mode: numbers checked above
+    return values.reshape(-1, 3)
+
+
 def _parse_model(data):
     """({object id: (name, vertices (n, 3) float, faces (m, 3) int)}, [(object id, transform)]) of a
-    3MF model's XML, read as a stream: each vertex and triangle element is dropped once read, so a
-    file of many cells never stands in memory as a tree."""
+    3MF model's XML, read as a stream by expat: no element is kept, only the numbers' text until
+    their object is complete (a third of ElementTree's time on a bundle of many cells)."""
+    fast = _parse_canonical(data)
+    if fast is not None:
+        return fast
     objects, items = {}, []
     verts, faces = [], []
-    for _, elem in ElementTree.iterparse(io.BytesIO(data), events=("end",)):
-        tag = elem.tag.rsplit("}", 1)[-1]
+    current = []   # [attributes of the object being read]
+    tags = {}      # expat's "namespace tag" -> tag
+
+    def attributes(attrs):  # expat's ordered list [name, value, ...] as a dict
+        return dict(zip(attrs[0::2], attrs[1::2]))
+
+    def close():  # objects do not nest: one ends where the next begins, or at the end
+        if not current:
+            return
+        a = current.pop()
+        v = np.array(verts, dtype=np.float64).reshape(-1, 3)
+        f = np.array(faces, dtype=np.int64).reshape(-1, 3)
+        del verts[:], faces[:]
+        if not np.isfinite(v).all() or (len(f) and (f.min() < 0 or f.max() >= len(v))):
+            raise ValueError("object %s has vertices that are not numbers or triangles without vertices"
+                             % str(a.get("id"))[:20])
+        if len(v) or len(f):
+            objects[a.get("id")] = (a.get("name") or "object-%s" % a.get("id"), v, f)
+
+    def start(name, attrs):
+        tag = tags.get(name)
+        if tag is None:
+            tag = tags.setdefault(name, name[name.rfind(" ") + 1:])
         if tag == "vertex":
-            verts.append((float(elem.get("x")), float(elem.get("y")), float(elem.get("z"))))
+            if attrs[0::2] == ["x", "y", "z"]:  # as write_3mf and most writers order them
+                verts.extend(attrs[1::2])
+            else:
+                a = attributes(attrs)
+                verts.extend((a.get("x"), a.get("y"), a.get("z")))
         elif tag == "triangle":
-            faces.append((int(elem.get("v1")), int(elem.get("v2")), int(elem.get("v3"))))
+            if attrs[0::2] == ["v1", "v2", "v3"]:
+                faces.extend(attrs[1::2])
+            else:
+                a = attributes(attrs)
+                faces.extend((a.get("v1"), a.get("v2"), a.get("v3")))
         elif tag == "object":
-            v = np.array(verts, dtype=np.float64).reshape(-1, 3)
-            f = np.array(faces, dtype=np.int64).reshape(-1, 3)
-            verts, faces = [], []
-            if not np.isfinite(v).all() or (len(f) and (f.min() < 0 or f.max() >= len(v))):
-                raise ValueError("object %s has vertices that are not numbers or triangles without vertices"
-                                 % str(elem.get("id"))[:20])
-            if len(v) or len(f):
-                objects[elem.get("id")] = (elem.get("name") or "object-%s" % elem.get("id"), v, f)
+            close()
+            current.append(attributes(attrs))
+            del verts[:], faces[:]
         elif tag == "item":
-            items.append((elem.get("objectid"), elem.get("transform")))
-        if tag in ("vertex", "triangle", "object", "vertices", "triangles", "mesh"):
-            elem.clear()
+            a = attributes(attrs)
+            items.append((a.get("objectid"), a.get("transform")))
+
+    parser = expat.ParserCreate(namespace_separator=" ")
+    parser.ordered_attributes = True
+    parser.StartElementHandler = start
+    parser.Parse(data, True)
+    close()
     return objects, items
 
 

@@ -50,6 +50,11 @@ def to_trimesh(solid):
 
 def read_stl(path):
     """(vertices (n, 3) float, faces (m, 3) int) of a binary or ASCII STL, duplicate corners merged."""
+    return _weld(stl_triangles(path).reshape(-1, 3))
+
+
+def stl_triangles(path):
+    """(m, 3, 3) float: the corners of each triangle of a binary or ASCII STL, mm, as stored."""
     with open(path, "rb") as handle:
         data = handle.read()
     if len(data) >= 84:
@@ -57,8 +62,7 @@ def read_stl(path):
         if 84 + 50 * count == len(data):
             rec = np.frombuffer(data, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]),
                                 count=count, offset=84)
-            corners = rec["v"].reshape(-1, 3).astype(np.float64)
-            return _weld(corners)
+            return rec["v"].astype(np.float64)
     text = data.decode("ascii", "replace")
     if "vertex" not in text:
         raise ValueError("%s is not an STL file" % path)
@@ -66,7 +70,22 @@ def read_stl(path):
     corners = np.array(nums, dtype=np.float64)
     if len(corners) % 3:
         raise ValueError("%s is a broken ASCII STL" % path)
-    return _weld(corners)
+    return corners.reshape(-1, 3, 3)
+
+
+def section_segments(triangles, z, spans=None):
+    """(k, 2, 2) float: the segments (XY, mm) where the plane at height `z` cuts the (m, 3, 3)
+    `triangles`; together they are the outline of a closed surface's cross-section there. A corner
+    on the plane counts as below it, so each cut triangle gives one segment. `spans`: the
+    triangles' (lowest, highest) corner heights, ((m,), (m,)), for many planes through one mesh."""
+    lo, hi = spans if spans is not None else (triangles[:, :, 2].min(axis=1), triangles[:, :, 2].max(axis=1))
+    tri = triangles[np.nonzero((lo <= z) & (hi > z))[0]]
+    under = tri[:, :, 2] <= z
+    lone = np.argmax(under == (under.sum(axis=1) == 1)[:, None], axis=1)  # the corner alone on its side
+    at = np.arange(len(tri))
+    a, b, c = tri[at, lone], tri[at, (lone + 1) % 3], tri[at, (lone + 2) % 3]
+    ends = [a[:, :2] + ((z - a[:, 2]) / (q[:, 2] - a[:, 2]))[:, None] * (q[:, :2] - a[:, :2]) for q in (b, c)]
+    return np.stack(ends, axis=1)
 
 
 def _weld(corners):
@@ -108,6 +127,10 @@ def section_polygons(solid, z):
     rings = solid.slice(z).to_polygons()
     if not rings:
         return shapely.Polygon()
+    if len(rings) == 1 and len(rings[0]) >= 3:  # the common case: one outline, nothing to rebuild
+        poly = shapely.Polygon(rings[0])
+        if poly.is_valid:
+            return poly
     polys = [shapely.Polygon(r) for r in rings if len(r) >= 3]
     # EvenOdd: outer rings and holes alike come back as rings; symmetric difference rebuilds them
     result = shapely.Polygon()

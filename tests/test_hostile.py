@@ -11,6 +11,7 @@ import subprocess
 import sys
 import zipfile
 
+import numpy as np
 import pytest
 
 from geometry.bundle import DesignError, load_design, parse_design
@@ -241,6 +242,32 @@ def test_a_broken_cells_file_is_a_design_error(tmp_path, model):
         z.writestr("3D/3dmodel.model", model)
     with pytest.raises(DesignError):
         load_design(str(folder / "panel.design.json")).cell_solids()
+
+
+def test_a_cells_file_reads_the_same_however_it_is_written(tmp_path):
+    """The bundle's own 3MF is read by a fast route for exactly its writer's text; the same model
+    reformatted (indented, attributes reordered, a comment holding a vertex, an entity in a
+    name) is read by the XML parser into the same cells, and the comment's vertex is not one."""
+    from xml.dom import minidom
+
+    from geometry.bundle import _parse_canonical, read_3mf
+
+    folder = _sample_copy(tmp_path)
+    path = folder / "panel.cells.3mf"
+    with zipfile.ZipFile(path) as z:
+        canonical = z.read("3D/3dmodel.model")
+    assert _parse_canonical(canonical) is not None
+    want = read_3mf(str(path), arrays=True)
+    text = minidom.parseString(canonical).toprettyxml(indent="  ")
+    text = text.replace('<vertex x="', '<!-- <vertex x="1" y="2" z="3" /> --><vertex a="" x="', 1)
+    text = text.replace('name="cell-0"', 'name="cell&#45;0"')
+    assert _parse_canonical(text.encode()) is None
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("3D/3dmodel.model", text)
+    got = read_3mf(str(path), arrays=True)
+    assert sorted(got) == sorted(want) and len(want) == 49
+    for name in want:
+        assert np.array_equal(got[name][0], want[name][0]) and np.array_equal(got[name][1], want[name][1]), name
 
 
 def test_cli_design_names_are_made_plain(tmp_path):

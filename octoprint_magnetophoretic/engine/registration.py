@@ -138,19 +138,21 @@ def _check_shape(scan, design, reg, tolerance):
     """
     import shapely
 
-    from geometry.meshes import section_polygons
+    from geometry.meshes import section_segments
 
     measured = [(layer, top, thick) for layer, top, thick in reg.layers if reg.mesh in layer.samples]
     if len(measured) < 3:
         return
     picks = np.unique(np.linspace(1, len(measured) - 2, min(SHAPE_SAMPLES, len(measured) - 2)).round().astype(int))
-    body = design.body_solid()
+    body = design.body_triangles()
+    spans = body[:, :, 2].min(axis=1), body[:, :, 2].max(axis=1)
     for i in picks:
         layer, top, thick = measured[i]
         z = top - thick / 2.0 - reg.offset[2]
-        outline = section_polygons(body, z).boundary
-        if outline.is_empty:
+        segments = section_segments(body, z, spans)
+        if len(segments) == 0:
             continue
+        outline = shapely.multilinestrings(shapely.linestrings(segments))
         pts = np.asarray(layer.samples[reg.mesh]) - reg.offset[:2]
         dist = shapely.distance(outline, shapely.points(pts))
         off = float(np.quantile(dist, 0.9))
