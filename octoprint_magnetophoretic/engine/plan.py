@@ -8,9 +8,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry import needle
-from geometry.injection import Injection, find_injection, injection_window
+from geometry.injection import Injection, find_injections, injection_window
 
 from .clearance import MARGIN, _inside
+from .forked import fork_map, workers
 from .registration import register
 from .scan import GcodeError
 
@@ -72,15 +73,14 @@ def make_plan(scan, design, settings):
     fewest = settings["planning.strategy"] == "fewest_stops"
     windows, skipped = {}, []
     last = len(reg.layers) - 1
-    for cell in design.cells:
-        solid = solids[cell["id"]].translate(list(reg.offset))
-        found = find_injection(solid, layers, od, min_fill)
-        if not isinstance(found, Injection):
+    placed = [solids[cell["id"]].translate(list(reg.offset)) for cell in design.cells]
+    for cell, found in zip(design.cells, _search(placed, layers, od, min_fill, fewest)):
+        if not isinstance(found, list):
             skipped.append((cell["id"], found.reason))
-        elif found.layer == last:
+        elif found[0].layer == last:
             skipped.append((cell["id"], "its opening is in the body's last layer, so nothing would close it"))
         else:
-            windows[cell["id"]] = injection_window(solid, layers, od, min_fill, found) if fewest else [found]
+            windows[cell["id"]] = found
 
     def target(cid, found):
         return Target(cid, found.x, found.y, found.z, found.volume, reg.layers[found.layer][0].index, found.opening,
@@ -122,6 +122,27 @@ def make_plan(scan, design, settings):
     return Plan(blocks=blocks, targets=targets, skipped=skipped, registration=reg, footprint=footprint,
                 dump_tip=dump_tip, dump_z=dump_z, tray=tray, tray_top=tray_top, warnings=warnings,
                 paper_blocks=paper)
+
+
+#: Designs with at least this many cells are searched by several processes (`forked`).
+SEARCH_PARALLEL_MIN = 32
+
+
+def _search(solids, layers, od, min_fill, fewest):
+    """For each of `solids` (in the print frame): its injection window ([Injection], only the
+    paper's layer unless `fewest`) or NotInjectable. Many cells are dealt out to forked processes
+    in turn (neighbouring cells cost alike)."""
+    def search(part):
+        found = find_injections(part, layers, od, min_fill)
+        return [injection_window(solid, layers, od, min_fill, f) if fewest and isinstance(f, Injection)
+                else [f] if isinstance(f, Injection) else f for solid, f in zip(part, found)]
+
+    n = workers() if len(solids) >= SEARCH_PARALLEL_MIN else 1
+    parts = fork_map(search, [solids[i::n] for i in range(n)])
+    out = [None] * len(solids)
+    for i, part in enumerate(parts):
+        out[i::n] = part
+    return out
 
 
 def fewest_stops(windows):

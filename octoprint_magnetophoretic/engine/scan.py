@@ -6,12 +6,11 @@ in two processes for large files. The data it returns is in `layers`.
 """
 
 import os
-import pickle
-import threading
 
 from .cura import SECTION
 from .cura import Scanner as _Scanner
 from .cura import read_header as _check_header
+from .forked import fork_map, workers
 from .layers import ForeignGcode, GcodeError, Layer, Scan  # noqa: F401 (this module's API)
 
 CHUNK = 4 << 20
@@ -31,13 +30,11 @@ def scan_file(path, progress=None, parallel=None):
         size = os.fstat(handle.fileno()).st_size
         info = _check_header(head, size)
         if parallel is None:
-            parallel = size >= PARALLEL_MIN and _may_fork()
+            parallel = size >= PARALLEL_MIN and workers() > 1
         if parallel:
             split = _split_point(handle, size)
             if split is not None:
-                result = _scan_parallel(path, handle, info, size, split, progress)
-                if result is not None:
-                    return result
+                return _scan_parallel(path, handle, info, size, split, progress)
         scanner = _Scanner(info)
         _feed(handle, scanner, 0, size, progress, size, final=True)
         return scanner.result(size)
@@ -80,11 +77,6 @@ def _feed(handle, scanner, start, stop, progress, size, final):
             progress(min(done / max(size, 1), 1.0))
 
 
-def _may_fork():
-    # forking a process that runs other threads can deadlock the child (held locks)
-    return hasattr(os, "fork") and (os.cpu_count() or 1) > 1 and threading.active_count() == 1
-
-
 def _split_point(handle, size):
     """Offset of the newline of a ;LAYER: marker near the middle of the file, or None."""
     handle.seek(size // 2)
@@ -96,45 +88,20 @@ def _split_point(handle, size):
 
 
 def _scan_parallel(path, handle, info, size, split, progress):
-    """Scan [0, split) here and [split, size) in a forked child, then join. None if the child failed."""
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # child
-        code = 0
-        try:
-            os.close(read_end)
-            child = _Scanner(info)
-            with open(path, "rb") as h:
-                _feed(h, child, split, size, None, size, final=True)
-            payload = pickle.dumps(("ok", child.export()), protocol=pickle.HIGHEST_PROTOCOL)
-        except GcodeError as exc:
-            payload = pickle.dumps(("error", str(exc)))
-        except BaseException as exc:  # anything else: the parent scans alone
-            payload = pickle.dumps(("crash", repr(exc)))
-            code = 1
-        try:
-            with os.fdopen(write_end, "wb") as out:
-                out.write(payload)
-        finally:
-            os._exit(code)
-    os.close(write_end)
-    try:
-        scanner = _Scanner(info)
-        _feed(handle, scanner, 0, split, (lambda f: progress(f * split / size)) if progress else None, split,
-              final=False)
-        with os.fdopen(read_end, "rb") as inp:
-            payload = inp.read()
-    finally:
-        os.waitpid(pid, 0)
-    try:
-        kind, value = pickle.loads(payload)
-    except Exception:
-        return None
-    if kind == "error":
-        raise GcodeError(value)
-    if kind != "ok":
-        return None
-    scanner.join(value, handle, split, size, _feed)
+    """Scan [0, split) here and [split, size) in a forked child, then join."""
+    def half(which):
+        if which == 0:
+            scanner = _Scanner(info)
+            _feed(handle, scanner, 0, split, (lambda f: progress(f * split / size)) if progress else None, split,
+                  final=False)
+            return scanner
+        rest = _Scanner(info)
+        with open(path, "rb") as h:
+            _feed(h, rest, split, size, None, size, final=True)
+        return rest.export()
+
+    scanner, rest = fork_map(half, [0, 1])
+    scanner.join(rest, handle, split, size, _feed)
     if progress:
         progress(1.0)
     return scanner.result(size)
