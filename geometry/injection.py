@@ -187,32 +187,47 @@ def injection_window(cell, layers, needle_od, min_fill=0.8, highest=None):
 
     `highest`: `find_injection`'s answer for these arguments, if the caller has it.
     """
-    found = highest if highest is not None else find_injection(cell, layers, needle_od, min_fill)
-    if not isinstance(found, Injection):
-        return found
+    return injection_windows([cell], layers, needle_od, min_fill, None if highest is None else [highest])[0]
+
+
+def injection_windows(cells, layers, needle_od, min_fill=0.8, highest=None):
+    """`injection_window` for each of `cells`: [[Injection] or NotInjectable]; the volumes and
+    opening bounds of all their windows' layers are taken in one pass per `BATCH_CELLS` cells.
+
+    `highest`: `find_injections`' answers for these arguments, if the caller has them.
+    """
     layers = np.asarray(layers, dtype=np.float64).reshape(-1, 2)
-    total = cell.volume()
-    bbox = cell.bounding_box()
-    below = np.arange(found.layer - 1, -1, -1)  # layers are in print order: the ones under it, going down
-    mids = layers[below, 0] - layers[below, 1] / 2.0
-    if (mids <= bbox[2]).any():
-        below = below[:int(np.argmax(mids <= bbox[2]))]
-    window = [found]
-    if len(below) == 0:
-        return window
-    surface = Surfaces([cell], [bbox[5]], [total]).one(0)
-    volume = surface.below(layers[below, 0])
-    bound = surface.opening_bound(mids[:len(below)], needle_od)
-    for k, i in enumerate(below):
-        if bound[k] <= needle_od or volume[k] < min_fill * total:
-            break
-        top = float(layers[i, 0])
-        centre, diameter = _inscribed(section_polygons(cell, mids[k]), needle_od)
-        if diameter <= needle_od:
-            break
-        window.append(Injection(layer=int(i), x=centre[0], y=centre[1], z=top, volume=float(volume[k]),
-                                opening=diameter, fill=float(volume[k]) / total))
-    return window
+    mids = layers[:, 0] - layers[:, 1] / 2.0
+    found = highest if highest is not None else find_injections(cells, layers, needle_od, min_fill)
+    windows = [f if not isinstance(f, Injection) else [f] for f in found]
+    # the layers under each paper's layer, going down (layers are in print order), above the cell's bottom
+    open_ = []
+    for n, (cell, f) in enumerate(zip(cells, found)):
+        if isinstance(f, Injection):
+            below = np.arange(f.layer - 1, -1, -1)
+            low = np.nonzero(mids[below] <= cell.bounding_box()[2])[0]
+            below = below[:low[0]] if len(low) else below
+            if len(below):
+                open_.append((n, cell, cell.volume(), below))
+    for start in range(0, len(open_), BATCH_CELLS):
+        batch = open_[start:start + BATCH_CELLS]
+        tops = np.full((len(batch), max(len(b[3]) for b in batch)), np.nan)
+        heights = tops.copy()
+        for row, (_, _, _, below) in enumerate(batch):
+            tops[row, :len(below)], heights[row, :len(below)] = layers[below, 0], mids[below]
+        surfaces = Surfaces([b[1] for b in batch], [b[1].bounding_box()[5] for b in batch], [b[2] for b in batch])
+        volumes, bounds = surfaces.below(tops), surfaces.opening_bound(heights, needle_od)
+        for row, (n, cell, total, below) in enumerate(batch):
+            for k, i in enumerate(below):
+                if bounds[row, k] <= needle_od or volumes[row, k] < min_fill * total:
+                    break
+                centre, diameter = _inscribed(section_polygons(cell, mids[i]), needle_od)
+                if diameter <= needle_od:
+                    break
+                windows[n].append(Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]),
+                                            volume=float(volumes[row, k]), opening=diameter,
+                                            fill=float(volumes[row, k]) / total))
+    return windows
 
 
 #: Directions (radians) of the widths that bound an opening: no circle inside a section is wider

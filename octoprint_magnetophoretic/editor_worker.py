@@ -152,13 +152,45 @@ def serve():
     return 0
 
 
-def generate(req, say):
-    """One design from `req`, its stages told through `say`; the result message (errors raise)."""
-    from geometry import job, load, needle
-    from geometry.bundle import load_design
-    from geometry.injection import injection_window, printed_layers
+def check(design, summary, layer_height, gauge, settings):
+    """What each cell of a generated `design` will be, injectable with the needle at the slicer's
+    layers or not, and what both planning strategies would give there: ([cell record], (n, 3)
+    triangle corners of the cells in the model's frame, where the editor draws it, [corners per
+    cell]). `summary` gets the counts and the strategies' figures."""
+    from geometry import needle
+    from geometry.injection import injection_windows, printed_layers
 
     from .engine.plan import fewest_stops
+
+    solids = design.cell_solids()
+    layers = printed_layers(0.0, float(design.body_bounds[1][2]), layer_height)
+    od = needle.outer_diameter(gauge)
+    adjusted = set(design.parameters.get("adjusted") or [])
+    shift = np.asarray(summary["shift"], dtype=float)
+    cells, positions, counts, windows = [], [], [], {}
+    min_fill = settings["planning.min_fill"]
+    for c, found in zip(design.cells, injection_windows([solids[c["id"]] for c in design.cells], layers, od, min_fill)):
+        ok = isinstance(found, list)
+        if ok:
+            windows[c["id"]] = found
+        cells.append({"id": c["id"], "status": "not_injectable" if not ok else
+                      "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
+                      "reason": None if ok else found.reason})
+        mesh_c = solids[c["id"]].to_mesh()
+        positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
+        counts.append(len(positions[-1]))
+    summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
+    summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in
+                             (("highest", {cid: w[0] for cid, w in windows.items()}),
+                              ("fewest_stops", fewest_stops(windows)))}
+    return cells, np.vstack(positions) if positions else np.zeros((0, 3)), counts
+
+
+def generate(req, say):
+    """One design from `req`, its stages told through `say`; the result message (errors raise)."""
+    from geometry import job, load
+    from geometry.bundle import load_design
+
     from .engine.settings import Settings
 
     shares = dict(STAGES)
@@ -174,33 +206,8 @@ def generate(req, say):
     path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=stage,
                             model_name=req.get("model_name"))
     stage("check")
-    # what each generated cell will be: injectable with the needle at the slicer's layers or not
     design = load_design(path)
-    solids = design.cell_solids()
-    layers = printed_layers(0.0, float(design.body_bounds[1][2]), float(req.get("layer_height") or 0.2))
-    od = needle.outer_diameter(params["needle_gauge"])
-    adjusted = set(design.parameters.get("adjusted") or [])
-    shift = np.asarray(summary["shift"], dtype=float)
-    settings = Settings.from_mapping(req.get("settings") or {})
-    cells, positions, counts, windows = [], [], [], {}
-    for c in design.cells:
-        found = injection_window(solids[c["id"]], layers, od, settings["planning.min_fill"])
-        ok = isinstance(found, list)
-        if ok:
-            windows[c["id"]] = found
-        cells.append({"id": c["id"], "status": "not_injectable" if not ok else
-                      "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
-                      "reason": None if ok else found.reason})
-        mesh_c = solids[c["id"]].to_mesh()
-        # in the model's frame, where the editor draws the model
-        positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
-        counts.append(len(positions[-1]))
-    summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
-    # what the two planning strategies would give at the slicer's layer height (the editor shows both)
-    layer = float(req.get("layer_height") or 0.2)
-    summary["strategies"] = {name: _strategy(chosen, layer, settings) for name, chosen in
-                             (("highest", {cid: w[0] for cid, w in windows.items()}),
-                              ("fewest_stops", fewest_stops(windows)))}
-    flat = np.vstack(positions) if positions else np.zeros((0, 3))
+    cells, flat, counts = check(design, summary, float(req.get("layer_height") or 0.2), params["needle_gauge"],
+                                Settings.from_mapping(req.get("settings") or {}))
     return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": _b64(flat, "<f4"),
             "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist()}

@@ -281,3 +281,52 @@ def test_fewest_stops_is_optimal_and_keeps_stops_high():
                     if all(any(w[-1].layer <= k <= w[0].layer for k in combo) for w in windows.values()))
         assert len(stops) == best
         assert all(any(w[0].layer == k for w in windows.values()) for k in stops)
+
+
+def _fork_part(part):
+    import os
+
+    if part == "die" and os.getpid() != _fork_part.parent:
+        os._exit(3)  # a child that dies: its part is done again in the parent
+    if part == "boom":
+        raise ValueError("boom")
+    return part, os.getpid()
+
+
+def test_fork_map_splits_work_and_survives_a_failing_child():
+    import os
+
+    from octoprint_magnetophoretic.engine import forked
+
+    if forked.workers() < 2:
+        pytest.skip("one core, or threads running: fork_map runs everything here (its own rule)")
+    _fork_part.parent = os.getpid()
+    got = forked.fork_map(_fork_part, [1, 2, 3])
+    assert [g[0] for g in got] == [1, 2, 3]
+    assert got[0][1] == os.getpid() and {got[1][1], got[2][1]}.isdisjoint({os.getpid()})  # others forked
+    got = forked.fork_map(_fork_part, [1, "die"])
+    assert got == [(1, os.getpid()), ("die", os.getpid())]
+    with pytest.raises(ValueError, match="boom"):  # the parent's own part failing reaches the caller...
+        forked.fork_map(_fork_part, ["boom", 2])
+    with pytest.raises(ChildProcessError):  # ...and leaves no child behind
+        os.waitpid(-1, os.WNOHANG)
+    with pytest.raises(ValueError, match="boom"):  # a child's exception is raised here when redone
+        forked.fork_map(_fork_part, [1, "boom"])
+
+
+def test_the_forked_cell_search_plans_as_one_process_does(monkeypatch):
+    import os
+
+    from geometry.bundle import load_design
+    from octoprint_magnetophoretic.engine import plan as planning
+    from octoprint_magnetophoretic.engine.scan import scan_file
+
+    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+    scan = scan_file(os.path.join(sample, "panel.gcode"))
+    settings = Settings.from_mapping({"planning": {"strategy": "fewest_stops"}})
+    plans = []
+    for least in (1, 10 ** 9):  # every design dealt out to processes; none
+        monkeypatch.setattr(planning, "SEARCH_PARALLEL_MIN", least)
+        plans.append(planning.make_plan(scan, load_design(os.path.join(sample, "panel.design.json")), settings))
+    assert plans[0].targets == plans[1].targets and len(plans[0].targets) == 49
+    assert [len(b.cells) for b in plans[0].blocks] == [len(b.cells) for b in plans[1].blocks]

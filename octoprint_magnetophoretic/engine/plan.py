@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry import needle
-from geometry.injection import Injection, find_injections, injection_window
+from geometry.injection import Injection, find_injections, injection_windows
 
 from .clearance import MARGIN, _inside
 from .forked import fork_map, workers
@@ -134,8 +134,8 @@ def _search(solids, layers, od, min_fill, fewest):
     in turn (neighbouring cells cost alike)."""
     def search(part):
         found = find_injections(part, layers, od, min_fill)
-        return [injection_window(solid, layers, od, min_fill, f) if fewest and isinstance(f, Injection)
-                else [f] if isinstance(f, Injection) else f for solid, f in zip(part, found)]
+        return injection_windows(part, layers, od, min_fill, found) if fewest else \
+            [[f] if isinstance(f, Injection) else f for f in found]
 
     n = workers() if len(solids) >= SEARCH_PARALLEL_MIN else 1
     parts = fork_map(search, [solids[i::n] for i in range(n)])
