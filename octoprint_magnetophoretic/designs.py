@@ -1,8 +1,8 @@
 """The plugin's store of design bundles, and which G-code file belongs to which design.
 
 Designs live in `<data folder>/designs/<id>/` (the files `magnetophoretic design` writes). A G-code
-file is matched to a design by the body file name Cura writes in `;MESH:`, or by an association
-made by hand. No OctoPrint import: names and paths from requests are checked here.
+file is matched to a design by the body file name the slicer writes (Cura's `;MESH:`,
+PrusaSlicer's `; printing object` labels), or by an association made by hand. No OctoPrint import: names and paths from requests are checked here.
 """
 
 import io
@@ -17,14 +17,15 @@ import zipfile
 from geometry.bundle import NAME_RULE, DesignError, load_design
 
 _ID = re.compile(NAME_RULE)
-_MESH = re.compile(rb"^;MESH:([^\r\n]*)", re.M)
-#: How much of a G-code file is read for its mesh names (Cura names them in the first layer).
+_MESH = re.compile(rb"^(?:;MESH:|; printing object )([^\r\n]*?)(?: id:\d+(?: copy \d+)?)?[ \t]*\r?$", re.M)
+#: How much of a G-code file is read for its mesh names (the slicers name them in the first layer).
 HEAD = 4 << 20
 MAX_BUNDLE = 200 << 20
 
 
 def mesh_names(path):
-    """Mesh names (;MESH: lines, without NONMESH) in the first HEAD bytes of a G-code file."""
+    """Object names (Cura's ;MESH: lines without NONMESH, PrusaSlicer's object labels) in the first
+    HEAD bytes of a G-code file."""
     with open(path, "rb") as handle:
         head = handle.read(HEAD)
     names = []
@@ -195,7 +196,7 @@ class DesignStore:
             self._save_associations(assoc)
 
     def match(self, storage_path, disk_path):
-        """(design id, how) for a G-code file: by hand-made association, else by ;MESH: name.
+        """(design id, how) for a G-code file: by hand-made association, else by object name.
 
         Where designs share a body file name (stored before that was refused) nothing is
         guessed: (None, "ambiguous")."""

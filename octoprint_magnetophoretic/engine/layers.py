@@ -1,6 +1,6 @@
 """What a scan of slicer G-code finds: its layers (real tops, extents, the printer state at each
 insertion point) and the errors of files the engine cannot process. Slicer-neutral data; the
-readers (`cura`) fill it in.
+readers (`cura`, `prusa`) fill it in.
 """
 
 from dataclasses import dataclass, field
@@ -19,7 +19,7 @@ class ForeignGcode(GcodeError):
 @dataclass
 class Layer:
     index: int                 # order of appearance, 0-based
-    number: int                # Cura's ;LAYER: number (negative for raft layers)
+    number: int                # the slicer's layer number (Cura's ;LAYER:), negative for raft layers
     group: int                 # mesh group (more than one with "one at a time")
     end: int                   # byte offset of the insertion point after this layer
     top: float = None          # highest Z of the layer's extrusion, mm (None: no extrusion)
@@ -28,6 +28,7 @@ class Layer:
     walls: dict = field(default_factory=dict)  # mesh name -> [minx, miny, maxx, maxy] of its outer walls
     samples: dict = field(default_factory=dict)  # mesh name -> (n, 2) float: some outer-wall points, mm
     outline: list = None       # [minx, miny, maxx, maxy] of every outline-type extrusion
+    height: float = None       # the layer's thickness as the slicer states it (PrusaSlicer's ;HEIGHT:), mm
 
 
 @dataclass
@@ -40,11 +41,12 @@ class Scan:
     meshes: list
     groups: int
     processed: bool
-    header_end: int            # byte offset after Cura's header comments (where our header goes)
+    header_end: int            # byte offset after the slicer's header line(s) (where our header goes)
     relative_e: bool
     firmware_retraction: bool
     max_z: float
-    settings: dict = field(default_factory=dict)  # Cura settings found in ;SETTING_3 (front end only)
+    settings: dict = field(default_factory=dict)  # the slicer's settings in the file (Cura's ;SETTING_3, PrusaSlicer's config block)
+    slicer: str = "Cura"       # the slicer family: "Cura" or "PrusaSlicer" (SuperSlicer, OrcaSlicer)
 
     def body_layers(self, mesh):
         return [layer for layer in self.layers if mesh in layer.meshes]

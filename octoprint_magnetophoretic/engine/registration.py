@@ -1,7 +1,7 @@
 """Find the design in the G-code's frame from the G-code itself.
 
-Cura moves the body on the bed (and the CLI engine shifts it by half the bed), drops it to z = 0
-and may lift it onto a raft; it never rotates or scales it without being asked. So the frame is a
+A slicer moves the body on the bed (CuraEngine's command line by half the bed), drops it to
+z = 0 and may lift it onto a raft; it never rotates or scales it without being asked. So the frame is a
 translation: XY from the body's outer-wall extents, Z from the first body layer. Sizes and a few
 cross-sections are compared with the design, and anything else (a rotated, scaled or different
 model) is refused.
@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .prusa import UNLABELED
 from .scan import GcodeError
 from .text import shown
 
@@ -27,7 +28,7 @@ class RegistrationError(GcodeError):
 
 @dataclass
 class Registration:
-    mesh: str                   # the ;MESH: name of the body in the G-code
+    mesh: str                   # the body's name in the G-code (Cura's ;MESH:, PrusaSlicer's object label)
     offset: np.ndarray          # (3,) float, mm: print = design + offset
     bottom: float               # Z of the body's bottom in the print frame, mm
     layers: list                # body layers: [(scan.Layer, top, thickness)] in print order
@@ -55,8 +56,10 @@ def register(scan, design, tolerance=1.0, first_layer_height=None):
         raise RegistrationError(
             "the sliced body is %.1f x %.1f mm but the design's body is %.1f x %.1f mm: %s"
             % (gsize[0], gsize[1], dsize[0], dsize[1],
-               "it was rotated by 90 degrees in the slicer" if swapped else "it was scaled in the slicer, or "
-               "the G-code belongs to another model"))
+               "it was rotated by 90 degrees in the slicer" if swapped else
+               "the G-code does not label its objects, so everything on the plate counts as the body: turn on "
+               "Label objects (PrusaSlicer: Print Settings > Output options)" if mesh == UNLABELED else
+               "it was scaled in the slicer, or the G-code belongs to another model"))
     centre_g = np.array([(ext[0] + ext[2]) / 2.0, (ext[1] + ext[3]) / 2.0])
     centre_d = (lo[:2] + hi[:2]) / 2.0
     body = scan.body_layers(mesh)
@@ -68,7 +71,7 @@ def register(scan, design, tolerance=1.0, first_layer_height=None):
     if not raft:
         bottom = 0.0
     else:
-        t0 = first_layer_height or _setting(scan, "layer_height_0")
+        t0 = first_layer_height or first.height or _setting(scan, "layer_height_0")
         if t0:
             bottom = first.top - t0
         else:
@@ -102,11 +105,16 @@ def _pick_mesh(scan, design, warnings):
     for name in names:
         if _base(name) == wanted:
             return name
+    if names == [UNLABELED]:
+        warnings.append("the G-code does not label its objects: its outer perimeters are taken as the body (turn "
+                        "on Label objects in PrusaSlicer's Print Settings > Output options to be sure)")
+        return names[0]
     if len(names) == 1:
         warnings.append("the G-code's body is %s, the design's is %r; using it" % (shown(names[0]), wanted))
         return names[0]
     if not names:
-        raise RegistrationError("the G-code names no meshes (;MESH:), so the body cannot be found")
+        raise RegistrationError("the G-code names no objects (Cura's ;MESH:, PrusaSlicer's object labels), so the "
+                                "body cannot be found")
     raise RegistrationError("the G-code holds %d meshes (%s) and none is the design's body %r"
                             % (len(names), ", ".join(shown(_base(n)) for n in names[:5]), wanted))
 

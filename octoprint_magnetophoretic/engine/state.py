@@ -68,18 +68,20 @@ class Tracker:
     find layer tops and extents with the same code on the slow path.
     """
 
-    def __init__(self, state=None):
+    def __init__(self, state=None, marks=None):
         self.state = state.copy() if state else State()
         self.extrusions = []  # (z, x, y, mesh, type) per extruding XY move
+        self.marks = marks or cura_marks
+        self.names = []  # object names the comments named, in order
 
     def feed(self, line):
         s = self.state
         stripped = line.strip()
         if stripped.startswith(";"):
-            if stripped.startswith(";MESH:"):
-                s.mesh = stripped[6:].strip()
-            elif stripped.startswith(";TYPE:"):
-                s.type = stripped[6:].strip()
+            mesh = s.mesh
+            self.marks(stripped, s)
+            if s.mesh != mesh and s.mesh and s.mesh != "NONMESH" and s.mesh not in self.names:
+                self.names.append(s.mesh)
             return
         code = stripped.split(";", 1)[0]
         cmd, words = split_words(code)
@@ -145,3 +147,13 @@ class Tracker:
         elif has_xy and de > 0 and s.z is not None:
             s.retracted = 0.0
             self.extrusions.append((s.z, s.x, s.y, s.mesh, s.type))
+
+
+def cura_marks(comment, state):
+    """Cura's comments that say what is printed: `;MESH:name`, `;TYPE:kind`. A reader's `marks`
+    sets `state.mesh` (the object printed; None, or Cura's NONMESH, for none) and `state.type` (one
+    of Cura's kind names, which the engine uses for every slicer) from one comment line."""
+    if comment.startswith(";MESH:"):
+        state.mesh = comment[6:].strip()
+    elif comment.startswith(";TYPE:"):
+        state.type = comment[6:].strip()
