@@ -7,6 +7,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import cura  # noqa: E402
+import prusa  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(os.path.dirname(ROOT), "shared", "models")
@@ -29,6 +30,16 @@ def curaengine():
             pytest.fail("CuraEngine or Cura's definitions are missing (./dev setup installs them)")
         pytest.skip("CuraEngine is not installed (./dev setup installs it)")
     return cura
+
+
+@pytest.fixture(scope="session")
+def prusaslicer():
+    """The real PrusaSlicer; in CI its absence is a failure, elsewhere a skip."""
+    if not prusa.available():
+        if os.environ.get("CI"):
+            pytest.fail("PrusaSlicer is missing (./dev setup installs it)")
+        pytest.skip("PrusaSlicer is not installed (./dev setup installs it)")
+    return prusa
 
 
 @pytest.fixture(scope="session")

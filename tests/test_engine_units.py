@@ -283,50 +283,68 @@ def test_fewest_stops_is_optimal_and_keeps_stops_high():
         assert all(any(w[0].layer == k for w in windows.values()) for k in stops)
 
 
-def _fork_part(part):
-    import os
 
-    if part == "die" and os.getpid() != _fork_part.parent:
-        os._exit(3)  # a child that dies: its part is done again in the parent
-    if part == "boom":
+FORK_CHECK = r"""
+import os, sys
+sys.path.insert(0, %(root)r)
+from octoprint_magnetophoretic.engine import forked
+
+def part(p):
+    if p == "die" and os.getpid() != parent:
+        os._exit(3)  # a child that dies: its part is done again here
+    if p == "boom":
         raise ValueError("boom")
-    return part, os.getpid()
+    return p, os.getpid()
+
+parent = os.getpid()
+assert forked.workers() >= 2, forked.workers()
+got = forked.fork_map(part, [1, 2, 3])
+assert [g[0] for g in got] == [1, 2, 3]
+assert got[0][1] == parent and parent not in (got[1][1], got[2][1])  # the others ran in children
+assert forked.fork_map(part, [1, "die"]) == [(1, parent), ("die", parent)]
+for parts in (["boom", 2], [1, "boom"]):  # failing here, or in a child and again here
+    try:
+        forked.fork_map(part, parts)
+    except ValueError as exc:
+        assert str(exc) == "boom"
+    else:
+        raise AssertionError("no error")
+try:
+    os.waitpid(-1, os.WNOHANG)
+except ChildProcessError:
+    pass  # no child left behind
+else:
+    raise AssertionError("a child is left")
+
+# the cell search dealt out to processes plans as one process does
+from geometry.bundle import load_design
+from octoprint_magnetophoretic.engine import plan as planning
+from octoprint_magnetophoretic.engine.scan import scan_file
+from octoprint_magnetophoretic.engine.settings import Settings
+sample = os.path.join(%(root)r, "samples", "panel40")
+scan = scan_file(os.path.join(sample, "panel.gcode"))
+settings = Settings.from_mapping({"planning": {"strategy": "fewest_stops"}})
+plans = []
+for least in (1, 10 ** 9):
+    planning.SEARCH_PARALLEL_MIN = least
+    plans.append(planning.make_plan(scan, load_design(os.path.join(sample, "panel.design.json")), settings))
+assert plans[0].targets == plans[1].targets and len(plans[0].targets) == 49
+assert [len(b.cells) for b in plans[0].blocks] == [len(b.cells) for b in plans[1].blocks]
+print("ok")
+"""
 
 
-def test_fork_map_splits_work_and_survives_a_failing_child():
+def test_fork_map_splits_work_survives_failing_children_and_plans_alike():
+    """In a fresh interpreter (forking needs a process without other threads, which a test run
+    is not always): parts in children, a dead child's part redone here, errors raised here, no
+    child left; the forked cell search gives the same plan as one process."""
     import os
+    import subprocess
+    import sys
 
-    from octoprint_magnetophoretic.engine import forked
-
-    if forked.workers() < 2:
-        pytest.skip("one core, or threads running: fork_map runs everything here (its own rule)")
-    _fork_part.parent = os.getpid()
-    got = forked.fork_map(_fork_part, [1, 2, 3])
-    assert [g[0] for g in got] == [1, 2, 3]
-    assert got[0][1] == os.getpid() and {got[1][1], got[2][1]}.isdisjoint({os.getpid()})  # others forked
-    got = forked.fork_map(_fork_part, [1, "die"])
-    assert got == [(1, os.getpid()), ("die", os.getpid())]
-    with pytest.raises(ValueError, match="boom"):  # the parent's own part failing reaches the caller...
-        forked.fork_map(_fork_part, ["boom", 2])
-    with pytest.raises(ChildProcessError):  # ...and leaves no child behind
-        os.waitpid(-1, os.WNOHANG)
-    with pytest.raises(ValueError, match="boom"):  # a child's exception is raised here when redone
-        forked.fork_map(_fork_part, [1, "boom"])
-
-
-def test_the_forked_cell_search_plans_as_one_process_does(monkeypatch):
-    import os
-
-    from geometry.bundle import load_design
-    from octoprint_magnetophoretic.engine import plan as planning
-    from octoprint_magnetophoretic.engine.scan import scan_file
-
-    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
-    scan = scan_file(os.path.join(sample, "panel.gcode"))
-    settings = Settings.from_mapping({"planning": {"strategy": "fewest_stops"}})
-    plans = []
-    for least in (1, 10 ** 9):  # every design dealt out to processes; none
-        monkeypatch.setattr(planning, "SEARCH_PARALLEL_MIN", least)
-        plans.append(planning.make_plan(scan, load_design(os.path.join(sample, "panel.design.json")), settings))
-    assert plans[0].targets == plans[1].targets and len(plans[0].targets) == 49
-    assert [len(b.cells) for b in plans[0].blocks] == [len(b.cells) for b in plans[1].blocks]
+    if (os.cpu_count() or 1) < 2:
+        pytest.skip("one core: fork_map runs everything in one process (its own rule)")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, "-c", FORK_CHECK % {"root": root}], stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True, timeout=300)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-3000:]

@@ -93,3 +93,21 @@ def test_showcase_bundles_are_closed_and_injectable(built):
         assert d.body_solid().status().name == "NoError"
         checks = d.parameters["checks"]  # the body's volume = the shell's minus every cell's
         assert checks["cavities"] == len(d.cells) and abs(checks["volume_error_mm3"]) < 1e-3, (name, checks)
+
+
+@pytest.mark.parametrize("slicer", ["cura", "prusaslicer"])
+def test_showcase_designs_print_from_both_slicers(built, request, tmp_path, slicer):
+    """Each showcase body sliced for real (CuraEngine; PrusaSlicer with its objects labelled),
+    processed, and replayed by the simulator with every invariant of check.check_processed."""
+    from check import check_processed
+    from octoprint_magnetophoretic.engine import inject_file
+    from octoprint_magnetophoretic.engine.settings import Settings
+
+    tool = request.getfixturevalue("curaengine" if slicer == "cura" else "prusaslicer")
+    for name, d in built.items():
+        src = tool.slice_models([os.path.join(d.folder, d.body_file)], str(tmp_path / ("%s.gcode" % name)))
+        out = str(tmp_path / ("%s.mag.gcode" % name))
+        design_path = os.path.join(d.folder, d.name + ".design.json")
+        report = inject_file(src, load_design(design_path), Settings(), out)
+        check_processed(src, out, design_path, Settings(), report)
+        assert report["totals"]["cells_injected"] >= 0.95 * len(d.cells), (name, report["totals"])

@@ -1,0 +1,59 @@
+"""The bundled Stanford bunny end to end: designed with the defaults, sliced by the real PrusaSlicer
+(a curved body: cells open at many layers), processed with both planning strategies and replayed by
+the simulator with every invariant of check.check_processed."""
+
+import os
+
+import pytest
+
+from check import check_processed
+from geometry.bundle import load_design
+from octoprint_magnetophoretic.engine import inject_file
+from octoprint_magnetophoretic.engine.settings import Settings
+
+
+def _body(design_path):
+    design = load_design(design_path)
+    return os.path.join(design.folder, design.body_file)
+
+
+def _process(src, design_path, tmp_path, settings):
+    out = str(tmp_path / "out.mag.gcode")
+    report = inject_file(src, load_design(design_path), settings, out)
+    check_processed(src, out, design_path, settings, report)
+    return report, out
+
+
+@pytest.fixture(scope="module")
+def bunny(tmp_path_factory):
+    """The bundled Stanford bunny designed with the defaults (60 mm, Y up, 4 mm hexagons)."""
+    import gzip
+    import shutil
+
+    from conftest import ROOT
+    from geometry import job
+
+    folder = tmp_path_factory.mktemp("bunny")
+    model = str(folder / "stanford-bunny.obj")
+    with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, open(model, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    params = job.check({"model_size": 60, "up": "y"})
+    mesh, repairs = job.load(model, params)
+    return job.run(mesh, params, str(folder / "design"), "stanford-bunny", repairs=repairs)[0]
+
+
+@pytest.fixture(scope="module")
+def bunny_prusa(prusaslicer, bunny, tmp_path_factory):
+    return prusaslicer.slice_models([_body(bunny)], str(tmp_path_factory.mktemp("ps") / "bunny.gcode"),
+                                    retract_lift=0.4)
+
+
+@pytest.mark.parametrize("strategy", ["highest", "fewest_stops"])
+def test_the_bunny_from_prusaslicer_fills_every_injectable_cell(bunny, bunny_prusa, tmp_path, strategy):
+    src = bunny_prusa
+    settings = Settings.from_mapping({"planning": {"strategy": strategy}})
+    report, _ = _process(src, bunny, tmp_path, settings)
+    totals = report["totals"]
+    assert totals["cells_injected"] >= 0.95 * totals["cells"] and totals["blocks"] > 10
+    fills = [c["fill"] for c in report["cells"]]
+    assert min(fills) >= 0.8 - 1e-6
