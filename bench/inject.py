@@ -1,10 +1,12 @@
 """Benchmark of the injection engine on large real Cura files (not a test).
 
-Two cases, each sliced by CuraEngine at 0.06 mm layers:
+Three cases, the first two sliced by CuraEngine at 0.06 mm layers:
 - cow: the shared cow model scaled to 210 mm with 250 cubic cells a few mm under its surface
   (few cells per layer), 35 % infill, 3 walls (>= 50 MB of G-code);
 - bunny: the bundled Stanford bunny designed with the defaults (60 mm, Y up, 4 mm hexagons:
-  many cells over many layers, the hard case for planning), 60 % infill, 4 walls.
+  many cells over many layers, the hard case for planning), 60 % infill, 4 walls;
+- bunny-prusa: the same design sliced by PrusaSlicer at 0.1 mm, 60 % infill, 4 perimeters (its
+  reader's speed).
 For each, a fresh child process times a plain Python binary line copy of the file and
 `inject_file` on it (best of 3 each), and the stages of the best run (scan, plan, the rest:
 render and splice); it reports MB/s, the ratio to the copy and the child's peak RSS.
@@ -85,15 +87,18 @@ def build_bunny():
     return job.run(mesh, params, folder, "stanford-bunny", repairs=repairs)[0]
 
 
-#: name: (design builder, CuraEngine settings, smallest G-code it must give)
+#: name: (design builder, slicer, its settings, smallest G-code it must give)
 CASES = {
-    "cow": (build_design, {"layer_height": 0.06, "infill_sparse_density": 35, "wall_line_count": 3}, MIN_SIZE),
-    "bunny": (build_bunny, {"layer_height": 0.06, "infill_sparse_density": 60, "wall_line_count": 4}, 0),
+    "cow": (build_design, "cura", {"layer_height": 0.06, "infill_sparse_density": 35, "wall_line_count": 3}, MIN_SIZE),
+    "bunny": (build_bunny, "cura", {"layer_height": 0.06, "infill_sparse_density": 60, "wall_line_count": 4}, 0),
+    # the same design from PrusaSlicer (its own reader), 0.1 mm layers, 60 % infill, 4 perimeters
+    "bunny-prusa": (build_bunny, "prusa", {"layer_height": 0.1, "fill_density": "60%", "perimeters": 4}, 0),
 }
 
 
-def slice_design(name, design_path, settings, min_size):
-    import cura
+def slice_design(name, design_path, slicer, settings, min_size):
+    import importlib
+
     from geometry.bundle import load_design
 
     out = os.path.join(CACHE, name + ".gcode")
@@ -101,7 +106,7 @@ def slice_design(name, design_path, settings, min_size):
         return out
     d = load_design(design_path)
     t = time.time()
-    cura.slice_models([os.path.join(d.folder, d.body_file)], out, **settings)
+    importlib.import_module(slicer).slice_models([os.path.join(d.folder, d.body_file)], out, **settings)
     print("%s sliced in %.0f s" % (name, time.time() - t))
     if os.path.getsize(out) < min_size:
         raise SystemExit("the benchmark G-code is only %.1f MB" % (os.path.getsize(out) / 1e6))
@@ -160,9 +165,9 @@ print(json.dumps({"copy_s": min(copies), "inject_s": best[0], "totals": best[1][
 
 
 def run_case(name):
-    build, slicing, min_size = CASES[name]
+    build, slicer, slicing, min_size = CASES[name]
     design = build()
-    src = slice_design(name, design, slicing, min_size)
+    src = slice_design(name, design, slicer, slicing, min_size)
     size = os.path.getsize(src)
     out = os.path.join(CACHE, name + ".mag.gcode")
     proc = subprocess.run([sys.executable, "-c", CHILD % {"root": ROOT}, src, design, out],
