@@ -23,6 +23,29 @@ def hardware(settings):
     )
 
 
+def process(src, design_path, folder, settings=None):
+    """Inject `src` for the design into `folder`/out.mag.gcode and check it all (check_processed):
+    (report, output path)."""
+    import os
+
+    from octoprint_magnetophoretic.engine import inject_file
+    from octoprint_magnetophoretic.engine.settings import Settings
+
+    settings = settings or Settings()
+    out = os.path.join(str(folder), "out.mag.gcode")
+    report = inject_file(src, load_design(design_path), settings, out)
+    check_processed(src, out, design_path, settings, report)
+    return report, out
+
+
+def body_path(design_path):
+    """The body STL of a design bundle."""
+    import os
+
+    design = load_design(design_path)
+    return os.path.join(design.folder, design.body_file)
+
+
 def check_processed(src, out, design_path, settings, report):
     """Assert everything a user relies on for one processed file; return the simulator result."""
     with open(src, "rb") as f:

@@ -6,22 +6,8 @@ import os
 
 import pytest
 
-from check import check_processed
-from geometry.bundle import load_design
-from octoprint_magnetophoretic.engine import inject_file
+from check import body_path, process
 from octoprint_magnetophoretic.engine.settings import Settings
-
-
-def _body(design_path):
-    design = load_design(design_path)
-    return os.path.join(design.folder, design.body_file)
-
-
-def _process(src, design_path, tmp_path, settings):
-    out = str(tmp_path / "out.mag.gcode")
-    report = inject_file(src, load_design(design_path), settings, out)
-    check_processed(src, out, design_path, settings, report)
-    return report, out
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +30,7 @@ def bunny(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def bunny_prusa(prusaslicer, bunny, tmp_path_factory):
-    return prusaslicer.slice_models([_body(bunny)], str(tmp_path_factory.mktemp("ps") / "bunny.gcode"),
+    return prusaslicer.slice_models([body_path(bunny)], str(tmp_path_factory.mktemp("ps") / "bunny.gcode"),
                                     retract_lift=0.4)
 
 
@@ -52,7 +38,7 @@ def bunny_prusa(prusaslicer, bunny, tmp_path_factory):
 def test_the_bunny_from_prusaslicer_fills_every_injectable_cell(bunny, bunny_prusa, tmp_path, strategy):
     src = bunny_prusa
     settings = Settings.from_mapping({"planning": {"strategy": strategy}})
-    report, _ = _process(src, bunny, tmp_path, settings)
+    report, _ = process(src, bunny, tmp_path, settings)
     totals = report["totals"]
     assert totals["cells_injected"] >= 0.95 * totals["cells"] and totals["blocks"] > 10
     fills = [c["fill"] for c in report["cells"]]

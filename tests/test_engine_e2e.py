@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from check import check_processed
+from check import process
 from geometry.bundle import load_design
 from octoprint_magnetophoretic.engine import inject_file
 from octoprint_magnetophoretic.engine.registration import RegistrationError
@@ -19,13 +19,6 @@ def _slice(curaengine, design_path, tmp_path, name="out.gcode", extra_models=(),
         return curaengine.slice_models([], out, groups=[[body]] + [list(g) for g in groups], **cura_settings)
     return curaengine.slice_models([body] + list(extra_models), out, **cura_settings)
 
-
-def _process(src, design_path, tmp_path, settings=None):
-    settings = settings or Settings()
-    out = str(tmp_path / "out.mag.gcode")
-    report = inject_file(src, load_design(design_path), settings, out)
-    check_processed(src, out, design_path, settings, report)
-    return report, out
 
 
 VARIANTS = {
@@ -44,7 +37,7 @@ VARIANTS = {
 def test_cura_variants_inject_every_cell(curaengine, panel_factory, tmp_path, variant):
     design = panel_factory(shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6)
     src = _slice(curaengine, design, tmp_path, **VARIANTS[variant])
-    report, _ = _process(src, design, tmp_path)
+    report, _ = process(src, design, tmp_path)
     assert report["totals"]["cells_injected"] == report["totals"]["cells"] == 49
     assert report["totals"]["blocks"] >= 1
     # a flat panel's cells are all ready in the last layer below the top screen
@@ -56,7 +49,7 @@ def test_cura_variants_inject_every_cell(curaengine, panel_factory, tmp_path, va
 def test_shapes(curaengine, panel_factory, tmp_path, shape, size):
     design = panel_factory(shape=shape, size=size, gap=1.0, depth=2.5, screen=0.8)
     src = _slice(curaengine, design, tmp_path)
-    report, _ = _process(src, design, tmp_path)
+    report, _ = process(src, design, tmp_path)
     assert report["totals"]["cells_not_injectable"] == 0
     assert report["totals"]["cells_injected"] > 20
 
@@ -68,7 +61,7 @@ def test_two_objects_on_the_plate(curaengine, panel_factory, tmp_path):
     other = str(tmp_path / "other.stl")
     trimesh.creation.box([15, 15, 8]).apply_translation([70, 20, 4]).export(other)
     src = _slice(curaengine, design, tmp_path, extra_models=[other])
-    report, _ = _process(src, design, tmp_path)
+    report, _ = process(src, design, tmp_path)
     assert report["totals"]["cells_injected"] == 49
 
 
@@ -88,7 +81,7 @@ def test_refill_pause_when_syringe_runs_low(curaengine, panel_factory, tmp_path)
     design = panel_factory(shape="square", size=4.0)
     src = _slice(curaengine, design, tmp_path)
     settings = Settings.from_mapping({"syringe": {"initial_ml": 1.0, "reserve_ml": 0.2}})
-    report, out = _process(src, design, tmp_path, settings)
+    report, out = process(src, design, tmp_path, settings)
     assert report["totals"]["refills"] == 1
     text = open(out).read()
     assert "@pause" in text and "M117 Refill syringe" in text
@@ -102,7 +95,7 @@ def test_firmware_e_steps_mode_and_long_purge_split(curaengine, panel_factory, t
     settings = Settings.from_mapping({"syringe": {"e_steps_mode": "firmware", "purge_ul": 9000.0},
                                       "marlin": {"extrude_maxlength": 40.0},
                                       "dump": {"source": "fixed", "x": 40.0, "y": 10.0, "z": 10.0}})
-    report, out = _process(src, design, tmp_path, settings)
+    report, out = process(src, design, tmp_path, settings)
     text = open(out).read()
     assert "M92 T1" not in text
     purge = text.split(";MAGNETOPHORETIC PURGE", 1)[1].split("G4", 1)[0]
@@ -113,7 +106,7 @@ def test_firmware_e_steps_mode_and_long_purge_split(curaengine, panel_factory, t
 def test_processing_twice_is_a_no_op(curaengine, panel_factory, tmp_path):
     design = panel_factory(shape="square", size=4.0)
     src = _slice(curaengine, design, tmp_path)
-    _, out = _process(src, design, tmp_path)
+    _, out = process(src, design, tmp_path)
     again = str(tmp_path / "again.gcode")
     report = inject_file(out, load_design(design), Settings(), again)
     assert report["already_processed"] is True
@@ -126,7 +119,7 @@ def test_crlf_line_endings(curaengine, panel_factory, tmp_path):
     crlf = str(tmp_path / "crlf.gcode")
     with open(src, "rb") as f, open(crlf, "wb") as g:
         g.write(f.read().replace(b"\n", b"\r\n"))
-    report, out = _process(crlf, design, tmp_path)
+    report, out = process(crlf, design, tmp_path)
     data = open(out, "rb").read()
     assert data.count(b"\n") == data.count(b"\r\n")
     assert report["totals"]["cells_injected"] == 49
@@ -159,7 +152,7 @@ def wall_design(tmp_path_factory):
 
 def test_horizontal_cells_are_injected_near_their_top(curaengine, wall_design, tmp_path):
     src = _slice(curaengine, wall_design, tmp_path)
-    report, _ = _process(src, wall_design, tmp_path)
+    report, _ = process(src, wall_design, tmp_path)
     assert report["totals"]["cells_injected"] == 20
     # each row of cylinders (centre z = 6, 12, 18, 24) is injected in one block, where the chord
     # across the cylinder still exceeds the needle: 2 * sqrt(2^2 - 1.054^2) -> up to 1.70 mm above the axis
@@ -227,8 +220,8 @@ def test_fewest_stops_merges_overlapping_windows(curaengine, stair_design, tmp_p
     src = _slice(curaengine, stair_design, tmp_path)
     for name in ("highest", "fewest"):
         (tmp_path / name).mkdir()
-    highest, _ = _process(src, stair_design, tmp_path / "highest")
-    fewest, _ = _process(src, stair_design, tmp_path / "fewest", Settings({"planning.strategy": "fewest_stops"}))
+    highest, _ = process(src, stair_design, tmp_path / "highest")
+    fewest, _ = process(src, stair_design, tmp_path / "fewest", Settings({"planning.strategy": "fewest_stops"}))
     assert highest["totals"]["cells_injected"] == fewest["totals"]["cells_injected"] == 14
     assert highest["totals"]["blocks"] >= 10  # the heights climb by a layer: a stop for nearly each
     assert fewest["totals"]["blocks"] <= 4

@@ -7,7 +7,7 @@ import re
 import pytest
 import trimesh
 
-from check import check_processed
+from check import body_path, process
 from geometry.bundle import load_design
 from octoprint_magnetophoretic.engine import inject_file, scan, sections
 from octoprint_magnetophoretic.engine.registration import RegistrationError
@@ -25,17 +25,6 @@ VARIANTS = {
 }
 
 
-def _body(design_path):
-    design = load_design(design_path)
-    return os.path.join(design.folder, design.body_file)
-
-
-def _process(src, design_path, tmp_path, settings=None):
-    settings = settings or Settings()
-    out = str(tmp_path / "out.mag.gcode")
-    report = inject_file(src, load_design(design_path), settings, out)
-    check_processed(src, out, design_path, settings, report)
-    return report, out
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +34,8 @@ def panel(panel_factory):
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_prusaslicer_variants_inject_every_cell(prusaslicer, panel, tmp_path, variant):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "p.gcode"), **VARIANTS[variant])
-    report, _ = _process(src, panel, tmp_path)
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), **VARIANTS[variant])
+    report, _ = process(src, panel, tmp_path)
     assert report["totals"]["cells_injected"] == report["totals"]["cells"] == 49
     assert report["registration"]["mesh"] == "panel.body.stl"
     tops = {c["z"] for c in report["cells"]}
@@ -56,7 +45,7 @@ def test_prusaslicer_variants_inject_every_cell(prusaslicer, panel, tmp_path, va
 
 
 def test_insertion_points_are_layer_starts_and_the_end_gcode(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "p.gcode"), layer_height=0.1)
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), layer_height=0.1)
     data = open(src, "rb").read()
     s = scan.scan_file(src)
     assert s.slicer == "PrusaSlicer" and s.flavor == "marlin2" and s.generator.startswith("PrusaSlicer 2.")
@@ -71,7 +60,7 @@ def test_insertion_points_are_layer_starts_and_the_end_gcode(prusaslicer, panel,
 
 @pytest.mark.parametrize("variant", ["default", "relative_e", "firmware_retraction", "wipe", "lift"])
 def test_fast_path_matches_exact_tracker(prusaslicer, panel, tmp_path, monkeypatch, variant):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "p.gcode"), **VARIANTS[variant])
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), **VARIANTS[variant])
     fast = scan.scan_file(src)
     monkeypatch.setattr(sections, "_SPECIAL", re.compile(rb"\n"))  # every layer takes the exact path
     exact = scan.scan_file(src)
@@ -85,10 +74,10 @@ def test_fast_path_matches_exact_tracker(prusaslicer, panel, tmp_path, monkeypat
             assert box == pytest.approx(b.walls[mesh], abs=1e-9)
 
 
-def test_without_object_labels_the_outer_perimeters_are_the_body(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "p.gcode"), label_objects=False)
+def test_without_object_labels_the_outer_perimeters_are_thebody_path(prusaslicer, panel, tmp_path):
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), label_objects=False)
     assert b"printing object" not in open(src, "rb").read()
-    report, _ = _process(src, panel, tmp_path)
+    report, _ = process(src, panel, tmp_path)
     assert report["totals"]["cells_injected"] == 49
     assert any("label" in w.lower() for w in report["warnings"]), report["warnings"]
 
@@ -100,27 +89,27 @@ def _cube(tmp_path):
 
 
 def test_two_labelled_objects_the_body_is_found_by_name(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel), _cube(tmp_path)], str(tmp_path / "two.gcode"))
-    report, _ = _process(src, panel, tmp_path)
+    src = prusaslicer.slice_models([body_path(panel), _cube(tmp_path)], str(tmp_path / "two.gcode"))
+    report, _ = process(src, panel, tmp_path)
     assert report["totals"]["cells_injected"] == 49 and report["registration"]["mesh"] == "panel.body.stl"
 
 
 def test_two_objects_without_labels_are_refused_with_the_fix(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel), _cube(tmp_path)], str(tmp_path / "two.gcode"), label_objects=False)
+    src = prusaslicer.slice_models([body_path(panel), _cube(tmp_path)], str(tmp_path / "two.gcode"), label_objects=False)
     with pytest.raises(RegistrationError, match="[Ll]abel objects"):
         inject_file(src, load_design(panel), Settings(), str(tmp_path / "out.gcode"))
     assert not os.path.exists(tmp_path / "out.gcode")
 
 
 def test_sequential_printing_is_refused(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel), _cube(tmp_path)], str(tmp_path / "seq.gcode"),
+    src = prusaslicer.slice_models([body_path(panel), _cube(tmp_path)], str(tmp_path / "seq.gcode"),
                                    complete_objects=True, extruder_clearance_radius=20, extruder_clearance_height=10)
     with pytest.raises(RegistrationError, match="one at a time"):
         inject_file(src, load_design(panel), Settings(), str(tmp_path / "out.gcode"))
 
 
 def test_other_flavors_are_refused(prusaslicer, panel, tmp_path):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "rrf.gcode"), gcode_flavor="reprapfirmware")
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "rrf.gcode"), gcode_flavor="reprapfirmware")
     with pytest.raises(scan.GcodeError, match="flavor"):
         scan.scan_file(src)
 
@@ -155,25 +144,25 @@ def _plan_of(report):
 @pytest.mark.parametrize("fork", ["SuperSlicer", "OrcaSlicer"])
 @pytest.mark.parametrize("labels", [True, False], ids=["labels", "no_labels"])
 def test_prusaslicer_forks_by_their_documented_markers(prusaslicer, panel, tmp_path, fork, labels):
-    src = prusaslicer.slice_models([_body(panel)], str(tmp_path / "p.gcode"), label_objects=labels)
-    want, _ = _process(src, panel, tmp_path)
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), label_objects=labels)
+    want, _ = process(src, panel, tmp_path)
     text = open(src, encoding="utf-8").read()
     made = tmp_path / ("%s.gcode" % fork)
     made.write_text(_superslicer(text) if fork == "SuperSlicer" else _orcaslicer(text), encoding="utf-8")
     assert scan.scan_file(str(made)).slicer == fork
-    got, out = _process(str(made), panel, tmp_path)
+    got, out = process(str(made), panel, tmp_path)
     assert _plan_of(got) == _plan_of(want) and got["totals"]["cells_injected"] == 49
     if fork == "OrcaSlicer":  # our header goes after Orca's header block
         assert open(out, encoding="utf-8").read().split("; HEADER_BLOCK_END\n", 1)[1].startswith(";MAGNETOPHORETIC")
 
 
 def test_cura_5_files_read_as_cura_4(curaengine, panel, tmp_path):
-    src = curaengine.slice_models([_body(panel)], str(tmp_path / "c.gcode"))
-    want, _ = _process(src, panel, tmp_path)
+    src = curaengine.slice_models([body_path(panel)], str(tmp_path / "c.gcode"))
+    want, _ = process(src, panel, tmp_path)
     text = open(src, encoding="utf-8").read()
     text = re.sub(r"^;Generated with Cura_SteamEngine [^\n]+", ";Generated with Cura_SteamEngine 5.7.1\n"
                   ";TARGET_MACHINE.NAME:Creality Ender-3 Pro", text, count=1, flags=re.M)
     made = tmp_path / "cura5.gcode"
     made.write_text(text, encoding="utf-8")
-    got, _ = _process(str(made), panel, tmp_path)
+    got, _ = process(str(made), panel, tmp_path)
     assert _plan_of(got) == _plan_of(want) and got["totals"]["cells_injected"] == 49

@@ -43,37 +43,25 @@ class Scanner(SectionScanner):
     SECTION = SECTION
     MARKER = ";LAYER:"
 
-    # -- one section: the start G-code, a layer (from its ;LAYER: line on), or the end
-    def section(self, data, offset, final):
-        if b";MAGNETOPHORETIC BEGIN" in data:
-            self.processed = True
+    NO_LAYERS = "the file has no ;LAYER: markers, so its layers cannot be found (truncated, or not sliced by Cura)"
+
+    def _count(self, data):
         if b";LAYER_COUNT:" in data:
             self.groups += data.count(b";LAYER_COUNT:")
-        if not data.startswith(SECTION):
-            self._slow(data)  # start G-code
-            if final:
-                raise GcodeError("the file has no ;LAYER: markers, so its layers cannot be found "
-                                 "(truncated, or not sliced by Cura)")
-            return
-        number = _layer_number(data)
-        end = len(data) + 1  # after the newline that ends this layer's last line
-        tail = b""
-        if final:
-            # the last layer ends after its ;TIME_ELAPSED line; what follows is the end G-code
-            times = list(_TIME.finditer(data))
-            if not times or b";End of Gcode" not in data:
-                raise GcodeError("the file is truncated: the last layer or the end G-code is missing")
-            end = times[-1].end()
-            tail = data[end:]
-            data = data[:end]
-            self.saw_end = True
-        layer = Layer(index=len(self.layers), number=number, group=self.groups, end=offset + end)
-        self._layer(data, layer, final)
-        layer.state = self.state.copy()
-        self.layers.append(layer)
-        if tail:
-            self._slow(tail)
-            self.settings = _cura_settings(tail)
+
+    def _new_layer(self, data):
+        return Layer(index=len(self.layers), number=_layer_number(data), group=self.groups, end=0)
+
+    def _last_end(self, data):
+        # the last layer ends after its ;TIME_ELAPSED line; what follows is the end G-code
+        times = list(_TIME.finditer(data))
+        if not times or b";End of Gcode" not in data:
+            raise GcodeError("the file is truncated: the last layer or the end G-code is missing")
+        return times[-1].end()
+
+    def _settings(self, tail):
+        return _cura_settings(tail)
+
 
 def _cura_settings(tail):
     """key = value pairs of the ;SETTING_3 block Cura's front end appends (escaped JSON text)."""

@@ -85,34 +85,21 @@ class Scanner(SectionScanner):
     marks = staticmethod(marks)
     MARKS = re.compile(rb"\n(?:;TYPE:|; printing object |; stop printing object)[^\r\n]*")
 
-    def section(self, data, offset, final):
-        if b";MAGNETOPHORETIC BEGIN" in data:
-            self.processed = True
-        if not data.startswith(SECTION):
-            self._slow(data)  # start G-code
-            if final:
-                raise GcodeError("the file has no ;LAYER_CHANGE markers, so its layers cannot be found (truncated, "
-                                 "sliced for a Bambu printer, or not by PrusaSlicer)")
-            return
-        height = _object_height(data)
-        end = len(data) + 1  # after the newline that ends this layer's last line
-        tail = b""
-        if final:
-            # the last layer ends where the end G-code begins; the configuration comes after it
-            cut = data.rfind(b"\n;TYPE:Custom")
-            if cut < 0:
-                raise GcodeError("the file is truncated: the last layer or the end G-code is missing")
-            end = cut + 1
-            tail = data[end:]
-            data = data[:end]
-            self.saw_end = True
-        layer = Layer(index=len(self.layers), number=len(self.layers), group=0, end=offset + end, height=height)
-        self._layer(data, layer, final)
-        layer.state = self.state.copy()
-        self.layers.append(layer)
-        if tail:
-            self._slow(tail)
-            self.settings = {k.decode(): v.decode("utf-8", "replace").strip() for k, v in _CONFIG.findall(tail)}
+    NO_LAYERS = ("the file has no ;LAYER_CHANGE markers, so its layers cannot be found (truncated, sliced for a "
+                 "Bambu printer, or not by PrusaSlicer)")
+
+    def _new_layer(self, data):
+        return Layer(index=len(self.layers), number=len(self.layers), group=0, end=0, height=_object_height(data))
+
+    def _last_end(self, data):
+        # the last layer ends where the end G-code begins; the configuration comes after it
+        cut = data.rfind(b"\n;TYPE:Custom")
+        if cut < 0:
+            raise GcodeError("the file is truncated: the last layer or the end G-code is missing")
+        return cut + 1
+
+    def _settings(self, tail):
+        return {k.decode(): v.decode("utf-8", "replace").strip() for k, v in _CONFIG.findall(tail)}
 
     def result(self, size):
         scan = super().result(size)

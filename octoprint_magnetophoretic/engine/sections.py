@@ -34,8 +34,10 @@ SUPPORT_TYPES = ("SUPPORT", "SUPPORT-INTERFACE", "SUPPORT-INFILL", "SUPPORT-ROOF
 
 
 class SectionScanner:
-    #: The reader's layer marker, for messages.
+    #: The reader's layer marker (SECTION begins each layer section), for messages.
+    SECTION = b"\n;LAYER:"
     MARKER = ";LAYER:"
+    NO_LAYERS = "the file has no layer markers, so its layers cannot be found"
     #: The reader's comment parser (see state.cura_marks), and the lines it reads on the regex path.
     marks = staticmethod(cura_marks)
     MARKS = re.compile(rb"\n;(?:TYPE|MESH):[^\r\n]*")
@@ -53,6 +55,48 @@ class SectionScanner:
         self.processed = info["processed"]
         self.settings = {}
         self.measured_top = float("-inf")
+
+    # -- one section: the start G-code, a layer (from its marker on), or the last layer and the end
+    def section(self, data, offset, final):
+        """Read the section `data` found at byte `offset`; `final`: the file's last."""
+        if b";MAGNETOPHORETIC BEGIN" in data:
+            self.processed = True
+        self._count(data)
+        if not data.startswith(self.SECTION):
+            self._slow(data)  # start G-code
+            if final:
+                raise GcodeError(self.NO_LAYERS)
+            return
+        layer = self._new_layer(data)
+        end = len(data) + 1  # after the newline that ends this layer's last line
+        tail = b""
+        if final:
+            end = self._last_end(data)  # where the end G-code begins
+            tail, data = data[end:], data[:end]
+            self.saw_end = True
+        layer.end = offset + end
+        self._layer(data, layer, final)
+        layer.state = self.state.copy()
+        self.layers.append(layer)
+        if tail:
+            self._slow(tail)
+            self.settings = self._settings(tail)
+
+    # the reader's parts of a section
+    def _count(self, data):
+        """Count what a section tells before its layer is read (Cura: mesh groups)."""
+
+    def _new_layer(self, data):
+        """The `layers.Layer` that the layer section `data` begins (its end is set after)."""
+        raise NotImplementedError
+
+    def _last_end(self, data):
+        """Where in the last layer's section `data` the end G-code begins; GcodeError if it does not."""
+        raise NotImplementedError
+
+    def _settings(self, tail):
+        """{key: value} of the slicer's settings in the end of the file `tail`."""
+        return {}
 
     # -- a layer: the regex path where it can follow the layer, else the exact one
     def _layer(self, data, layer, final):
