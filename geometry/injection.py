@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from shapely.ops import polylabel
 
-from .meshes import section_polygons
+from .meshes import cut_points, section_polygons, split_corners
 
 #: Tolerance of the inscribed-circle search, mm.
 CIRCLE_TOLERANCE = 0.01
@@ -128,8 +128,7 @@ def find_injections(cells, layers, needle_od, min_fill=0.8):
             if volume < min_fill * total:
                 results[n] = _not_injectable(cell, total, surfaces.one(row), layers, order, needle_od, min_fill)
             else:
-                results[n] = Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]), volume=volume,
-                                       opening=diameter, fill=volume / total)
+                results[n] = _injection(layers, i, centre, diameter, volume, total)
     return results
 
 
@@ -153,13 +152,19 @@ def _search_on(cell, total, surface, layers, order, run, needle_od, min_fill):
                 volume = surface.below(layers[i, 0])
                 if volume < threshold:
                     break
-                return Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]), volume=volume,
-                                 opening=diameter, fill=volume / total)
+                return _injection(layers, i, centre, diameter, volume, total)
         else:
             run += SEARCH_RUN
             continue
         break
     return _not_injectable(cell, total, surface, layers, order, needle_od, min_fill)
+
+
+def _injection(layers, i, centre, diameter, volume, total):
+    """The Injection after layer `i` of `layers` at the opening (centre, diameter) with `volume`
+    of the cell's `total` below."""
+    return Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]), volume=volume, opening=diameter,
+                     fill=volume / total)
 
 
 def _not_injectable(cell, total, surface, layers, order, needle_od, min_fill):
@@ -224,9 +229,7 @@ def injection_windows(cells, layers, needle_od, min_fill=0.8, highest=None):
                 centre, diameter = _inscribed(section_polygons(cell, mids[i]), needle_od)
                 if diameter <= needle_od:
                     break
-                windows[n].append(Injection(layer=int(i), x=centre[0], y=centre[1], z=float(layers[i, 0]),
-                                            volume=float(volumes[row, k]), opening=diameter,
-                                            fill=float(volumes[row, k]) / total))
+                windows[n].append(_injection(layers, i, centre, diameter, float(volumes[row, k]), total))
     return windows
 
 
@@ -272,37 +275,34 @@ class Surfaces:
 
     def _cut(self, planes):
         """Where the planes z = planes (solids, k) cut their solid's triangles: (flat index
-        (m,) = column x solids + solid, ascending; lone corner a, the other two b and c in the
-        triangle's order (m, 3) each; a below the plane (m,) bool; triangle (m,)), and the
-        whole triangles below each plane: (sum of signed XY area, of area x centroid z), (solids, k)
-        each. Each plane separates a from b and c."""
+        (m,) = column x solids + solid, ascending; the plane's height (m,); the cut's ends on the edges a-b and a-c, a the
+        corner alone on its side, (m, 3) each; a below the plane (m,) bool; the triangle's XY area
+        x (centroid z - plane) (m,)), and the whole triangles below each plane: (sum of signed XY
+        area, of area x centroid z), (solids, k) each."""
         planes = np.asarray(planes, dtype=np.float64)
         solids, k = planes.shape
         under = self.tri[:, :, 2][:, :, None] <= planes[self.owner][:, None, :]  # (F, 3, k); NaN: never
         count = under.sum(axis=1, dtype=np.int8)                                   # (F, k)
         col, f = np.nonzero(((count == 1) | (count == 2)).T)
-        alone_under = count[f, col] == 1
-        corner = np.argmax(under[f, :, col] == alone_under[:, None], axis=1)
-        a, b, c = self.tri[f, corner], self.tri[f, (corner + 1) % 3], self.tri[f, (corner + 2) % 3]
+        t = planes[self.owner[f], col]
+        a, b, c, a_under = split_corners(self.tri[f], under[f, :, col])
+        pab, pac = cut_points(a, b, c, t)
         fcol, ff = np.nonzero((count == 3).T)
         key = fcol * solids + self.owner[ff]
         whole = [np.bincount(key, weights=w[ff], minlength=solids * k).reshape(k, solids).T
                  for w in (self.area, self.moment)]
-        return col * solids + self.owner[f], a, b, c, alone_under, f, whole
+        return col * solids + self.owner[f], t, a, pab, pac, a_under, self.area[f] * (self.zbar[f] - t), whole
 
     def below(self, tops):
         """(solids, k) float: mm³ of each solid below its heights `tops` (solids, k) mm."""
         tops = np.asarray(tops, dtype=np.float64)
         solids, k = tops.shape
-        flat, a, b, c, alone_under, f, (area, moment) = self._cut(tops)
-        t = tops.T.ravel()[flat]
-        pab = a + ((t - a[:, 2]) / (b[:, 2] - a[:, 2]))[:, None] * (b - a)
-        pac = a + ((t - a[:, 2]) / (c[:, 2] - a[:, 2]))[:, None] * (c - a)
+        flat, t, a, pab, pac, a_under, triangle, (area, moment) = self._cut(tops)
         # the corner triangle (a, pab, pac) keeps the triangle's orientation; with a above the
         # plane the part below is the whole triangle less it
         corner_area = 0.5 * ((pab[:, 0] - a[:, 0]) * (pac[:, 1] - a[:, 1]) - (pab[:, 1] - a[:, 1]) * (pac[:, 0] - a[:, 0]))
         corner = corner_area * ((a[:, 2] + pab[:, 2] + pac[:, 2]) / 3.0 - t)
-        part = np.where(alone_under, corner, self.area[f] * (self.zbar[f] - t) - corner)
+        part = np.where(a_under, corner, triangle - corner)
         cut = np.bincount(flat, weights=part, minlength=solids * k).reshape(k, solids).T
         volume = moment - area * tops + cut
         return np.where(tops < self.top[:, None], volume, self.total[:, None])
@@ -313,17 +313,14 @@ class Surfaces:
         area is no wider than `floor` (mm), that is the bound (the widths are not taken)."""
         heights = np.asarray(heights, dtype=np.float64)
         solids, k = heights.shape
-        flat, a, b, c, alone_under, _, _ = self._cut(heights)
+        flat, _, _, pab, pac, a_under, _, _ = self._cut(heights)
         out = np.zeros(solids * k)
         if len(flat):
-            t = heights.T.ravel()[flat]
-            pab = a[:, :2] + ((t - a[:, 2]) / (b[:, 2] - a[:, 2]))[:, None] * (b[:, :2] - a[:, :2])
-            pac = a[:, :2] + ((t - a[:, 2]) / (c[:, 2] - a[:, 2]))[:, None] * (c[:, :2] - a[:, :2])
             # a section's rim runs pac -> pab where the corner is below (the cap over the part
             # below faces up), pab -> pac where it is above; rims are closed, so their starts are
             # all their points
-            start = np.where(alone_under[:, None], pac, pab)
-            end = np.where(alone_under[:, None], pab, pac)
+            start = np.where(a_under[:, None], pac[:, :2], pab[:, :2])
+            end = np.where(a_under[:, None], pab[:, :2], pac[:, :2])
             area = 0.5 * np.bincount(flat, weights=start[:, 0] * end[:, 1] - end[:, 0] * start[:, 1],
                                      minlength=solids * k)
             out = 2.0 * np.sqrt(np.maximum(area, 0.0) / np.pi)
@@ -338,6 +335,7 @@ class Surfaces:
                 at = flat[first]
                 out[at] = np.minimum(out[at], width)
         return out.reshape(k, solids).T + _BOUND_SLACK
+
 
 class _One:
     """`Surfaces` for one of its solids, at heights (k,)."""

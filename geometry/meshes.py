@@ -80,12 +80,24 @@ def section_segments(triangles, z, spans=None):
     triangles' (lowest, highest) corner heights, ((m,), (m,)), for many planes through one mesh."""
     lo, hi = spans if spans is not None else (triangles[:, :, 2].min(axis=1), triangles[:, :, 2].max(axis=1))
     tri = triangles[np.nonzero((lo <= z) & (hi > z))[0]]
-    under = tri[:, :, 2] <= z
-    lone = np.argmax(under == (under.sum(axis=1) == 1)[:, None], axis=1)  # the corner alone on its side
-    at = np.arange(len(tri))
-    a, b, c = tri[at, lone], tri[at, (lone + 1) % 3], tri[at, (lone + 2) % 3]
-    ends = [a[:, :2] + ((z - a[:, 2]) / (q[:, 2] - a[:, 2]))[:, None] * (q[:, :2] - a[:, :2]) for q in (b, c)]
-    return np.stack(ends, axis=1)
+    a, b, c, _ = split_corners(tri, tri[:, :, 2] <= z)
+    return np.stack(cut_points(a, b, c, z), axis=1)[:, :, :2]
+
+
+def split_corners(triangles, under):
+    """The corners of (m, 3, 3) `triangles` that a plane cuts, each with `under` (m, 3) bool its
+    corners below the plane: (a, b, c, a_under), a (m, 3) the corner alone on its side, b and c
+    the others in the triangle's order (so a, b, c keeps its orientation), a_under (m,) bool."""
+    a_under = under.sum(axis=1) == 1
+    lone = np.argmax(under == a_under[:, None], axis=1)
+    at = np.arange(len(triangles))
+    return triangles[at, lone], triangles[at, (lone + 1) % 3], triangles[at, (lone + 2) % 3], a_under
+
+
+def cut_points(a, b, c, z):
+    """Where the edges a-b and a-c (each (m, 3), a on the other side of the plane) meet the planes
+    at heights `z` (a number, or (m,)): two (m, 3) arrays."""
+    return tuple(a + ((z - a[:, 2]) / (q[:, 2] - a[:, 2]))[:, None] * (q - a) for q in (b, c))
 
 
 def _weld(corners):

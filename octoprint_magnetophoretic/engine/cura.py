@@ -41,7 +41,6 @@ class Scanner(SectionScanner):
     marker on), the last layer with the end G-code."""
 
     SECTION = SECTION
-    MARKER = ";LAYER:"
 
     NO_LAYERS = "the file has no ;LAYER: markers, so its layers cannot be found (truncated, or not sliced by Cura)"
 

@@ -43,7 +43,7 @@ _KINDS = {
     "Support interface": "SUPPORT-INTERFACE", "Support transition": "SUPPORT", "Prime tower": "PRIME-TOWER",
 }
 # kinds printed outside any object, which an unlabeled file does not give to its one object
-_NOT_OBJECT = {"SKIRT", "PRIME-TOWER", "Custom", "SUPPORT", "SUPPORT-INTERFACE"}
+_NOT_OBJECT = {"SKIRT", "PRIME-TOWER", "Custom", *SUPPORT_TYPES}
 
 
 def header(text, head):
@@ -81,7 +81,6 @@ class Scanner(SectionScanner):
     (from its marker on), the last layer with the end G-code and the configuration."""
 
     SECTION = SECTION
-    MARKER = ";LAYER_CHANGE"
     marks = staticmethod(marks)
     MARKS = re.compile(rb"\n(?:;TYPE:|; printing object |; stop printing object)[^\r\n]*")
 
@@ -127,7 +126,7 @@ def _object_height(data):
     for found in _TYPE.finditer(data):
         kind = found.group(1).decode("utf-8", "replace").strip()
         kind = _KINDS.get(kind, kind)
-        if kind not in _NOT_OBJECT and kind not in SUPPORT_TYPES:
+        if kind not in _NOT_OBJECT:
             move = _EXTRUDE.search(data, found.end())
             stop = move.start() if move else len(data)
             break

@@ -34,9 +34,8 @@ SUPPORT_TYPES = ("SUPPORT", "SUPPORT-INTERFACE", "SUPPORT-INFILL", "SUPPORT-ROOF
 
 
 class SectionScanner:
-    #: The reader's layer marker (SECTION begins each layer section), for messages.
+    #: The reader's layer marker: it begins each layer section.
     SECTION = b"\n;LAYER:"
-    MARKER = ";LAYER:"
     NO_LAYERS = "the file has no layer markers, so its layers cannot be found"
     #: The reader's comment parser (see state.cura_marks), and the lines it reads on the regex path.
     marks = staticmethod(cura_marks)
@@ -246,7 +245,7 @@ class SectionScanner:
 
     def result(self, size):
         if not self.layers:
-            raise GcodeError("the file has no %s markers" % self.MARKER)
+            raise GcodeError("the file has no %s markers" % self.SECTION[1:].decode())
         if not self.saw_end:
             raise GcodeError("the file is truncated: the end G-code is missing")
         return Scan(size=size, line_ending=self.info["line_ending"], generator=self.info["generator"],
