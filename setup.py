@@ -48,7 +48,8 @@ setup(
                  "vermin>=1.6,<2"],
     },
     entry_points={
-        "octoprint.plugin": ["magnetophoretic = octoprint_magnetophoretic"],
+        "octoprint.plugin": ["magnetophoretic = octoprint_magnetophoretic",
+                             "magnetophoretic_prusaslicer = octoprint_magnetophoretic.prusa_plugin"],
         "console_scripts": ["magnetophoretic = octoprint_magnetophoretic.cli:main"],
     },
 )

@@ -22,6 +22,7 @@ PLUGIN_TABLE = (
     Setting("processing.memory_mb", 1024, "int", 0, 65536, "MB"),
     Setting("slicer.curaengine", "", "text"),
     Setting("slicer.definitions", "", "text"),
+    Setting("slicer.prusaslicer", "", "text"),
     Setting("editor.max_faces", 3000000, "int", 1000, 20000000, "triangles"),
     Setting("editor.timeout", 1800, "float", 30, 14400, "s"),
     Setting("editor.memory_mb", 2048, "int", 0, 65536, "MB"),
@@ -48,9 +49,10 @@ def _plugin_problem(flat):
     folder = str(flat["output.folder"] or "")
     if not _FOLDER.match(folder) or folder.strip(". ") != folder:
         return "output.folder must be one plain folder name (letters, digits, space, '.', '_', '-')"
-    engine = str(flat["slicer.curaengine"] or "")
-    if engine and not (os.path.isabs(engine) and os.path.isfile(engine) and os.access(engine, os.X_OK)):
-        return "slicer.curaengine must be empty (found on PATH) or the absolute path of an executable"
+    for key in ("slicer.curaengine", "slicer.prusaslicer"):
+        engine = str(flat[key] or "")
+        if engine and not (os.path.isabs(engine) and os.path.isfile(engine) and os.access(engine, os.X_OK)):
+            return "%s must be empty (found on PATH) or the absolute path of an executable" % key
     return None
 
 

@@ -5,7 +5,8 @@
   child while the upload waits, so "print after upload" starts the processed file), stored files.
 - `control`: the injector's locked state, the manual commands, the serial hooks and print events.
 - `api` / `editor_api`: the HTTP routes (permissions, the one refusal-to-status table).
-- `slicing`: CuraEngine as OctoPrint's slicer; `designs`: the design store; `editor`: the editor's
+- `slicing`: CuraEngine and PrusaSlicer as OctoPrint's slicers (PrusaSlicer's through the second plugin
+  `prusa_plugin`); `designs`: the design store; `editor`: the editor's
   children.
 """
 

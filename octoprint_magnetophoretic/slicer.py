@@ -3,6 +3,8 @@ machine's default, bridge settings on, support only from the build plate (so nev
 closed cell). No OctoPrint import: the plugin's SlicerPlugin methods call these functions.
 """
 
+import datetime
+import functools
 import json
 import os
 import re
@@ -27,6 +29,11 @@ DEFAULT_PROFILE = {
     "extra": {},
 }
 _PROGRESS = re.compile(r"Progress:[^:]*:(\d+):(\d+)")
+#: Cura's start/end G-code tokens: {setting} or {setting, extruder}
+_TOKEN = re.compile(r"\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:,\s*([A-Za-z0-9_]+)\s*)?\}")
+#: Tokens Cura's front end fills in besides settings (StartSliceJob's replacement tokens).
+_ALIASES = {"print_bed_temperature": "material_bed_temperature", "print_temperature": "material_print_temperature",
+            "travel_speed": "speed_travel"}
 
 
 def find_engine(configured=None):
@@ -67,6 +74,80 @@ def machine_value(definitions, machine, key, fallback):
     return fallback
 
 
+@functools.lru_cache(maxsize=8)
+def _definition(path):
+    with open(path, "r", encoding="utf-8") as f:
+        return json.load(f)
+
+
+def _defaults(node, out):
+    for key, entry in (node or {}).items():
+        if isinstance(entry, dict):
+            if "default_value" in entry:
+                out[key] = entry["default_value"]
+            _defaults(entry.get("children"), out)
+    return out
+
+
+def machine_settings(definitions, machine):
+    """Every setting's value as CuraEngine reads the definition `machine`: fdmprinter's defaults,
+    then each descendant's overrides (a literal 'value', else 'default_value'; formulas are the
+    front end's and are skipped). {key: value}."""
+    chain, name = [], machine
+    while name:
+        data = _definition(os.path.join(definitions, "definitions", name + ".def.json"))
+        chain.append(data)
+        name = data.get("inherits")
+    values = {}
+    for data in reversed(chain):
+        _defaults(data.get("settings"), values)
+        for key, entry in (data.get("overrides") or {}).items():
+            if not isinstance(entry, dict):
+                continue
+            if "default_value" in entry:
+                values[key] = entry["default_value"]
+            literal = entry.get("value")
+            if isinstance(literal, (int, float)) and not isinstance(literal, bool):
+                values[key] = literal
+    return values
+
+
+def _text(value):
+    """A setting as Cura writes it into G-code (numbers without trailing zeros)."""
+    if isinstance(value, bool):
+        return str(value)
+    if isinstance(value, (int, float)):
+        return ("%.6f" % value).rstrip("0").rstrip(".") if isinstance(value, float) else str(value)
+    return str(value)
+
+
+def expand(gcode, values, now=None):
+    """Cura's front end's expansion of `{setting}` / `{setting, extruder}` tokens in start/end
+    G-code (CuraEngine's command line leaves them as they are) from `values`. A token left in a
+    command is a ValueError (the firmware would read it as something else); one in a comment stays."""
+    now = now or datetime.datetime.now()
+    extra = {"date": now.strftime("%d-%m-%Y"), "time": now.strftime("%H:%M:%S"), "day": now.strftime("%a"),
+             "initial_extruder_nr": 0, "default_extruder_nr": 0}
+    lines = []
+    for line in str(gcode).split("\n"):
+        command, sep, comment = line.partition(";")
+
+        def fill(match, strict):
+            key = _ALIASES.get(match.group(1), match.group(1))
+            if key in values:
+                return _text(values[key])
+            if key in extra:
+                return _text(extra[key])
+            if strict:
+                raise ValueError("the start/end G-code uses %s, which has no value here; give the G-code in the "
+                                 "profile's extra settings" % match.group(0))
+            return match.group(0)
+
+        lines.append(_TOKEN.sub(lambda m: fill(m, True), command) + sep +
+                     _TOKEN.sub(lambda m: fill(m, False), comment))
+    return "\n".join(lines)
+
+
 def machine_speed(definitions, machine):
     """The machine's default print speed, mm/s."""
     return machine_value(definitions, machine, "speed_print", 60.0)
@@ -103,6 +184,10 @@ def command(engine, definitions, profile, model, out):
         if not re.match(r"^[a-z0-9_]+$", str(key)):
             raise ValueError("%r is not a Cura setting name" % key)
         values[key] = value
+    known = machine_settings(definitions, machine)
+    known.update(values)
+    for key in ("machine_start_gcode", "machine_end_gcode"):
+        values[key] = expand(known.get(key, ""), known)
     cmd = [engine, "slice", "-v", "-p", "-j", definition]
     for key, value in values.items():
         cmd += ["-s", "%s=%s" % (key, str(value).lower() if isinstance(value, bool) else value)]

@@ -34,6 +34,12 @@ def slice_models(models, out, groups=None, **settings):
     cmd = ["CuraEngine", "slice", "-j", os.path.join(defs, "definitions", "creality_ender3pro.def.json")]
     values = dict(BASE)
     values.update({k: str(v).lower() if isinstance(v, bool) else str(v) for k, v in settings.items()})
+    # the start/end G-code's {tokens} filled in as Cura's front end (and the plugin's slicer) does
+    from octoprint_magnetophoretic.slicer import expand, machine_settings
+
+    known = dict(machine_settings(defs, "creality_ender3pro"), **values)
+    for key in ("machine_start_gcode", "machine_end_gcode"):
+        values.setdefault(key, expand(known.get(key, ""), known))
     for key, value in values.items():
         cmd += ["-s", "%s=%s" % (key, value)]
     for i, group in enumerate(groups or [models]):
