@@ -168,6 +168,7 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
         state = self._control.state()
         state.update({"profile_problem": self._control.profile_problem(),
                       "volume_problem": self._control.volume_problem(),
+                      "firmware_problem": self._control.firmware_problem(),
                       "designs": self._store.summary() if self._store else [],
                       "printing": self._printer.is_printing() or self._printer.is_paused(),
                       "operational": self._printer.is_operational(), "version": __version__,

@@ -23,6 +23,8 @@ def main(argv=None):
     p.add_argument("--design", required=True, help="the .design.json written by 'design' or 'panel'")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--settings", help="YAML or JSON file with settings (same keys as the plugin)")
+    p.add_argument("--firmware", choices=("marlin", "klipper"),
+                   help="the printer's firmware (the setting firmware.flavor; default: the settings file's, else marlin)")
     p.add_argument("--report", help="write a JSON report here")
     p.add_argument("-q", "--quiet", action="store_true")
 
@@ -112,6 +114,8 @@ def _inject(args):
     from .engine.settings import Settings, load_file
 
     settings = load_file(args.settings) if args.settings else Settings()
+    if args.firmware:
+        settings = Settings(dict(settings.as_flat(), **{"firmware.flavor": args.firmware}))
     design = load_design(args.design)
     if not os.path.isfile(args.gcode):
         raise OSError("no such G-code file: %s" % args.gcode)

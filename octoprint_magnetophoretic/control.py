@@ -6,6 +6,7 @@ when to send it. No Flask here: refusals are `errors.Refused`.
 """
 
 import json
+import re
 import os
 import threading
 
@@ -17,6 +18,9 @@ from .engine.text import shown
 from .errors import BadRequest, Conflict
 
 FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
+#: Klipper's refusals of an E move (an error line "!! ..."; the print stops on its own)
+KLIPPER_TROUBLE = ("extrude only move too long", "move exceeds maximum extrusion", "extrude below minimum temp")
+_ACTIVATE = re.compile(r"^\s*ACTIVATE_EXTRUDER\s+EXTRUDER=extruder(\d*)\s*$", re.I)
 MAX_MANUAL_UL = 5000
 
 
@@ -36,7 +40,7 @@ class InjectorControl:
         self._is_processed = is_processed
         self._design_for = design_for
         self._lock = threading.RLock()
-        self._state = {"injector_mode": False, "needle_down": False, "tool": 0}
+        self._state = {"injector_mode": False, "needle_down": False, "tool": 0, "firmware": None}
         self.printing_processed = False
         self._load()
 
@@ -178,17 +182,46 @@ class InjectorControl:
         elif word == "needle_up":
             self._set(needle_down=False)
 
-    def sent(self, gcode):
+    def sent(self, gcode, cmd=None):
+        """A line went to the printer: follow the active tool (Marlin's T<n>, Klipper's
+        ACTIVATE_EXTRUDER EXTRUDER=extruder<n>)."""
         if gcode and gcode.startswith("T") and gcode[1:].isdigit():
             self._set(tool=int(gcode[1:]), save=False)
+            return
+        m = _ACTIVATE.match(cmd or "")
+        if m:
+            self._set(tool=int(m.group(1) or 0), save=False)
+
+    def firmware_info(self, name):
+        """The printer's M115 reply named its firmware: warn when it is not the flavor the blocks
+        are written for (Klipper reads Marlin's M92 / M302 as unknown and goes on)."""
+        text = str(name or "").lower()
+        self._set(firmware="klipper" if "klipper" in text else "marlin" if "marlin" in text else None, save=False)
+        problem = self.firmware_problem()
+        if problem:
+            self._notify("warning", problem)
+
+    def firmware_problem(self):
+        """Why the blocks do not fit the connected printer's firmware, or None."""
+        found = self.state().get("firmware")
+        flavor = self._config.engine()["firmware.flavor"]
+        if found == "klipper" and flavor != "klipper":
+            return gettext("This printer runs Klipper, but the plugin writes Marlin's blocks: set Firmware to "
+                           "Klipper in the plugin's settings.")
+        if found == "marlin" and flavor == "klipper":
+            return gettext("This printer runs Marlin, but the plugin writes Klipper's blocks: set Firmware to "
+                           "Marlin in the plugin's settings.")
+        return None
 
     def received(self, line):
         lower = line.lower()
-        if "prevented" in lower and any(t in lower for t in FIRMWARE_TROUBLE):
+        if ("prevented" in lower and any(t in lower for t in FIRMWARE_TROUBLE)) or \
+                (lower.startswith("!!") and any(t in lower for t in KLIPPER_TROUBLE)):
             if self._printer.is_printing():
                 self._printer.pause_print()
             self._notify("error", gettext("The printer refused a move (%(line)s): the print was paused. Check "
-                                          "M302 / EXTRUDE_MAXLENGTH and the settings.", line=shown(line.strip(), 120)))
+                                          "M302 / EXTRUDE_MAXLENGTH (Klipper: min_extrude_temp / "
+                                          "max_extrude_only_distance) and the settings.", line=shown(line.strip(), 120)))
 
     # -- the printer profile
     def profile_problem(self):

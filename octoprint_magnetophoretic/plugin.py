@@ -159,7 +159,11 @@ class MagnetophoreticPlugin(
 
     def hook_sent(self, comm, phase, cmd, cmd_type, gcode, subcode=None, tags=None, *args, **kwargs):
         if self._control is not None:
-            self._control.sent(gcode)
+            self._control.sent(gcode, cmd)
+
+    def hook_firmware_info(self, comm, firmware_name, firmware_data, *args, **kwargs):
+        if self._control is not None:
+            self._control.firmware_info(firmware_name)
 
     def hook_received(self, comm, line, *args, **kwargs):
         if self._control is not None:
@@ -203,6 +207,7 @@ def load(namespace):
         "octoprint.comm.protocol.atcommand.sending": plugin.hook_atcommand,
         "octoprint.comm.protocol.gcode.sent": plugin.hook_sent,
         "octoprint.comm.protocol.gcode.received": plugin.hook_received,
+        "octoprint.comm.protocol.firmware.info": plugin.hook_firmware_info,
         "octoprint.access.permissions": plugin.hook_permissions,
         "octoprint.server.http.bodysize": plugin.hook_bodysize,
         "octoprint.filemanager.extension_tree": plugin.hook_extension_tree,

@@ -13,13 +13,15 @@ def hardware(settings):
     return Hardware(
         steps_per_ml=settings["syringe.steps_per_ml"],
         firmware_e1_steps=settings["syringe.firmware_steps_per_unit"],
-        extrude_maxlength=settings["marlin.extrude_maxlength"],
+        extrude_maxlength=settings.e_move_limit,
         tip_offset=(settings["injector.tip_offset_x"], settings["injector.tip_offset_y"]),
         tip_drop=settings["injector.tip_drop"],
         needle_od=needle.outer_diameter(settings["injector.needle_gauge"]),
         heaterless_e1=settings["injector.cold_extrusion"] == "block",
         syringe_ml=settings["syringe.initial_ml"],
         capacity_ml=settings["syringe.capacity_ml"],
+        firmware=settings["firmware.flavor"],
+        steps_per_rotation=settings["firmware.klipper_steps_per_rotation"],
     )
 
 

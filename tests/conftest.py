@@ -43,6 +43,35 @@ def prusaslicer():
 
 
 @pytest.fixture(scope="session")
+def bunny(tmp_path_factory):
+    """The bundled Stanford bunny designed with the defaults (60 mm, Y up, 4 mm hexagons)."""
+    import gzip
+    import shutil
+
+    from geometry import job
+
+    folder = tmp_path_factory.mktemp("bunny")
+    model = str(folder / "stanford-bunny.obj")
+    with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, open(model, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    params = job.check({"model_size": 60, "up": "y"})
+    mesh, repairs = job.load(model, params)
+    return job.run(mesh, params, str(folder / "design"), "stanford-bunny", repairs=repairs)[0]
+
+
+@pytest.fixture(scope="session")
+def klippy():
+    """The real Klipper host (klippy-check); in CI its absence is a failure, elsewhere a skip."""
+    import klipper
+
+    if not klipper.available():
+        if os.environ.get("CI"):
+            pytest.fail("klippy-check, gcc or make is missing (%s)" % klipper.CHECK)
+        pytest.skip("klippy-check is not available")
+    return klipper
+
+
+@pytest.fixture(scope="session")
 def panel_factory(tmp_path_factory):
     """Build (and cache) panel designs: panel_factory(**params) -> design json path."""
     from geometry.bundle import write_design

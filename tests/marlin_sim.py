@@ -1,4 +1,8 @@
-"""A small Marlin 2.0.7 replay of processed G-code, for the engine's end-to-end tests.
+"""A small Marlin 2.0.7 replay of processed G-code, for the engine's end-to-end tests; with
+`Hardware(firmware="klipper")` the same printer under Klipper (ACTIVATE_EXTRUDER,
+SET_EXTRUDER_ROTATION_DISTANCE, SAVE/RESTORE_GCODE_STATE; Marlin-only commands refused; the
+syringe allowed to move cold, as printer.cfg's min_extrude_temp 0 says). What Klipper itself
+accepts is checked by the real Klipper (klippy-check); this replay checks what the moves do.
 
 Written independently of the engine (it imports nothing from it): modes (G90/G91, M82/M83),
 G92, tools sharing one logical E, per-tool steps (M92 T1), cold-extrusion protection of a
@@ -38,6 +42,8 @@ class Hardware:
     syringe_ml: float = 30.0
     capacity_ml: float = 30.0
     refill_commands: tuple = ("@pause", "M0", "M600")
+    firmware: str = "marlin"
+    steps_per_rotation: float = 3200.0  # Klipper: microsteps per turn of the syringe's stepper
 
 
 @dataclass
@@ -84,6 +90,10 @@ class Marlin:
         self.dump_phase = False
         self.result = SimResult()
         self.dump_zone = None             # (minx, miny, maxx, maxy) where liquid may be purged
+        self.saved = {}                   # Klipper's SAVE_GCODE_STATE states by name
+        self.klipper = self.hw.firmware == "klipper"
+        if self.klipper:
+            self.allow_cold = True        # min_extrude_temp: 0 for the syringe in printer.cfg
 
     # -- state that Cura's lines rely on
     def snapshot(self):
@@ -114,6 +124,8 @@ class Marlin:
             return
         parts = code.split()
         cmd = parts[0].upper()
+        if self.klipper and self._klipper(cmd, parts[1:]):
+            return
         words = {}
         for p in parts[1:]:
             if p[:1].isalpha():
@@ -164,6 +176,38 @@ class Marlin:
         elif cmd == "G28":
             if self.in_block:
                 raise SimError("homing inside an injection block")
+
+    def _klipper(self, cmd, args):
+        """Klipper's extended commands; True when `cmd` was one. Marlin-only commands are errors."""
+        params = dict(a.split("=", 1) for a in args if "=" in a)
+        if cmd in ("M92", "M302", "M0", "M1", "M117"):
+            raise SimError("Klipper: unknown command %s" % cmd)
+        if cmd == "ACTIVATE_EXTRUDER":
+            name = params["EXTRUDER"]
+            self.tool = 0 if name == "extruder" else int(name[len("extruder"):])
+            if self.tool not in self.phys:
+                raise SimError("Klipper: unknown extruder %s" % name)
+        elif cmd == "SET_EXTRUDER_ROTATION_DISTANCE":
+            name = params["EXTRUDER"]
+            tool = 0 if name == "extruder" else int(name[len("extruder"):])
+            self.e_steps[tool] = self.hw.steps_per_rotation / float(params["DISTANCE"])
+        elif cmd == "SAVE_GCODE_STATE":
+            self.saved[params.get("NAME", "default")] = {"abs_xyz": self.abs_xyz, "abs_e": self.abs_e, "e": self.e,
+                                                         "f": self.f}
+        elif cmd == "RESTORE_GCODE_STATE":
+            saved = self.saved.get(params.get("NAME", "default"))
+            if saved is None:
+                raise SimError("Klipper: unknown g-code state %s" % params.get("NAME"))
+            # Klipper would restore these; the block must already have (its lines are what a
+            # Marlin replay proves too)
+            for key, value in saved.items():
+                if key == "e" and not saved["abs_e"]:
+                    continue
+                if value != getattr(self, key) and not (key == "e" and abs(value - self.e) < 1e-6):
+                    raise SimError("state not restored before RESTORE_GCODE_STATE: %s" % key)
+        else:
+            return False
+        return True
 
     # -- markers
     def _comment(self, text):

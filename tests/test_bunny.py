@@ -11,24 +11,6 @@ from octoprint_magnetophoretic.engine.settings import Settings
 
 
 @pytest.fixture(scope="module")
-def bunny(tmp_path_factory):
-    """The bundled Stanford bunny designed with the defaults (60 mm, Y up, 4 mm hexagons)."""
-    import gzip
-    import shutil
-
-    from conftest import ROOT
-    from geometry import job
-
-    folder = tmp_path_factory.mktemp("bunny")
-    model = str(folder / "stanford-bunny.obj")
-    with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, open(model, "wb") as dst:
-        shutil.copyfileobj(src, dst)
-    params = job.check({"model_size": 60, "up": "y"})
-    mesh, repairs = job.load(model, params)
-    return job.run(mesh, params, str(folder / "design"), "stanford-bunny", repairs=repairs)[0]
-
-
-@pytest.fixture(scope="module")
 def bunny_prusa(prusaslicer, bunny, tmp_path_factory):
     return prusaslicer.slice_models([body_path(bunny)], str(tmp_path_factory.mktemp("ps") / "bunny.gcode"),
                                     retract_lift=0.4)

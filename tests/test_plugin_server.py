@@ -103,6 +103,28 @@ def test_foreign_gcode_passes_through_untouched(ready, tmp_path):
     assert not os.path.exists(ready.uploads("s3d.mag.gcode"))
 
 
+def test_the_printers_firmware_is_read_from_its_m115_reply(ready):
+    """The Virtual Printer answers M115 as Marlin, then (renamed) as Klipper: the plugin says which,
+    and a Klipper printer with the Marlin flavor set gets a warning."""
+    assert ready.get("/api/plugin/magnetophoretic").json()["firmware"] == "marlin"
+
+    def reconnect(name):
+        r = ready.post("/api/settings", json={"plugins": {"virtual_printer": {"firmwareName": name}}})
+        assert r.status_code == 200
+        assert ready.post("/api/connection", json={"command": "disconnect"}).status_code == 204
+        ready.wait(lambda: ready.get("/api/connection").json()["current"]["state"] in ("Closed", "Offline"), 30)
+        ready.connect()
+
+    try:
+        reconnect("Klipper")
+        ready.wait(lambda: ready.get("/api/plugin/magnetophoretic").json()["firmware"] == "klipper", 30)
+        assert "This printer runs Klipper" in ready.get("/api/plugin/magnetophoretic").json()["firmware_problem"]
+    finally:
+        reconnect("Virtual Marlin 1.0")
+    ready.wait(lambda: ready.get("/api/plugin/magnetophoretic").json()["firmware"] == "marlin", 30)
+    assert ready.get("/api/plugin/magnetophoretic").json()["firmware_problem"] is None
+
+
 def test_settings_round_trip_and_bad_values(ready):
     r = ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"syringe": {"purge_ul": 80.0}}}})
     assert r.status_code == 200

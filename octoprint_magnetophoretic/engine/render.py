@@ -1,4 +1,4 @@
-"""Write planned injection blocks as Marlin G-code.
+"""Write planned injection blocks as Marlin or Klipper G-code (`firmware.flavor`).
 
 The only module that knows what the G-code looks like. A block starts from the printer state Cura
 left at the insertion point and restores exactly that state at its end: X, Y, Z, E coordinate,
@@ -17,6 +17,9 @@ from .clearance import ClearanceError, Obstacles
 from .parts import brush, dump, filament, fork, syringe
 from .text import shown
 from .writer import MARK, RenderError, Writer, num, split_e  # noqa: F401 (num, split_e: this module's API)
+
+#: The name of the G-code state a Klipper block saves and restores.
+KLIPPER_STATE = "magnetophoretic_block"
 
 
 class CheckedWriter(Writer):
@@ -90,6 +93,10 @@ def write_block(w, block, state, plan, settings):
     cells = block.cells
 
     w.mark("BEGIN layer=%d cells=%d liquid_ul=%s" % (block.layer.number, len(cells), num(block.liquid, 1)))
+    if s.klipper:
+        # ACTIVATE_EXTRUDER resets the flow factor (M221); RESTORE_GCODE_STATE gives it back, with
+        # the speed factor, the modes and the G-code E position
+        w.emit("SAVE_GCODE_STATE NAME=%s" % KLIPPER_STATE)
     if state.fw_retracted:
         w.emit("G11 ; undo the firmware retraction so the block starts primed")
     if not state.absolute_xyz:
@@ -130,6 +137,8 @@ def write_block(w, block, state, plan, settings):
         w.emit("G10")
     if state.f is not None:
         w.emit("G1 F%s" % num(state.f, 3))
+    if s.klipper:
+        w.emit("RESTORE_GCODE_STATE NAME=%s" % KLIPPER_STATE)
     w.mark("END layer=%d" % block.layer.number)
 
 

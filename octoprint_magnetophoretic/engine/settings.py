@@ -116,6 +116,18 @@ _ROWS = (
     # -- firmware limits
     Setting("marlin.extrude_maxlength", 200.0, "float", 1, 100000, "E units", N_(
         "Longest E move the firmware accepts (EXTRUDE_MAXLENGTH); longer moves are split.")),
+    # -- which firmware runs the blocks
+    Setting("firmware.flavor", "marlin", "choice", choices=("marlin", "klipper"), help=N_(
+        "The printer's firmware: Marlin (T1 S1, M92 T1, M302) or Klipper (ACTIVATE_EXTRUDER, "
+        "SET_EXTRUDER_ROTATION_DISTANCE, SAVE_GCODE_STATE / RESTORE_GCODE_STATE).")),
+    Setting("firmware.klipper_tool_change", "activate_extruder", "choice", choices=("activate_extruder", "macros"),
+            help=N_("Klipper: switch to the syringe with ACTIVATE_EXTRUDER EXTRUDER=extruder1 (and back), or "
+                    "with the printer's own T0 / T1 macros.")),
+    Setting("firmware.klipper_steps_per_rotation", 3200, "int", 1, 1000000, "steps", N_(
+        "Klipper: microsteps per turn of the syringe's stepper (full steps x microsteps, 200 x 16); "
+        "with the steps per ml it gives the rotation distance the blocks set.")),
+    Setting("firmware.klipper_max_extrude_only", 50.0, "float", 0.01, 100000, "E units", N_(
+        "Klipper: the smallest max_extrude_only_distance of the two extruders; longer E moves are split.")),
 )
 
 LABELS = {
@@ -165,6 +177,10 @@ LABELS = {
     "planning.strategy": N_("Injection layers"),
     "planning.registration_tolerance": N_("Registration tolerance"),
     "marlin.extrude_maxlength": N_("Longest E move"),
+    "firmware.flavor": N_("Firmware"),
+    "firmware.klipper_tool_change": N_("Klipper tool change"),
+    "firmware.klipper_steps_per_rotation": N_("Klipper steps per rotation"),
+    "firmware.klipper_max_extrude_only": N_("Klipper longest E-only move"),
     "machine.width": N_("Printer width"),
     "machine.depth": N_("Printer depth"),
     "machine.height": N_("Printer height"),
@@ -247,6 +263,17 @@ class Settings:
         return out
 
     @property
+    def klipper(self):
+        return self["firmware.flavor"] == "klipper"
+
+    @property
+    def e_move_limit(self):
+        """The longest E move the firmware accepts, E units (longer ones are split)."""
+        if self.klipper:
+            return min(self["marlin.extrude_maxlength"], self["firmware.klipper_max_extrude_only"])
+        return self["marlin.extrude_maxlength"]
+
+    @property
     def ul_per_e_unit(self):
         """Liquid dispensed by one injector E unit, µl."""
         if self["syringe.e_steps_mode"] == "per_tool":
@@ -326,3 +353,6 @@ def _cross_check(v):
     if v["syringe.e_steps_mode"] == "per_tool" and v["syringe.steps_per_ml"] < 20:
         # Marlin rescales E feedrate and acceleration when M92 sets fewer than 20 steps per unit
         raise SettingsError("syringe.steps_per_ml below 20 cannot be sent with M92 (Marlin rescales the E limits)")
+    if v["firmware.flavor"] == "klipper" and v["syringe.refill_command"] == "M0":
+        raise SettingsError("syringe.refill_command M0 does not exist in Klipper: use @pause (OctoPrint pauses "
+                            "the print) or M600 (with a macro of that name in printer.cfg)")

@@ -101,7 +101,7 @@ class Writer:
 
     def extrude(self, units, speed_units_s, comment=""):
         """Relative E move (M83 active) of `units`, split to the firmware's per-move limit."""
-        for i, step in enumerate(split_e(units, self.s["marlin.extrude_maxlength"])):
+        for i, step in enumerate(split_e(units, self.s.e_move_limit)):
             self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""))
         self.seconds += abs(units) / speed_units_s
 

@@ -19,6 +19,7 @@ $(function () {
         self.operational = ko.observable(false);
         self.profileProblem = ko.observable(null);
         self.volumeProblem = ko.observable(null);
+        self.firmwareProblem = ko.observable(null);
         self.designs = ko.observableArray([]);
         self.errors = ko.observableArray([]);
         self.canInject = ko.observable(false);
@@ -50,7 +51,7 @@ $(function () {
             }
         };
 
-        var HARDWARE = ["injector", "syringe", "dump", "brush", "marlin"];
+        var HARDWARE = ["injector", "syringe", "dump", "brush", "marlin", "firmware"];
         self.editable = function (key) {
             return HARDWARE.indexOf(key.split(".")[0]) < 0 || self.canEditHardware();
         };
@@ -62,6 +63,7 @@ $(function () {
             if (status.operational !== undefined) self.operational(!!status.operational);
             if (status.profile_problem !== undefined) self.profileProblem(status.profile_problem);
             if (status.volume_problem !== undefined) self.volumeProblem(status.volume_problem);
+            if (status.firmware_problem !== undefined) self.firmwareProblem(status.firmware_problem);
             if (status.designs !== undefined) self.designs(status.designs);
             if (status.permissions) {
                 self.canInject(!!status.permissions.injector);

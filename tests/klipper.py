@@ -1,0 +1,40 @@
+"""The real Klipper host software (klippy in batch mode, `../shared/tools/klipper/klippy-check`)
+replaying a G-code file against an Ender 3 Pro-like printer.cfg with the syringe as [extruder1]."""
+
+import os
+import re
+import shutil
+import subprocess
+
+from conftest import ROOT
+
+CHECK = os.environ.get("MAGNETOPHORETIC_KLIPPY_CHECK") or os.path.normpath(
+    os.path.join(ROOT, "..", "shared", "tools", "klipper", "klippy-check"))
+_PROBLEM = re.compile(r"^\s*(\d+)\s+(.*\S)\s*$")
+
+
+def available():
+    return os.access(CHECK, os.X_OK) and all(shutil.which(t) for t in ("gcc", "make", "python3"))
+
+
+def problems(path, timeout=1800):
+    """{problem text: count} klippy reports for the file (empty: Klipper accepts every command).
+    A klippy crash or a build failure raises."""
+    return problems_of([path], timeout)[0]
+
+
+def problems_of(paths, timeout=1800):
+    """`problems` of each file, the klippy runs side by side (each is one busy process)."""
+    procs = [subprocess.Popen([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for path in paths]
+    out = []
+    for proc in procs:
+        text = proc.communicate(timeout=timeout)[0].decode("utf-8", "replace")
+        if "klippy exit 0" not in text and "accepts every command" not in text:
+            raise RuntimeError("klippy-check failed: %s" % text[-2000:])
+        found = {}
+        for line in text.splitlines():
+            m = _PROBLEM.match(line)
+            if m and not line.startswith("klippy"):
+                found[m.group(2)] = int(m.group(1))
+        out.append(found)
+    return out
