@@ -40,6 +40,8 @@ setup(
         # trimesh reads 3MF models with these
         "lxml>=4.9,<7",
         "networkx>=2.8,<4",
+        # pictures for the magnet to draw (PNG, JPEG, ...)
+        "Pillow>=9.5,<14",
     ],
     extras_require={
         # the plugin itself; the engine and the CLI run without it

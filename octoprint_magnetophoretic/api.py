@@ -7,6 +7,7 @@ the plugin's parts as `self._config`, `_store`, `_processor` and `_control`.
 """
 
 import functools
+import math
 import os
 
 import flask
@@ -24,6 +25,26 @@ from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, R
 
 IDENTIFIER = "magnetophoretic"
 MAX_UPLOAD = 200 << 20
+MAX_PICTURE = 20 << 20
+TEST_PICTURES = ("checkerboard", "letter", "gradient")
+
+
+def _number(values, key, default, lo, hi):
+    """A finite number in [lo, hi] from a request's field, or BadRequest naming it."""
+    raw = values.get(key)
+    if raw is None or raw == "":
+        return default
+    try:
+        value = float(raw)
+    except (TypeError, ValueError):
+        raise BadRequest("%s must be a number" % key) from None
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise BadRequest("%s must be between %g and %g" % (key, lo, hi))
+    return value
+
+
+def _flag(raw):
+    return raw is True or str(raw).lower() in ("1", "true", "yes", "on")
 
 #: (error class, HTTP status, kind in the answer); the first class that matches decides.
 STATUS = (
@@ -203,6 +224,36 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
                                            admin=Permissions.ADMIN.can())
         self._notify("designs", gettext("Design %(name)s stored", name=design_id))
         return flask.jsonify({"ok": True, "design": design_id, "designs": self._store.summary()})
+
+    # -- drawing with the magnet
+    @octoprint.plugin.BlueprintPlugin.route("/draw", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)  # it runs native code on the server and stores a file
+    @replies
+    def draw(self):
+        """A drawing of a picture onto a printed design: multipart with an optional `picture` file,
+        or JSON; fields `path` (the print's G-code), `design`, `test_picture`, `threshold`,
+        `dither`, `scale`, `rotate`, `shift_u`, `shift_v`, `append`."""
+        values = flask.request.values if flask.request.files or flask.request.form else \
+            (flask.request.get_json(silent=True) or {})
+        picture = None
+        name_suffix, path_suffix = self._config.upload_suffixes()
+        if "picture" + path_suffix in values:
+            picture = values["picture" + path_suffix]
+            if os.path.getsize(picture) > MAX_PICTURE:
+                raise TooLarge("the picture is larger than %d MB" % (MAX_PICTURE >> 20))
+        test = values.get("test_picture")
+        if picture is None and test not in TEST_PICTURES:
+            raise BadRequest("send a picture, or test_picture one of %s" % ", ".join(TEST_PICTURES))
+        fit = {"threshold": _number(values, "threshold", 0.5, 0.0, 1.0), "scale": _number(values, "scale", 1.0, 0.01, 100),
+               "rotate": _number(values, "rotate", 0.0, -360, 360),
+               "shift": (_number(values, "shift_u", 0.0, -1000, 1000), _number(values, "shift_v", 0.0, -1000, 1000)),
+               "dither": _flag(values.get("dither"))}
+        design = values.get("design")
+        if design is not None and (not isinstance(design, str) or design not in self._store.ids()):
+            raise NotFound("no such design")
+        path = self._processor.storage_path(values.get("path"))
+        return flask.jsonify(self._processor.draw(path, design, picture=picture, test_picture=None if picture else test,
+                                                  fit=fit, append=_flag(values.get("append"))))
 
     @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["GET"])
     @Permissions.FILES_LIST.require(403)

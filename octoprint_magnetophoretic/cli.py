@@ -28,6 +28,25 @@ def main(argv=None):
     p.add_argument("--report", help="write a JSON report here")
     p.add_argument("-q", "--quiet", action="store_true")
 
+    p = sub.add_parser("draw", help="a drawing: the magnet on the head turns the picture's dark cells dark")
+    p.add_argument("design", help="the .design.json of the printed part")
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--image", help="a picture (PNG, JPEG, GIF, BMP, WebP); dark pixels become dark cells")
+    what.add_argument("--test-picture", choices=("checkerboard", "letter", "gradient"))
+    p.add_argument("--gcode", required=True, help="the G-code the part was printed from (sliced or processed)")
+    p.add_argument("-o", "--output", required=True)
+    p.add_argument("--settings", help="YAML or JSON file with settings (the magnet.* keys)")
+    p.add_argument("--firmware", choices=("marlin", "klipper"))
+    p.add_argument("--threshold", type=float, default=0.5, help="darkness from which a cell turns dark (0..1)")
+    p.add_argument("--dither", action="store_true", help="error diffusion over the cells (greyscale pictures)")
+    p.add_argument("--scale", type=float, default=1.0)
+    p.add_argument("--rotate", type=float, default=0.0, help="degrees, counter-clockwise")
+    p.add_argument("--shift", type=float, nargs=2, default=(0.0, 0.0), metavar=("U", "V"), help="mm")
+    p.add_argument("--checker", type=int, default=7, help="squares per side of the test checkerboard")
+    p.add_argument("--append", action="store_true",
+                   help="write the print's G-code with the drawing after it (the part is drawn on once printed)")
+    p.add_argument("--report", help="write a JSON report here")
+
     p = sub.add_parser("design", help="make a display design from a model (STL, OBJ, PLY, 3MF)")
     p.add_argument("model")
     p.add_argument("-o", "--output", required=True, help="output folder")
@@ -49,7 +68,8 @@ def main(argv=None):
 
     args = parser.parse_args(argv)
     try:
-        return {"inject": _inject, "design": _design, "panel": _panel, "settings": _settings}[args.command](args)
+        return {"inject": _inject, "draw": _draw, "design": _design, "panel": _panel,
+                "settings": _settings}[args.command](args)
     except KeyboardInterrupt:
         _fail("interrupted")
     except (ValueError, OSError, ImportError) as exc:
@@ -105,6 +125,41 @@ def _cell_arguments(p, shape, size_flag, depth):
     _option(p, "--screen", "screen")
     _option(p, "--needle-gauge", "injector.needle_gauge")
     p.add_argument("--no-dump-tray", action="store_true", help="do not print the tray for the needle's purges")
+
+
+def _draw(args):
+    import math
+
+    from geometry import picture
+    from geometry.bundle import load_design
+
+    from .engine.draw import draw_file
+    from .engine.settings import Settings, load_file
+
+    settings = load_file(args.settings) if args.settings else Settings()
+    if args.firmware:
+        settings = Settings(dict(settings.as_flat(), **{"firmware.flavor": args.firmware}))
+    for name in ("threshold", "scale", "rotate"):
+        if not math.isfinite(getattr(args, name)):
+            raise ValueError("--%s must be a finite number" % name)
+    if not (0.0 <= args.threshold <= 1.0) or not (0.01 <= args.scale <= 100) or not all(
+            math.isfinite(c) and abs(c) < 1e4 for c in args.shift) or not (1 <= args.checker <= 200):
+        raise ValueError("--threshold is 0..1, --scale 0.01..100, --shift within 10 m, --checker 1..200")
+    design = load_design(args.design)
+    if args.image:
+        darkness = picture.load_image(args.image)
+    else:
+        darkness = picture.builtin_picture(args.test_picture, n=args.checker)
+    if os.path.abspath(args.gcode) == os.path.abspath(args.output):
+        raise ValueError("the output must not overwrite the G-code")
+    report = draw_file(design, darkness, settings, args.gcode, args.output, scale=args.scale, rotate=args.rotate,
+                       shift=tuple(args.shift), threshold=args.threshold, dither=args.dither, append=args.append)
+    if args.report:
+        _write_json(args.report, report)
+    print("%d of %d cells dark (%d facing the magnet, %d reachable; %d dark cells out of reach), %d s"
+          % (report["drawn"], report["cells"], report["facing"], report["reachable"], report["dark_unreachable"],
+             round(report["seconds"])))
+    return 0
 
 
 def _inject(args):

@@ -29,7 +29,7 @@ PLUGIN_TABLE = (
 )
 PLUGIN_BY_KEY = {s.key: s for s in PLUGIN_TABLE}
 #: Settings of the injector hardware: only users with the HARDWARE permission change them.
-BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin", "firmware")}
+BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin", "firmware", "magnet")}
 _FOLDER = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 ._-]{0,63}$")
 
 

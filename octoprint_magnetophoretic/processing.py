@@ -212,6 +212,42 @@ class Processor:
             result["error"] = "the engine failed: " + result["error"]
         return result
 
+    def draw(self, path, design_id, picture=None, test_picture=None, fit=None, append=False):
+        """A drawing of a picture (a file on disk, or a test picture's name) onto the design printed
+        by the stored G-code `path`, stored beside it as <name>.draw.gcode (or, with `append`, the
+        print followed by the drawing, <name>.drawn.gcode): {"ok", "path", "report"}."""
+        if not self._files.file_exists("local", path) or not valid_file_type(path, type="gcode"):
+            raise NotFound("no such G-code file")
+        if design_id is None:
+            design_id, _ = self._store.match(path, self._files.path_on_disk("local", path))
+        if design_id is None or design_id not in self._store.ids():
+            raise BadRequest("no design belongs to %s; name one" % path)
+        folder, name = os.path.split(path)
+        target = os.path.splitext(name)[0] + (".drawn.gcode" if append else ".draw.gcode")
+        target = self._files.join_path("local", folder, target) if folder else target
+        if self.is_being_printed(target):
+            raise Printing("%s is being printed; it cannot be replaced now" % target)
+        fd, tmp = tempfile.mkstemp(prefix="draw-", suffix=".gcode", dir=self._folder)
+        os.close(fd)
+        if not self._slots.acquire(timeout=0):
+            _unlink(tmp)
+            raise Busy("%d files are being processed; try again shortly" % ENGINE_SLOTS)
+        try:
+            job = {"design": self._store.json_path(design_id), "gcode": self._files.path_on_disk("local", path),
+                   "out": tmp, "settings": self._config.engine().as_nested(), "picture": picture,
+                   "test_picture": test_picture, "fit": fit or {}, "append": bool(append)}
+            result = self._child("draw", job, self._config.get("processing.timeout"), "draw")
+        finally:
+            self._slots.release()
+        if not result.get("ok"):
+            _unlink(tmp)
+            error = result.get("error") or "the drawing failed"
+            if result.get("kind") in ("picture", "draw", "gcode", "design", "settings", "memory"):
+                raise BadRequest(error)
+            raise RuntimeError("the drawing failed: " + error)
+        self.add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
+        return {"ok": True, "path": target, "report": result["report"]}
+
     def check_bundle(self, design_json):
         """Read a design bundle whole in a worker child with the memory and time limits (the
         store's check): (name, body file), or DesignError with the reason."""
@@ -227,7 +263,7 @@ class Processor:
         log = os.path.join(self._folder, "%s-%d.log" % (what, threading.get_ident()))
         try:
             return children.run(job_name, job, timeout, log,
-                                memory=self._config.memory("processing"), on_progress=progress)
+                                memory=self._config.memory("processing"), on_progress=progress or (lambda msg: None))
         finally:
             _unlink(log)
 

@@ -10,6 +10,8 @@ request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one ta
 
 - inject {"src", "design", "out", "settings"} -> {"ok", "report"}
 - check {"check": DESIGN_JSON} -> {"ok", "name", "body_file"}: a bundle read whole before it is stored
+- draw {"design", "gcode", "out", "settings", "picture" | "test_picture", "fit", "append"} -> {"ok",
+  "report"}: the magnet's drawing of a picture onto a printed design (engine.draw)
 - generate / serve: the design editor's jobs (`editor_worker`)
 """
 
@@ -28,12 +30,16 @@ def _kinds():
     from geometry.cells import CellBoundsError
     from geometry.load import ModelError
 
+    from geometry.picture import PictureError
+
     from .engine import ForeignGcode, GcodeError
+    from .engine.draw import DrawError
     from .engine.render import RenderError
     from .engine.settings import SettingsError
 
     return ((ForeignGcode, "foreign"), (GcodeError, "gcode"), (RenderError, "gcode"), (CellBoundsError, "bounds"),
-            (ModelError, "model"), (DesignError, "design"), (SettingsError, "settings"), (MemoryError, "memory"))
+            (ModelError, "model"), (DesignError, "design"), (SettingsError, "settings"), (PictureError, "picture"),
+            (DrawError, "draw"), (MemoryError, "memory"))
 
 
 def reply(exc, req=None):
@@ -82,6 +88,27 @@ def check(job, say):
     return {"ok": True, "name": design.name, "body_file": design.body_file}
 
 
+def draw(job, say):
+    from geometry import picture
+    from geometry.bundle import load_design
+
+    from .engine.draw import draw_file
+    from .engine.settings import Settings
+
+    settings = Settings.from_mapping(job.get("settings") or {})
+    design = load_design(job["design"])
+    say({"stage": "picture"})
+    if job.get("picture"):
+        darkness = picture.load_image(job["picture"])
+    else:
+        darkness = picture.builtin_picture(job.get("test_picture") or "checkerboard")
+    fit = job.get("fit") or {}
+    report = draw_file(design, darkness, settings, job["gcode"], job["out"], append=bool(job.get("append")),
+                       scale=fit.get("scale", 1.0), rotate=fit.get("rotate", 0.0), shift=tuple(fit.get("shift", (0, 0))),
+                       threshold=fit.get("threshold", 0.5), dither=bool(fit.get("dither")))
+    return {"ok": True, "report": report}
+
+
 def one_shot(name):
     job = None
     try:
@@ -89,7 +116,7 @@ def one_shot(name):
         if name == "generate":
             from .editor_worker import generate as run
         else:
-            run = {"inject": inject, "check": check}[name]
+            run = {"inject": inject, "check": check, "draw": draw}[name]
         emit(run(job, emit))
         return 0
     except Exception as exc:  # every failure is reported, never raised into OctoPrint
@@ -104,9 +131,9 @@ def main(argv):
         from .editor_worker import serve
 
         return serve()
-    if name in ("inject", "check", "generate"):
+    if name in ("inject", "check", "generate", "draw"):
         return one_shot(name)
-    sys.stderr.write("usage: python -m octoprint_magnetophoretic.worker inject|check|generate|serve\n")
+    sys.stderr.write("usage: python -m octoprint_magnetophoretic.worker inject|check|generate|draw|serve\n")
     return 2
 
 

@@ -311,3 +311,47 @@ def test_folder_mode_moves_the_original_and_keeps_the_name_for_the_processed_fil
         assert not os.path.exists(ready.uploads("inplace.mag.gcode"))
     finally:
         ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"output": {"mode": "beside"}}}})
+
+
+def test_a_drawing_is_made_beside_the_print(ready, sliced, tmp_path):
+    """POST /draw: the magnet's drawing of a test picture or an uploaded picture onto the printed
+    design, stored beside the print; bad pictures and numbers refused with the reason."""
+    import requests
+
+    r = ready.upload(sliced, name="todraw.gcode")
+    assert r.status_code == 201
+    r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "test_picture": "checkerboard"})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    assert body["path"] == "todraw.draw.gcode" and body["report"]["cells"] == 4
+    text = open(ready.uploads("todraw.draw.gcode")).read()
+    assert text.count(";MAGNETOPHORETIC PIXEL") == body["report"]["drawn"] >= 1
+    assert "M109 R50" in text
+    # a picture upload (all black: every reachable cell dark), then --append's file
+    from PIL import Image
+
+    Image.new("L", (8, 8), 0).save(tmp_path / "black.png")
+    with open(tmp_path / "black.png", "rb") as f:
+        r = requests.post(ready.url + "/plugin/magnetophoretic/draw", files={"picture": ("black.png", f)},
+                          data={"path": "todraw.gcode", "append": "true"}, headers=ready.headers(), timeout=120)
+    assert r.status_code == 200, r.text
+    assert r.json()["path"] == "todraw.drawn.gcode" and r.json()["report"]["drawn"] == r.json()["report"]["reachable"]
+    drawn = open(ready.uploads("todraw.drawn.gcode"), "rb").read()
+    assert drawn.startswith(open(ready.uploads("todraw.gcode"), "rb").read())
+    # refusals: not a picture, a number that is not one, no picture at all, another user's rights
+    (tmp_path / "evil.png").write_bytes(b"<script>alert(1)</script>")
+    with open(tmp_path / "evil.png", "rb") as f:
+        r = requests.post(ready.url + "/plugin/magnetophoretic/draw", files={"picture": ("evil.png", f)},
+                          data={"path": "todraw.gcode"}, headers=ready.headers(), timeout=120)
+    assert r.status_code == 400 and "cannot read the picture" in r.json()["error"]
+    for bad, word in (({"threshold": "nan"}, "threshold"), ({"scale": 1e9}, "scale"), ({"test_picture": "x"}, "picture"),
+                      ({"path": "../../etc/passwd"}, "")):
+        data = dict({"path": "todraw.gcode", "test_picture": "letter"}, **bad)
+        r = ready.post("/plugin/magnetophoretic/draw", json=data)
+        assert r.status_code in (400, 404), (bad, r.text)
+        assert word in r.json()["error"]
+    before = os.path.getmtime(ready.uploads("todraw.draw.gcode"))
+    r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "test_picture": "letter"}, key=None)
+    assert r.status_code in (400, 401, 403)  # no session: OctoPrint's CSRF check or the permission
+    assert os.path.getmtime(ready.uploads("todraw.draw.gcode")) == before
+    assert not os.path.exists(ready.uploads("todraw.draw.gcode.part"))

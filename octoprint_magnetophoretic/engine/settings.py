@@ -116,6 +116,35 @@ _ROWS = (
     # -- firmware limits
     Setting("marlin.extrude_maxlength", 200.0, "float", 1, 100000, "E units", N_(
         "Longest E move the firmware accepts (EXTRUDE_MAXLENGTH); longer moves are split.")),
+    # -- the magnet on the head that draws pictures onto the cells (the printer as the paper's
+    #    "motorized platform")
+    Setting("magnet.offset_x", -30.0, "float", -200, 200, "mm", N_("X of the magnet's face centre relative to the nozzle.")),
+    Setting("magnet.offset_y", 0.0, "float", -200, 200, "mm", N_("Y of the magnet's face centre relative to the nozzle.")),
+    Setting("magnet.offset_z", -2.0, "float", -200, 50, "mm", N_(
+        "Z of the magnet's face centre relative to the nozzle tip (negative: below it).")),
+    Setting("magnet.direction", "down", "choice", choices=("down", "x+", "x-", "y+", "y-"), help=N_(
+        "Which way the magnet's face points: down (draws on upward faces) or a horizontal direction "
+        "(a side-mounted magnet draws on walls facing it).")),
+    Setting("magnet.diameter", 3.0, "float", 0.5, 50, "mm", N_("Diameter of the magnet (the paper's pen: 3 mm).")),
+    Setting("magnet.working_distance", 0.3, "float", 0.0, 10, "mm", N_(
+        "Gap between the magnet's face and the cell's surface while it draws the cell.")),
+    Setting("magnet.reach", 2.0, "float", 0.1, 50, "mm", N_(
+        "Closer than this the magnet pulls a cell's powder; a drawing keeps every cell it must leave light farther away.")),
+    Setting("magnet.dwell_ms", 400, "int", 0, 60000, "ms", N_("How long the magnet stays at each dark cell.")),
+    Setting("magnet.max_angle", 35.0, "float", 0, 80, "°", N_(
+        "How far a cell's face may turn away from the magnet and still be drawn.")),
+    Setting("magnet.clearance", 1.0, "float", 0.2, 50, "mm", N_(
+        "Lowest distance of the nozzle and the magnet from the print while they move.")),
+    Setting("magnet.travel_speed", 80.0, "float", 1, 500, "mm/s", N_("Speed between cells.")),
+    Setting("magnet.approach_speed", 10.0, "float", 0.5, 100, "mm/s", N_("Speed towards and away from a cell.")),
+    Setting("magnet.max_hotend_temp", 50.0, "float", 20, 80, "°C", N_(
+        "A drawing waits until the hotend has cooled below this (neodymium magnets weaken for good above about 80 °C).")),
+    Setting("magnet.bed_temp", 0.0, "float", 0, 120, "°C", N_("Bed temperature while drawing (0: off).")),
+    Setting("magnet.on_gcode", "", "text", help=N_("G-code that moves the magnet into place (a servo, a fork); empty: fixed.")),
+    Setting("magnet.off_gcode", "", "text", help=N_("G-code that moves the magnet away after a drawing; empty: fixed.")),
+    Setting("magnet.home", "xy", "choice", choices=("xy", "none", "xyz"), help=N_(
+        "What a standalone drawing homes first: X and Y (Z is kept from the print; homing Z could hit the part), "
+        "nothing, or all axes (an endstop clear of the part).")),
     # -- which firmware runs the blocks
     Setting("firmware.flavor", "marlin", "choice", choices=("marlin", "klipper"), help=N_(
         "The printer's firmware: Marlin (T1 S1, M92 T1, M302) or Klipper (ACTIVATE_EXTRUDER, "
@@ -177,6 +206,23 @@ LABELS = {
     "planning.strategy": N_("Injection layers"),
     "planning.registration_tolerance": N_("Registration tolerance"),
     "marlin.extrude_maxlength": N_("Longest E move"),
+    "magnet.offset_x": N_("Magnet offset X"),
+    "magnet.offset_y": N_("Magnet offset Y"),
+    "magnet.offset_z": N_("Magnet offset Z"),
+    "magnet.direction": N_("Magnet direction"),
+    "magnet.diameter": N_("Magnet diameter"),
+    "magnet.working_distance": N_("Working distance"),
+    "magnet.reach": N_("Magnet reach"),
+    "magnet.dwell_ms": N_("Dwell per cell"),
+    "magnet.max_angle": N_("Largest face angle"),
+    "magnet.clearance": N_("Magnet clearance"),
+    "magnet.travel_speed": N_("Drawing travel speed"),
+    "magnet.approach_speed": N_("Approach speed"),
+    "magnet.max_hotend_temp": N_("Hottest hotend"),
+    "magnet.bed_temp": N_("Bed while drawing"),
+    "magnet.on_gcode": N_("Magnet on G-code"),
+    "magnet.off_gcode": N_("Magnet off G-code"),
+    "magnet.home": N_("Homing before a drawing"),
     "firmware.flavor": N_("Firmware"),
     "firmware.klipper_tool_change": N_("Klipper tool change"),
     "firmware.klipper_steps_per_rotation": N_("Klipper steps per rotation"),

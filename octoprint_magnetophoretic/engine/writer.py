@@ -33,7 +33,9 @@ def num(value, places=3):
     and infinity (a move must not silently vanish or turn into text the firmware misreads)."""
     if not math.isfinite(value):
         raise RenderError("a G-code number would be %r" % value)
-    text = ("%.*f" % (places, value)).rstrip("0").rstrip(".")
+    text = "%.*f" % (places, value)
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
     return "0" if text in ("-0", "", "-") else text
 
 

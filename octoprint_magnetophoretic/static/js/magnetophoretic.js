@@ -51,7 +51,7 @@ $(function () {
             }
         };
 
-        var HARDWARE = ["injector", "syringe", "dump", "brush", "marlin", "firmware"];
+        var HARDWARE = ["injector", "syringe", "dump", "brush", "marlin", "firmware", "magnet"];
         self.editable = function (key) {
             return HARDWARE.indexOf(key.split(".")[0]) < 0 || self.canEditHardware();
         };
