@@ -7,7 +7,6 @@ the plugin's parts as `self._config`, `_store`, `_processor` and `_control`.
 """
 
 import functools
-import math
 import os
 
 import flask
@@ -27,20 +26,6 @@ IDENTIFIER = "magnetophoretic"
 MAX_UPLOAD = 200 << 20
 MAX_PICTURE = 20 << 20
 TEST_PICTURES = ("checkerboard", "letter", "gradient")
-
-
-def _number(values, key, default, lo, hi):
-    """A finite number in [lo, hi] from a request's field, or BadRequest naming it."""
-    raw = values.get(key)
-    if raw is None or raw == "":
-        return default
-    try:
-        value = float(raw)
-    except (TypeError, ValueError):
-        raise BadRequest("%s must be a number" % key) from None
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise BadRequest("%s must be between %g and %g" % (key, lo, hi))
-    return value
 
 
 def _flag(raw):
@@ -244,10 +229,10 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
         test = values.get("test_picture")
         if picture is None and test not in TEST_PICTURES:
             raise BadRequest("send a picture, or test_picture one of %s" % ", ".join(TEST_PICTURES))
-        fit = {"threshold": _number(values, "threshold", 0.5, 0.0, 1.0), "scale": _number(values, "scale", 1.0, 0.01, 100),
-               "rotate": _number(values, "rotate", 0.0, -360, 360),
-               "shift": (_number(values, "shift_u", 0.0, -1000, 1000), _number(values, "shift_v", 0.0, -1000, 1000)),
-               "dither": _flag(values.get("dither"))}
+        from .engine.draw import check_fit
+
+        fit = check_fit({k: values.get(k) for k in ("threshold", "dither", "scale", "rotate", "shift_u", "shift_v")},
+                        BadRequest)
         design = values.get("design")
         if design is not None and (not isinstance(design, str) or design not in self._store.ids()):
             raise NotFound("no such design")

@@ -37,11 +37,14 @@ def main(argv=None):
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--settings", help="YAML or JSON file with settings (the magnet.* keys)")
     p.add_argument("--firmware", choices=("marlin", "klipper"))
-    p.add_argument("--threshold", type=float, default=0.5, help="darkness from which a cell turns dark (0..1)")
-    p.add_argument("--dither", action="store_true", help="error diffusion over the cells (greyscale pictures)")
-    p.add_argument("--scale", type=float, default=1.0)
-    p.add_argument("--rotate", type=float, default=0.0, help="degrees, counter-clockwise")
-    p.add_argument("--shift", type=float, nargs=2, default=(0.0, 0.0), metavar=("U", "V"), help="mm")
+    from .engine.draw import FIT
+
+    for f in FIT:
+        if f.kind == "bool":
+            p.add_argument("--" + f.key.replace("_", "-"), action="store_true", help=f.help)
+        else:
+            p.add_argument("--" + f.key.replace("_", "-"), default=f.default,
+                           help="%s (%g..%g%s, default %g)" % (f.help, f.lo, f.hi, " " + f.unit if f.unit else "", f.default))
     p.add_argument("--checker", type=int, default=7, help="squares per side of the test checkerboard")
     p.add_argument("--append", action="store_true",
                    help="write the print's G-code with the drawing after it (the part is drawn on once printed)")
@@ -128,23 +131,18 @@ def _cell_arguments(p, shape, size_flag, depth):
 
 
 def _draw(args):
-    import math
-
     from geometry import picture
     from geometry.bundle import load_design
 
-    from .engine.draw import draw_file
+    from .engine.draw import FIT, check_fit, draw_file
     from .engine.settings import Settings, load_file
 
     settings = load_file(args.settings) if args.settings else Settings()
     if args.firmware:
         settings = Settings(dict(settings.as_flat(), **{"firmware.flavor": args.firmware}))
-    for name in ("threshold", "scale", "rotate"):
-        if not math.isfinite(getattr(args, name)):
-            raise ValueError("--%s must be a finite number" % name)
-    if not (0.0 <= args.threshold <= 1.0) or not (0.01 <= args.scale <= 100) or not all(
-            math.isfinite(c) and abs(c) < 1e4 for c in args.shift) or not (1 <= args.checker <= 200):
-        raise ValueError("--threshold is 0..1, --scale 0.01..100, --shift within 10 m, --checker 1..200")
+    fit = check_fit({f.key: getattr(args, f.key) for f in FIT})
+    if not 1 <= args.checker <= 200:
+        raise ValueError("--checker must be 1..200")
     design = load_design(args.design)
     if args.image:
         darkness = picture.load_image(args.image)
@@ -152,8 +150,7 @@ def _draw(args):
         darkness = picture.builtin_picture(args.test_picture, n=args.checker)
     if os.path.abspath(args.gcode) == os.path.abspath(args.output):
         raise ValueError("the output must not overwrite the G-code")
-    report = draw_file(design, darkness, settings, args.gcode, args.output, scale=args.scale, rotate=args.rotate,
-                       shift=tuple(args.shift), threshold=args.threshold, dither=args.dither, append=args.append)
+    report = draw_file(design, darkness, settings, args.gcode, args.output, append=args.append, **fit)
     if args.report:
         _write_json(args.report, report)
     print("%d of %d cells dark (%d facing the magnet, %d reachable; %d dark cells out of reach), %d s"

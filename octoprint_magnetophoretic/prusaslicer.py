@@ -11,21 +11,23 @@ import re
 import shutil
 import subprocess
 
-#: A profile's own keys (the rest of PrusaSlicer's settings go in "extra").
-DEFAULT_PROFILE = {
-    "layer_height": 0.2,
-    "first_layer_height": 0.2,
-    # the machine's print speed before the paper's factor (mm/s; an Ender 3 Pro's, as Cura has it)
-    "print_speed": 50.0,
-    "speed_factor": 0.55,
-    "fill_density": 20,
-    "support_material": False,
-    "temperature": 200,
-    "bed_temperature": 60,
-    "retract_length": 5.0,  # a Bowden extruder's
-    "gcode_flavor": "marlin2",
-    "extra": {},
-}
+from geometry.schema import Field, coerce
+
+#: A profile's own keys, one row each (the rest of PrusaSlicer's settings go in "extra").
+ROWS = (
+    Field("layer_height", 0.2, "float", 0.01, 2.0, "mm"),
+    Field("first_layer_height", 0.2, "float", 0.01, 2.0, "mm"),
+    # the machine's print speed before the paper's factor (an Ender 3 Pro's, as Cura has it)
+    Field("print_speed", 50.0, "float", 1.0, 1000.0, "mm/s"),
+    Field("speed_factor", 0.55, "float", 0.05, 2.0),
+    Field("fill_density", 20.0, "float", 0.0, 100.0, "%"),
+    Field("support_material", False, "bool"),
+    Field("temperature", 200.0, "float", 0.0, 500.0, "°C"),
+    Field("bed_temperature", 60.0, "float", 0.0, 200.0, "°C"),
+    Field("retract_length", 5.0, "float", 0.0, 50.0, "mm"),  # a Bowden extruder's
+    Field("gcode_flavor", "marlin2", "choice", choices=("marlin", "marlin2")),
+)
+DEFAULT_PROFILE = dict({f.key: f.default for f in ROWS}, extra={})
 #: What the engine needs of the G-code: not to be changed by a profile's "extra".
 FIXED = ("gcode_label_objects", "complete_objects", "binary_gcode", "support_material_buildplate_only",
          "bed_shape", "max_print_height", "output_filename_format", "post_process", "gcode_substitutions")
@@ -60,16 +62,6 @@ def version(executable, timeout=30):
     return (int(m.group(1)), int(m.group(2))) if m else None
 
 
-def _number(profile, key, low, high):
-    try:
-        value = float(profile[key])
-    except (TypeError, ValueError):
-        raise ValueError("%s must be a number" % key) from None
-    if not (math.isfinite(value) and low <= value <= high):
-        raise ValueError("%s must be between %g and %g" % (key, low, high))
-    return value
-
-
 def bed(printer_profile):
     """The bed outline (PrusaSlicer's bed_shape), its centre (x, y) and the height, from an
     OctoPrint printer profile's volume (mm; OctoPrint's 200 mm cube when it says nothing)."""
@@ -95,12 +87,14 @@ def bed(printer_profile):
 def config(profile, printer_profile=None, slicer_version=None):
     """PrusaSlicer's settings (key -> value) for `profile` (DEFAULT_PROFILE's keys and "extra")
     on the printer of `printer_profile`. Raises ValueError for a value that cannot be used."""
-    p = dict(DEFAULT_PROFILE, **(profile or {}))
-    speed = _number(p, "print_speed", 1, 1000) * _number(p, "speed_factor", 0.05, 2)
-    layer = _number(p, "layer_height", 0.01, 2)
-    flavor = str(p["gcode_flavor"])
-    if flavor not in FLAVORS:
-        raise ValueError("gcode_flavor must be one of %s (the injection blocks are Marlin's)" % ", ".join(FLAVORS))
+    given = dict(profile or {})
+    p = {f.key: coerce(f, given.get(f.key, f.default), ValueError) for f in ROWS}
+    p["extra"] = given.get("extra") or {}
+    if not isinstance(p["extra"], dict):
+        raise ValueError("extra must be a mapping of PrusaSlicer settings")
+    speed = p["print_speed"] * p["speed_factor"]
+    layer = p["layer_height"]
+    flavor = p["gcode_flavor"]
     shape, _, height, (x0, y1) = bed(printer_profile)
     nozzle = 0.4
     extruders = (printer_profile or {}).get("extruder") or {}
@@ -112,17 +106,16 @@ def config(profile, printer_profile=None, slicer_version=None):
     half = round(speed / 2, 3)
     values = {
         "layer_height": layer,
-        "first_layer_height": _number(p, "first_layer_height", 0.01, 2),
+        "first_layer_height": p["first_layer_height"],
         "perimeter_speed": half, "external_perimeter_speed": half, "small_perimeter_speed": half,
         "infill_speed": round(speed, 3), "solid_infill_speed": round(speed, 3), "top_solid_infill_speed": half,
         "gap_fill_speed": half, "bridge_speed": half, "support_material_speed": half,
-        "first_layer_speed": round(30 * _number(p, "speed_factor", 0.05, 2), 3),
-        "fill_density": "%g%%" % _number(p, "fill_density", 0, 100),
+        "first_layer_speed": round(30 * p["speed_factor"], 3),
+        "fill_density": "%g%%" % p["fill_density"],
         "support_material": 1 if p["support_material"] else 0,
-        "temperature": _number(p, "temperature", 0, 500), "first_layer_temperature": _number(p, "temperature", 0, 500),
-        "bed_temperature": _number(p, "bed_temperature", 0, 200),
-        "first_layer_bed_temperature": _number(p, "bed_temperature", 0, 200),
-        "retract_length": _number(p, "retract_length", 0, 50),
+        "temperature": p["temperature"], "first_layer_temperature": p["temperature"],
+        "bed_temperature": p["bed_temperature"], "first_layer_bed_temperature": p["bed_temperature"],
+        "retract_length": p["retract_length"],
         "gcode_flavor": flavor,
         "nozzle_diameter": nozzle,
         "start_gcode": START_GCODE,

@@ -102,10 +102,12 @@ def draw(job, say):
         darkness = picture.load_image(job["picture"])
     else:
         darkness = picture.builtin_picture(job.get("test_picture") or "checkerboard")
+    from .engine.draw import check_fit
+
     fit = job.get("fit") or {}
-    report = draw_file(design, darkness, settings, job["gcode"], job["out"], append=bool(job.get("append")),
-                       scale=fit.get("scale", 1.0), rotate=fit.get("rotate", 0.0), shift=tuple(fit.get("shift", (0, 0))),
-                       threshold=fit.get("threshold", 0.5), dither=bool(fit.get("dither")))
+    shift = fit.get("shift") or (0.0, 0.0)
+    fit = check_fit(dict(fit, shift_u=shift[0], shift_v=shift[1]))  # the job's numbers checked again
+    report = draw_file(design, darkness, settings, job["gcode"], job["out"], append=bool(job.get("append")), **fit)
     return {"ok": True, "report": report}
 
 

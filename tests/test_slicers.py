@@ -97,8 +97,10 @@ def test_prusaslicer_settings_are_the_papers_and_the_printer_profiles():
     ({"extra": {"Bad Key": 1}}, "not a PrusaSlicer setting name"),
     ({"extra": {"fill_angle": float("inf")}}, "fill_angle must be a finite number"),
     ({"extra": {"fill_angle": [1, 2]}}, "fill_angle must be a number or a text"),
-    ({"layer_height": float("nan")}, "layer_height must be between"),
+    ({"layer_height": float("nan")}, "layer_height must be a finite number"),
     ({"speed_factor": "fast"}, "speed_factor must be a number"),
+    ({"layer_height": 5}, "layer_height = 5 mm is out of range"),
+    ({"extra": [1]}, "extra must be a mapping"),
 ])
 def test_prusaslicer_profiles_that_cannot_be_used_are_refused(profile, message):
     with pytest.raises(ValueError, match=re.escape(message)):

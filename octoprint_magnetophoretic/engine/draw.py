@@ -19,15 +19,34 @@ import numpy as np
 
 from geometry import picture
 from geometry.picture import PictureError  # noqa: F401 (this module's API)
+from geometry.schema import Field, coerce
 
 from .writer import MARK, RenderError, num
 
+#: How a picture is fit onto the cells (the CLI's options and the plugin's /draw fields).
+FIT = (
+    Field("threshold", 0.5, "float", 0.0, 1.0, help="darkness from which a cell turns dark"),
+    Field("dither", False, "bool", help="error diffusion over the cells (greyscale pictures)"),
+    Field("scale", 1.0, "float", 0.01, 100.0, help="the picture's size, 1 = fit to the drawable cells"),
+    Field("rotate", 0.0, "float", -360.0, 360.0, "°", help="counter-clockwise"),
+    Field("shift_u", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved right"),
+    Field("shift_v", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved up"),
+)
 GRID = 0.5            # the print's height fields, mm per cell
 NOZZLE_RADIUS = 1.0   # the part of the head around the nozzle tip that must clear the print, mm
 
 
 class DrawError(ValueError):
     """A drawing cannot be planned with these settings."""
+
+
+def check_fit(values, error=ValueError):
+    """plan_drawing's keyword arguments from `values` (FIT's keys; a missing one takes its default),
+    each checked by its row; `error` for a bad one."""
+    got = {f.key: coerce(f, values.get(f.key, f.default) if values.get(f.key) not in (None, "") else f.default,
+                         error) for f in FIT}
+    return {"threshold": got["threshold"], "dither": got["dither"], "scale": got["scale"], "rotate": got["rotate"],
+            "shift": (got["shift_u"], got["shift_v"])}
 
 
 @dataclass
