@@ -151,10 +151,15 @@ def surface_points(design, offset):
     out = centres + axes * (depth / 2.0 + screen)
     reach = depth + 2 * screen + 2.0
     centroid = tri.mean(axis=1)
-    size = float(np.linalg.norm(tri - centroid[:, None, :], axis=2).max()) if len(tri) else 0.0
-    tree = cKDTree(centroid)
-    for i, near in enumerate(tree.query_ball_point(centres, reach + size)):
-        t = ray_distances(centres[i], axes[i], tri[near])
+    size = np.linalg.norm(tri - centroid[:, None, :], axis=2).max(axis=1) if len(tri) else np.zeros(0)
+    # small triangles found near each cell by their centres; the few large ones always tried
+    small = size <= 2.0
+    big = tri[~small]
+    tri_small = tri[small]
+    tree = cKDTree(centroid[small]) if small.any() else None
+    for i in range(len(centres)):
+        near = tri_small[tree.query_ball_point(centres[i], reach + 2.0)] if tree is not None else tri_small
+        t = ray_distances(centres[i], axes[i], np.concatenate([near, big]) if len(big) else near)
         t = t[t < reach]
         if len(t) >= 2:
             out[i] = centres[i] + axes[i] * t[1]
