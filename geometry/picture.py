@@ -25,6 +25,7 @@ DIRECTIONS = {
 #: Test pictures that ship with the tool.
 TEST_PICTURES = ("checkerboard", "letter", "gradient")
 MAX_PIXELS = 16_000_000  # a picture larger than this is refused (a decompression bomb otherwise)
+MAX_SIDE = 1024          # pictures are read at most this many pixels across
 
 
 class PictureError(ValueError):
@@ -51,7 +52,11 @@ def load_image(path, max_pixels=MAX_PIXELS):
             if w < 1 or h < 1 or w * h > max_pixels:
                 raise PictureError("the picture is %d x %d pixels; at most %d pixels are read" % (w, h, max_pixels))
             img.draft("L", (min(w, 2048), min(h, 2048)))  # JPEGs decode smaller, quicker
-            rgba = np.asarray(img.convert("LA"), dtype=float) / 255.0
+            la = img.convert("LA")
+            # a display has at most a few thousand cells: 1024 pixels across are plenty (and
+            # keep a Pi's memory low)
+            la.thumbnail((MAX_SIDE, MAX_SIDE))
+            rgba = np.asarray(la, dtype=np.float32) / 255.0
     except PictureError:
         raise
     except Exception as exc:  # PIL raises many kinds for a file that is not a picture

@@ -145,6 +145,8 @@ def test_pictures_are_read_as_darkness(tmp_path):
     assert dark.shape == (2, 4) and dark[0, 0] == 1.0 and dark[0, 1] == 0.0 and dark[1, 3] == 0.0
     with pytest.raises(picture.PictureError, match="at most"):
         picture.load_image(str(tmp_path / "p.png"), max_pixels=4)
+    Image.new("L", (3000, 30), 0).save(tmp_path / "wide.png")
+    assert picture.load_image(str(tmp_path / "wide.png")).shape == (10, 1024)
     (tmp_path / "x.png").write_text("<svg onload=alert(1)>")
     with pytest.raises(picture.PictureError, match="cannot read the picture"):
         picture.load_image(str(tmp_path / "x.png"))
