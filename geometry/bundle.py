@@ -7,7 +7,6 @@ Files, all in the model's coordinates (mm):
   warnings and the format version.
 """
 
-import io
 import json
 import os
 import re

@@ -2,8 +2,6 @@
 (a curved body: cells open at many layers), processed with both planning strategies and replayed by
 the simulator with every invariant of check.check_processed."""
 
-import os
-
 import pytest
 
 from check import body_path, process
