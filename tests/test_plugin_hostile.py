@@ -182,19 +182,23 @@ def test_uploads_from_the_first_moment_are_processed_never_refused(tmp_path_fact
 
 def _hit(url, key, kind, i):
     """One request of the load (in its own process, so the measuring thread never waits for the
-    load's interpreter): its status code."""
+    load's interpreter): (status code, seconds it took)."""
     headers = {"X-Api-Key": key}
+    t0 = time.time()
     if kind == "preview":
-        return requests.post(url + "/plugin/magnetophoretic/editor/preview", headers=headers, timeout=300,
+        code = requests.post(url + "/plugin/magnetophoretic/editor/preview", headers=headers, timeout=300,
                              json={"path": "ball.stl", "params": {"model_size": 30 + i % 3}}).status_code
-    return requests.post(url + "/api/plugin/magnetophoretic", headers=headers, timeout=300,
-                         json={"command": "process", "path": "busy.gcode", "design": "panel"}).status_code
+    else:
+        code = requests.post(url + "/api/plugin/magnetophoretic", headers=headers, timeout=300,
+                             json={"command": "process", "path": "busy.gcode", "design": "panel"}).status_code
+    return code, time.time() - t0
 
 
 def test_twenty_requests_at_once_do_not_freeze_the_server(server, tmp_path):
     """20 requests at once, 10 previews and 10 processing requests: the preview and the engine
     slots answer the surplus at once (429), and meanwhile the UI's job API and a cancel answer
-    within a second."""
+    while the work goes on: each in well under the time one piece of work takes (a request that
+    waited for the work would take at least that long), and within 3 s on a loaded 2-core host."""
     import concurrent.futures
     import multiprocessing
 
@@ -219,12 +223,15 @@ def test_twenty_requests_at_once_do_not_freeze_the_server(server, tmp_path):
             assert server.post("/plugin/magnetophoretic/editor/cancel").status_code == 409  # nothing to cancel
             slowest["cancel"] = max(slowest["cancel"], time.time() - t0)
             time.sleep(0.05)
-        codes = [f.result() for f in futures]
-    print("20 at once: previews %s, processing %s; slowest /api/job %.2f s, cancel %.2f s"
-          % (sorted(codes[:10]), sorted(codes[10:]), slowest["job"], slowest["cancel"]))
+        results = [f.result() for f in futures]
+    codes = [code for code, _ in results]
+    work = min(seconds for code, seconds in results if code == 200)  # the quickest piece of real work
+    print("20 at once: previews %s, processing %s; slowest /api/job %.2f s, cancel %.2f s; quickest work %.2f s"
+          % (sorted(codes[:10]), sorted(codes[10:]), slowest["job"], slowest["cancel"], work))
     assert set(codes[:10]) <= {200, 429} and 200 in codes[:10] and 429 in codes[:10]
     assert set(codes[10:]) <= {200, 429} and 200 in codes[10:] and 429 in codes[10:]
-    assert slowest["job"] < 1.0 and slowest["cancel"] < 1.0
+    for what in ("job", "cancel"):
+        assert slowest[what] < min(0.6 * work, 3.0), (what, slowest[what], work)
 
 
 def test_needle_lines_in_a_foreign_file_do_not_move_the_needle_state(server, tmp_path):
