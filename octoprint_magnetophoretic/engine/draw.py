@@ -13,7 +13,7 @@ Units: mm, mm/s, ms; positions in printer coordinates.
 
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -184,7 +184,6 @@ class Drawing:
     offset: np.ndarray
     top: float                   # the print's highest point, mm
     height: object = None        # Field2D of the print's height
-    warnings: list = field(default_factory=list)
 
     def summary(self):
         on = [p for p in self.pixels if p.on]
@@ -298,7 +297,7 @@ class _Path:
         light = [p.surface for p in drawing.pixels if not p.on]
         self.light = cKDTree(np.array(light)) if light else None
 
-    def move(self, nozzle, speed, target=None):
+    def move(self, nozzle, speed):
         nozzle = np.asarray(nozzle, dtype=float)
         lo, hi = self.volume
         if not all(a - 1e-6 <= x <= b + 1e-6 for x, a, b in zip(nozzle, lo, hi)):
