@@ -3,8 +3,8 @@ engine (it imports nothing of it): the nozzle's moves followed through G90/G91, 
 at its offset, the part as its body mesh where the registration put it.
 
 Checks: no point of the nozzle and the magnet's face comes closer to the part than `min_gap`
-(distance to a dense sample of the part's surface), everything stays inside the printer's volume,
-and which cells turn dark: a cell does when the face's centre comes within `reach` of its outer
+(distance to points sampled on the part's surface at most `spacing` apart), everything stays
+inside the printer's volume, and which cells turn dark: a cell does when the face's centre comes within `reach` of its outer
 surface point (found here by a ray from outside along the magnet's direction). A dark cell must
 also be held at the working distance for the dwell."""
 
@@ -71,21 +71,45 @@ def outer_points(triangles, cells, direction):
     return out
 
 
+def surface_samples(tri, spacing):
+    """Points on every triangle no farther than `spacing` apart along and across it: rows parallel
+    to the triangle's longest edge, so a sliver gets points along its length, not length squared."""
+    tri = np.asarray(tri, dtype=float)
+    e = np.stack([tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 1], tri[:, 0] - tri[:, 2]], axis=1)
+    ln = np.linalg.norm(e, axis=2)
+    k = np.argmax(ln, axis=1)
+    idx = np.arange(len(tri))
+    a = tri[idx, k]; b = tri[idx, (k + 1) % 3]; c = tri[idx, (k + 2) % 3]
+    base = ln[idx, k]
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    height = np.where(base > 0, area2 / np.maximum(base, 1e-12), 0.0)
+    rows = np.ceil(height / spacing).astype(int) + 1
+    cols = np.ceil(base / spacing).astype(int) + 1
+    out = [tri.reshape(-1, 3)]
+    for r, q in set(zip(rows.tolist(), cols.tolist())):
+        sel = (rows == r) & (cols == q)
+        v = np.linspace(0.0, 1.0, r)[:, None] if r > 1 else np.zeros((1, 1))
+        u = np.linspace(0.0, 1.0, q)[None, :]
+        # row v runs from a+(c-a)v to b+(c-b)v
+        uu, vv = np.broadcast_arrays(u, v)
+        uu, vv = uu.ravel(), vv.ravel()
+        A, B, C = a[sel], b[sel], c[sel]
+        p = (A[:, None] * ((1 - uu) * (1 - vv))[None, :, None] + B[:, None] * (uu * (1 - vv))[None, :, None]
+             + C[:, None] * vv[None, :, None])
+        out.append(p.reshape(-1, 3))
+    return np.concatenate(out)
+
+
 def replay(lines, triangles, cells, settings, volume, start, spacing=0.25):
     """Follow the drawing `lines` (str); a DrawResult. Raises DrawSimError for a collision or a
     move outside `volume`. `settings`: a mapping with the magnet.* keys; `start`: the nozzle at
     the first line (where the print's end G-code left it). G28 X Y homes to X0 Y0."""
     from scipy.spatial import cKDTree
 
-    import trimesh
-
     s = settings
     d = np.array(FACES[s["magnet.direction"]])
     offset = np.array([s["magnet.offset_x"], s["magnet.offset_y"], s["magnet.offset_z"]])
-    mesh = trimesh.Trimesh(vertices=triangles.reshape(-1, 3), faces=np.arange(len(triangles) * 3).reshape(-1, 3),
-                           process=False)
-    verts, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=spacing, max_iter=14)
-    surface = cKDTree(verts)
+    surface = cKDTree(surface_samples(triangles, spacing))
     points = outer_points(triangles, cells, s["magnet.direction"])
     ids = list(points)
     cell_tree = cKDTree(np.array([points[i] for i in ids])) if ids else None
