@@ -13,6 +13,9 @@ from .state import State, Tracker, cura_marks
 
 # Commands that change modes or positions in ways the fast path does not follow. Cura writes
 # commands upper-case at the start of a line; anything else takes the exact path.
+# an injection block of a processed file: it leaves the print's state as it found it, and its
+# syringe moves are not the print's (they would widen the body's walls by the dump area)
+_BLOCK = re.compile(rb";MAGNETOPHORETIC BEGIN layer[^\n]*\n.*?;MAGNETOPHORETIC END layer[^\n]*", re.DOTALL)
 _SPECIAL = re.compile(rb"\n(?:G9[0-2]|G1[01]|G[23] |G28|M8[23]|T\d)")
 _G92_XYZ = re.compile(rb"\nG92 [^\n;]*[XYZ]")
 _FAST_OK = (b"\nG10", b"\nG11", b"\nG92")
@@ -74,6 +77,8 @@ class SectionScanner:
             tail, data = data[end:], data[:end]
             self.saw_end = True
         layer.end = offset + end
+        if self.processed and b";MAGNETOPHORETIC BEGIN layer" in data:
+            data = _BLOCK.sub(b"", data)
         self._layer(data, layer, final)
         layer.state = self.state.copy()
         self.layers.append(layer)
