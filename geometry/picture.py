@@ -26,6 +26,7 @@ DIRECTIONS = {
 TEST_PICTURES = ("checkerboard", "letter", "gradient")
 MAX_PIXELS = 16_000_000  # a picture larger than this is refused (a decompression bomb otherwise)
 MAX_SIDE = 1024          # pictures are read at most this many pixels across
+MAX_TEXT = 40            # characters of a text picture (one line)
 
 
 class PictureError(ValueError):
@@ -85,6 +86,49 @@ def builtin_picture(name, n=7, size=280):
 
         return contains_xy(shape, (xs + 0.5) / size, 1.0 - (ys + 0.5) / size).astype(float)
     raise PictureError("no test picture %r (there are %s)" % (name, ", ".join(TEST_PICTURES)))
+
+
+def text_picture(text, height=96):
+    """The darkness (h, w) of `text` set in one line, black on white, in Pillow's own font (a
+    scalable one from Pillow 10.1 on, else its small bitmap font scaled up). Runs of white space
+    become one space; more than MAX_TEXT characters or a control character is a PictureError."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    if not isinstance(text, str):
+        raise PictureError("the text must be a string")
+    if any(not ch.isprintable() and not ch.isspace() for ch in text):
+        raise PictureError("the text holds a control character")
+    text = " ".join(text.split())
+    if not text:
+        raise PictureError("there is no text to draw")
+    if len(text) > MAX_TEXT:
+        raise PictureError("the text has %d characters; at most %d fit on a display" % (len(text), MAX_TEXT))
+    try:
+        font = ImageFont.load_default(size=height)
+    except TypeError:  # Pillow < 10.1
+        font = ImageFont.load_default()
+    try:
+        left, top, right, bottom = ImageDraw.Draw(Image.new("L", (1, 1))).textbbox((0, 0), text, font=font)
+        pad = max(2, (bottom - top) // 8)
+        img = Image.new("L", (right - left + 2 * pad, bottom - top + 2 * pad), 255)
+        ImageDraw.Draw(img).text((pad - left, pad - top), text, fill=0, font=font)
+    except (UnicodeError, ValueError, OSError) as exc:  # a character the font cannot encode
+        raise PictureError("cannot set the text: %s" % exc) from None
+    if img.height < height:
+        img = img.resize((max(1, round(img.width * height / img.height)), height), Image.NEAREST)
+    return 1.0 - np.asarray(img, dtype=np.float32) / 255.0
+
+
+def darkness_of(image=None, test_picture=None, text=None, n=7):
+    """The darkness (h, w) of the one picture given: a file, a test picture's name (`n` squares for
+    the checkerboard) or a text."""
+    if sum(x is not None for x in (image, test_picture, text)) != 1:
+        raise PictureError("give one picture: a file, a test picture or a text")
+    if image is not None:
+        return load_image(image)
+    if text is not None:
+        return text_picture(text)
+    return builtin_picture(test_picture, n=n)
 
 
 def facing(axes, direction, max_angle):

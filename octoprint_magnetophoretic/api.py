@@ -16,6 +16,8 @@ from octoprint.access.permissions import Permissions
 
 from geometry.bundle import DesignError
 from geometry.cells import CellBoundsError
+from geometry.picture import TEST_PICTURES
+from geometry.schema import Field, coerce
 
 from . import __version__
 from .designs import DesignExists, NotOwner
@@ -25,11 +27,14 @@ from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, R
 IDENTIFIER = "magnetophoretic"
 MAX_UPLOAD = 200 << 20
 MAX_PICTURE = 20 << 20
-TEST_PICTURES = ("checkerboard", "letter", "gradient")
+#: The /draw request's switches beside engine.draw.FIT's fit (rows: "true", "1", "on" … accepted,
+#: anything else refused with its name).
+DRAW_SWITCHES = (
+    Field("append", False, "bool", help="store the print followed by the drawing"),
+    Field("preview", False, "bool", help="only plan: which cells turn dark, nothing stored"),
+    Field("cells", False, "bool", help="with preview: the cells' triangles for the 3D view"),
+)
 
-
-def _flag(raw):
-    return raw is True or str(raw).lower() in ("1", "true", "yes", "on")
 
 #: (error class, HTTP status, kind in the answer); the first class that matches decides.
 STATUS = (
@@ -216,8 +221,9 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
     @replies
     def draw(self):
         """A drawing of a picture onto a printed design: multipart with an optional `picture` file,
-        or JSON; fields `path` (the print's G-code), `design`, `test_picture`, `threshold`,
-        `dither`, `scale`, `rotate`, `shift_u`, `shift_v`, `append`."""
+        or JSON; fields `path` (the print's G-code), `design`, `test_picture` or `text`, the fit (`threshold`,
+        `dither`, `scale`, `rotate`, `shift_u`, `shift_v`) and DRAW_SWITCHES (`append`, `preview`,
+        `cells`)."""
         values = flask.request.values if flask.request.files or flask.request.form else \
             (flask.request.get_json(silent=True) or {})
         picture = None
@@ -226,9 +232,17 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
             picture = values["picture" + path_suffix]
             if os.path.getsize(picture) > MAX_PICTURE:
                 raise TooLarge("the picture is larger than %d MB" % (MAX_PICTURE >> 20))
-        test = values.get("test_picture")
-        if picture is None and test not in TEST_PICTURES:
-            raise BadRequest("send a picture, or test_picture one of %s" % ", ".join(TEST_PICTURES))
+        test, text = values.get("test_picture"), values.get("text")
+        if text is not None and picture is None:
+            from geometry.picture import PictureError, text_picture
+
+            try:
+                text_picture(text, height=8)  # the text's own checks, before a worker starts
+            except PictureError as exc:
+                raise BadRequest(str(exc)) from None
+            test = None
+        elif picture is None and test not in TEST_PICTURES:
+            raise BadRequest("send a picture, a text, or test_picture one of %s" % ", ".join(TEST_PICTURES))
         from .engine.draw import check_fit
 
         fit = check_fit({k: values.get(k) for k in ("threshold", "dither", "scale", "rotate", "shift_u", "shift_v")},
@@ -236,9 +250,11 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
         design = values.get("design")
         if design is not None and (not isinstance(design, str) or design not in self._store.ids()):
             raise NotFound("no such design")
+        switches = {f.key: coerce(f, values.get(f.key) if values.get(f.key) not in (None, "") else f.default,
+                                  BadRequest) for f in DRAW_SWITCHES}
         path = self._processor.storage_path(values.get("path"))
         return flask.jsonify(self._processor.draw(path, design, picture=picture, test_picture=None if picture else test,
-                                                  fit=fit, append=_flag(values.get("append"))))
+                                                  text=None if picture else text, fit=fit, **switches))
 
     @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["GET"])
     @Permissions.FILES_LIST.require(403)

@@ -33,6 +33,7 @@ def main(argv=None):
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument("--image", help="a picture (PNG, JPEG, GIF, BMP, WebP); dark pixels become dark cells")
     what.add_argument("--test-picture", choices=("checkerboard", "letter", "gradient"))
+    what.add_argument("--text", help="a line of text (at most 40 characters) set in Pillow's font")
     p.add_argument("--gcode", required=True, help="the G-code the part was printed from (sliced or processed)")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--settings", help="YAML or JSON file with settings (the magnet.* keys)")
@@ -144,10 +145,7 @@ def _draw(args):
     if not 1 <= args.checker <= 200:
         raise ValueError("--checker must be 1..200")
     design = load_design(args.design)
-    if args.image:
-        darkness = picture.load_image(args.image)
-    else:
-        darkness = picture.builtin_picture(args.test_picture, n=args.checker)
+    darkness = picture.darkness_of(image=args.image, test_picture=args.test_picture, text=args.text, n=args.checker)
     if os.path.abspath(args.gcode) == os.path.abspath(args.output):
         raise ValueError("the output must not overwrite the G-code")
     report = draw_file(design, darkness, settings, args.gcode, args.output, append=args.append, **fit)

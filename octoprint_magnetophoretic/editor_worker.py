@@ -24,7 +24,7 @@ from .children import emit
 STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
 
 
-def _b64(array, dtype):
+def b64(array, dtype):
     return base64.b64encode(np.ascontiguousarray(array, dtype=dtype).tobytes()).decode("ascii")
 
 
@@ -85,7 +85,7 @@ class Session:
             m = self.mesh
             return {"ok": True, "key": "%x" % (hash(self.key) & 0xFFFFFFFF), "faces": int(len(m.faces)),
                     "bounds": np.asarray(m.bounds).round(3).tolist(), "repairs": self.repairs,
-                    "positions": _b64(m.vertices, "<f4"), "indices": _b64(m.faces, "<u4")}
+                    "positions": b64(m.vertices, "<f4"), "indices": b64(m.faces, "<u4")}
         if op == "preview":
             params = self.model(req)
             return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface), ok=True,
@@ -117,7 +117,7 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
                        xy=p["centres"][injected, :2])
     figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
     flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
-    return {"outlines": _b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
+    return {"outlines": b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
             "figures": figures}
 
 
@@ -167,7 +167,7 @@ def check(design, summary, layer_height, gauge, settings):
     od = needle.outer_diameter(gauge)
     adjusted = set(design.parameters.get("adjusted") or [])
     shift = np.asarray(summary["shift"], dtype=float)
-    cells, positions, counts, windows = [], [], [], {}
+    cells, windows = [], {}
     min_fill = settings["planning.min_fill"]
     for c, found in zip(design.cells, injection_windows([solids[c["id"]] for c in design.cells], layers, od, min_fill)):
         ok = isinstance(found, list)
@@ -176,14 +176,24 @@ def check(design, summary, layer_height, gauge, settings):
         cells.append({"id": c["id"], "status": "not_injectable" if not ok else
                       "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
                       "reason": None if ok else found.reason})
-        mesh_c = solids[c["id"]].to_mesh()
-        positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()] - shift)
-        counts.append(len(positions[-1]))
     summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
     summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in
                              (("highest", {cid: w[0] for cid, w in windows.items()}),
                               ("fewest_stops", fewest_stops(windows)))}
-    return cells, np.vstack(positions) if positions else np.zeros((0, 3)), counts
+    flat, counts = cell_triangles(design, solids, shift)
+    return cells, flat, counts
+
+
+def cell_triangles(design, solids=None, shift=(0.0, 0.0, 0.0)):
+    """The cells' solids as triangles for the 3D view: ((n, 3) corners, design.cells order, less
+    `shift` (the model's frame); [corners per cell])."""
+    solids = solids or design.cell_solids()
+    positions = []
+    for c in design.cells:
+        mesh_c = solids[c["id"]].to_mesh()
+        positions.append(np.asarray(mesh_c.vert_properties)[:, :3][np.asarray(mesh_c.tri_verts).ravel()]
+                         - np.asarray(shift, dtype=float))
+    return (np.vstack(positions) if positions else np.zeros((0, 3))), [len(p) for p in positions]
 
 
 def generate(req, say):
@@ -209,5 +219,5 @@ def generate(req, say):
     design = load_design(path)
     cells, flat, counts = check(design, summary, float(req.get("layer_height") or 0.2), params["needle_gauge"],
                                 Settings.from_mapping(req.get("settings") or {}))
-    return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": _b64(flat, "<f4"),
+    return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": b64(flat, "<f4"),
             "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist()}

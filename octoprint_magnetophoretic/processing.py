@@ -212,10 +212,13 @@ class Processor:
             result["error"] = "the engine failed: " + result["error"]
         return result
 
-    def draw(self, path, design_id, picture=None, test_picture=None, fit=None, append=False):
-        """A drawing of a picture (a file on disk, or a test picture's name) onto the design printed
-        by the stored G-code `path`, stored beside it as <name>.draw.gcode (or, with `append`, the
-        print followed by the drawing, <name>.drawn.gcode): {"ok", "path", "report"}."""
+    def draw(self, path, design_id, picture=None, test_picture=None, text=None, fit=None, append=False,
+             preview=False, cells=False):
+        """A drawing of a picture (one of: a file on disk, a test picture's name, a text) onto the
+        design printed by the stored G-code `path`, stored beside it as <name>.draw.gcode (or, with
+        `append`, the print followed by the drawing, <name>.drawn.gcode): {"ok", "path", "report"}. `preview`:
+        nothing is stored, {"ok", "design", "report"} (+ the cells' "triangles" and "counts" with
+        `cells`)."""
         if not self._files.file_exists("local", path) or not valid_file_type(path, type="gcode"):
             raise NotFound("no such G-code file")
         if design_id is None:
@@ -225,17 +228,20 @@ class Processor:
         folder, name = os.path.split(path)
         target = os.path.splitext(name)[0] + (".drawn.gcode" if append else ".draw.gcode")
         target = self._files.join_path("local", folder, target) if folder else target
-        if self.is_being_printed(target):
+        if not preview and self.is_being_printed(target):
             raise Printing("%s is being printed; it cannot be replaced now" % target)
-        fd, tmp = tempfile.mkstemp(prefix="draw-", suffix=".gcode", dir=self._folder)
-        os.close(fd)
+        tmp = None
+        if not preview:
+            fd, tmp = tempfile.mkstemp(prefix="draw-", suffix=".gcode", dir=self._folder)
+            os.close(fd)
         if not self._slots.acquire(timeout=0):
             _unlink(tmp)
             raise Busy("%d files are being processed; try again shortly" % ENGINE_SLOTS)
         try:
             job = {"design": self._store.json_path(design_id), "gcode": self._files.path_on_disk("local", path),
                    "out": tmp, "settings": self._config.engine().as_nested(), "picture": picture,
-                   "test_picture": test_picture, "fit": fit or {}, "append": bool(append)}
+                   "test_picture": test_picture, "text": text, "fit": fit or {}, "append": bool(append),
+                   "preview": bool(preview), "cells": bool(cells)}
             result = self._child("draw", job, self._config.get("processing.timeout"), "draw")
         finally:
             self._slots.release()
@@ -245,8 +251,10 @@ class Processor:
             if result.get("kind") in ("picture", "draw", "gcode", "design", "settings", "memory"):
                 raise BadRequest(error)
             raise RuntimeError("the drawing failed: " + error)
+        if preview:
+            return dict(result, design=design_id, path=path)
         self.add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
-        return {"ok": True, "path": target, "report": result["report"]}
+        return {"ok": True, "path": target, "design": design_id, "report": result["report"]}
 
     def check_bundle(self, design_json):
         """Read a design bundle whole in a worker child with the memory and time limits (the
@@ -332,6 +340,8 @@ class Processor:
 
 
 def _unlink(path):
+    if not path:
+        return
     try:
         os.unlink(path)
     except OSError:

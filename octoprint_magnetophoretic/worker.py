@@ -10,8 +10,9 @@ request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one ta
 
 - inject {"src", "design", "out", "settings"} -> {"ok", "report"}
 - check {"check": DESIGN_JSON} -> {"ok", "name", "body_file"}: a bundle read whole before it is stored
-- draw {"design", "gcode", "out", "settings", "picture" | "test_picture", "fit", "append"} -> {"ok",
-  "report"}: the magnet's drawing of a picture onto a printed design (engine.draw)
+- draw {"design", "gcode", "out", "settings", "picture" | "test_picture" | "text", "fit", "append"} -> {"ok",
+  "report"}: the magnet's drawing of a picture onto a printed design (engine.draw); with "preview"
+  nothing is written (no "out") and, with "cells", the cells' triangles come along for the view
 - generate / serve: the design editor's jobs (`editor_worker`)
 """
 
@@ -98,15 +99,21 @@ def draw(job, say):
     settings = Settings.from_mapping(job.get("settings") or {})
     design = load_design(job["design"])
     say({"stage": "picture"})
-    if job.get("picture"):
-        darkness = picture.load_image(job["picture"])
-    else:
-        darkness = picture.builtin_picture(job.get("test_picture") or "checkerboard")
+    darkness = picture.darkness_of(image=job.get("picture"), test_picture=job.get("test_picture"), text=job.get("text"))
     from .engine.draw import check_fit
 
     fit = job.get("fit") or {}
     shift = fit.get("shift") or (0.0, 0.0)
     fit = check_fit(dict(fit, shift_u=shift[0], shift_v=shift[1]))  # the job's numbers checked again
+    if job.get("preview"):
+        from .editor_worker import b64, cell_triangles
+        from .engine.draw import preview_file
+
+        answer = {"ok": True, "report": preview_file(design, darkness, settings, job["gcode"], **fit)}
+        if job.get("cells"):  # the cells' shapes, for a view that does not have this design
+            flat, counts = cell_triangles(design)
+            answer.update(triangles=b64(flat, "<f4"), counts=counts)
+        return answer
     report = draw_file(design, darkness, settings, job["gcode"], job["out"], append=bool(job.get("append")), **fit)
     return {"ok": True, "report": report}
 

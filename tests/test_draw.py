@@ -50,6 +50,17 @@ def test_a_checkerboard_on_the_panel_is_exact():
     assert {p.id for p in drawing.pixels if p.on} == expected and len(expected) == 25
     _assert_drawn(drawing, result, s)
     assert lines[1:4] == ["M104 S0", "M140 S0", "M109 R50 ; wait until the hotend has cooled"]
+    # the path the editor shows passes the face through each dark cell's holding point, and the
+    # report gives each cell's state
+    for p in drawing.pixels:
+        if p.on:
+            held = p.surface + np.array([0.0, 0.0, p.standoff])
+            assert np.min(np.linalg.norm(drawing.path - held, axis=1)) < 1e-6, p.id
+    from octoprint_magnetophoretic.engine.draw import drawing_report
+
+    report = drawing_report(drawing, seconds)
+    assert sorted(state for _, state, _ in report["pixels"]) == ["dark"] * 25 + ["light"] * 24
+    assert np.allclose(np.array(report["path"]) + drawing.offset, drawing.path, atol=1e-3)
     assert 0 < seconds < 120
 
 
@@ -122,10 +133,18 @@ def test_the_cli_draws_a_test_picture(tmp_path):
     printed = open(os.path.join(SAMPLE, "panel.gcode"), "rb").read()
     joined = open(both, "rb").read()
     assert joined.startswith(printed) and joined[len(printed):] == open(out, "rb").read()
+    # a line of text
+    p = subprocess.run([sys.executable, "-m", "octoprint_magnetophoretic.cli", "draw",
+                        os.path.join(SAMPLE, "panel.design.json"), "--text", "HI",
+                        "--gcode", os.path.join(SAMPLE, "panel.gcode"), "-o", out],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert 5 <= int(p.stdout.split(" of 49 cells dark")[0]) <= 30, p.stdout  # "HI": its strokes (font-dependent)
     # not a picture, a bad number: one clear line each, no output
     bad = tmp_path / "not.png"
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)
-    for extra in (["--image", str(bad)], ["--test-picture", "gradient", "--threshold", "nan"]):
+    for extra in (["--image", str(bad)], ["--test-picture", "gradient", "--threshold", "nan"],
+                  ["--text", "\x07bell"]):
         out2 = str(tmp_path / "no.gcode")
         p = subprocess.run([sys.executable, "-m", "octoprint_magnetophoretic.cli", "draw",
                             os.path.join(SAMPLE, "panel.design.json"), "--gcode", os.path.join(SAMPLE, "panel.gcode"),
@@ -179,3 +198,39 @@ def test_a_side_magnet_draws_the_cups_front(curaengine, tmp_path):
     whys = {p.why for p in drawing.pixels if not p.reachable}
     assert "faces away" in whys and "the print is in the magnet's way" in whys  # the tray stands in front
     _assert_drawn(drawing, result, s)
+
+
+@pytest.mark.parametrize("flavor", ["marlin", "klipper"])
+def test_a_processed_print_is_found_where_its_slice_is(tmp_path, flavor):
+    """What is printed is the processed file: its injection blocks (syringe moves to the dump area
+    and the cells) are not the body's walls, so the drawing registers it as its slice."""
+    from octoprint_magnetophoretic.engine.rewrite import inject_file
+
+    design = load_design(os.path.join(SAMPLE, "panel.design.json"))
+    s = Settings({"firmware.flavor": flavor})
+    processed = str(tmp_path / "panel.mag.gcode")
+    inject_file(os.path.join(SAMPLE, "panel.gcode"), design, s, processed)
+    assert ";MAGNETOPHORETIC BEGIN layer" in open(processed).read()
+    sliced = registration_offset(os.path.join(SAMPLE, "panel.gcode"), design, s)
+    assert np.allclose(registration_offset(processed, design, s), sliced, atol=1e-6)
+
+
+def test_a_line_of_text_is_a_picture(tmp_path):
+    """Text set in Pillow's own font (scalable on Pillow 10.1+, its bitmap font scaled up before):
+    dark strokes on white, wider than tall; control characters and long texts refused."""
+    dark = picture.text_picture("HI 42")
+    assert dark.shape[0] >= 96 and dark.shape[1] > 2 * dark.shape[0]
+    assert 0.05 < dark.mean() < 0.6 and dark.max() == 1.0 and dark[0].max() == 0.0  # a white margin
+    assert np.array_equal(picture.text_picture("HI   42\n"), dark)  # white space runs are one space
+    for bad, word in (("\x1b[31mred", "control character"), ("x" * 41, "at most 40"), ("  ", "no text"),
+                      (b"HI", "string")):
+        with pytest.raises(picture.PictureError, match=word):
+            picture.text_picture(bad)
+    with pytest.raises(picture.PictureError, match="one picture"):
+        picture.darkness_of(text="A", test_picture="letter")
+    # a "T" on the 7 x 7 panel: its bar and stem dark, the rest light
+    design = load_design(os.path.join(SAMPLE, "panel.design.json"))
+    drawing = plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.text_picture("T"), Settings(),
+                           Settings().volume)
+    on = {p.id for p in drawing.pixels if p.on}
+    assert 5 <= len(on) <= 25, len(on)

@@ -327,6 +327,27 @@ def test_a_drawing_is_made_beside_the_print(ready, sliced, tmp_path):
     text = open(ready.uploads("todraw.draw.gcode")).read()
     assert text.count(";MAGNETOPHORETIC PIXEL") == body["report"]["drawn"] >= 1
     assert "M109 R50" in text
+    # the editor's preview: each cell's state and the magnet's path, the cells' shapes, nothing stored
+    before = set(os.listdir(ready.uploads()))
+    r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "test_picture": "checkerboard",
+                                                         "preview": True, "cells": "true"})
+    assert r.status_code == 200, r.text
+    preview = r.json()
+    assert set(os.listdir(ready.uploads())) == before
+    assert preview["design"] == "tiny" and len(preview["counts"]) == 4
+    states = {p[1] for p in preview["report"]["pixels"]}
+    assert states <= {"dark", "light", "unreachable", "unreachable_dark"}
+    assert sum(1 for p in preview["report"]["pixels"] if p[1] == "dark") == body["report"]["drawn"]
+    assert len(preview["report"]["path"]) >= 3 * body["report"]["drawn"]
+    r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "test_picture": "letter",
+                                                         "preview": "maybe"})
+    assert r.status_code == 400 and "preview" in r.json()["error"]
+    # a line of text: drawn like a picture; control characters and long texts refused before any work
+    r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "text": "HI", "preview": True})
+    assert r.status_code == 200 and r.json()["report"]["cells"] == 4, r.text
+    for text, word in (("\x1b]0;x\x07", "control character"), ("W" * 41, "at most 40"), ("", "no text"), (7, "string")):
+        r = ready.post("/plugin/magnetophoretic/draw", json={"path": "todraw.gcode", "text": text})
+        assert r.status_code == 400 and word in r.json()["error"], (text, r.text)
     # a picture upload (all black: every reachable cell dark), then --append's file
     from PIL import Image
 

@@ -19,18 +19,24 @@ import numpy as np
 
 from geometry import picture
 from geometry.picture import PictureError  # noqa: F401 (this module's API)
-from geometry.schema import Field, coerce
+from geometry.schema import N_, Field, coerce
 
 from .writer import MARK, RenderError, num
 
 #: How a picture is fit onto the cells (the CLI's options and the plugin's /draw fields).
 FIT = (
-    Field("threshold", 0.5, "float", 0.0, 1.0, help="darkness from which a cell turns dark"),
-    Field("dither", False, "bool", help="error diffusion over the cells (greyscale pictures)"),
-    Field("scale", 1.0, "float", 0.01, 100.0, help="the picture's size, 1 = fit to the drawable cells"),
-    Field("rotate", 0.0, "float", -360.0, 360.0, "°", help="counter-clockwise"),
-    Field("shift_u", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved right"),
-    Field("shift_v", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved up"),
+    Field("threshold", 0.5, "float", 0.0, 1.0, help="darkness from which a cell turns dark", step=0.05,
+          label=N_("Threshold"), hint=N_("A cell turns dark where the picture is at least this dark")),
+    Field("dither", False, "bool", help="error diffusion over the cells (greyscale pictures)",
+          label=N_("Dither"), hint=N_("Greys as a pattern of dark and light cells")),
+    Field("scale", 1.0, "float", 0.01, 100.0, help="the picture's size, 1 = fit to the drawable cells", step=0.05,
+          label=N_("Picture size"), hint=N_("1 fits the picture to the cells the magnet can reach")),
+    Field("rotate", 0.0, "float", -360.0, 360.0, "°", help="counter-clockwise", step=5.0,
+          label=N_("Rotate picture"), hint=N_("Counter-clockwise")),
+    Field("shift_u", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved right", step=1.0,
+          label=N_("Move right"), hint=N_("As seen from the magnet")),
+    Field("shift_v", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved up", step=1.0,
+          label=N_("Move up"), hint=N_("As seen from the magnet")),
 )
 GRID = 0.5            # the print's height fields, mm per cell
 NOZZLE_RADIUS = 1.0   # the part of the head around the nozzle tip that must clear the print, mm
@@ -175,6 +181,14 @@ class Pixel:
     why: str = ""                # why it cannot be reached
     standoff: float = 0.0        # the face's distance from the surface while drawing it, mm
 
+    @property
+    def state(self):
+        """What the cell will be, as the editor colours it: dark (drawn), light, or out of reach
+        while the picture wants it dark (unreachable_dark) or light (unreachable)."""
+        if self.reachable:
+            return "dark" if self.on else "light"
+        return "unreachable_dark" if self.on else "unreachable"
+
 
 @dataclass
 class Drawing:
@@ -184,6 +198,7 @@ class Drawing:
     offset: np.ndarray
     top: float                   # the print's highest point, mm
     height: object = None        # Field2D of the print's height
+    path: np.ndarray = None      # (n, 3) the magnet face's positions, printer frame, as rendered
 
     def summary(self):
         on = [p for p in self.pixels if p.on]
@@ -294,6 +309,7 @@ class _Path:
         self.pos = None
         self.o = np.array([s["magnet.offset_x"], s["magnet.offset_y"], s["magnet.offset_z"]])
         self.volume = volume
+        self.points = []  # the nozzle at each move's end
         light = [p.surface for p in drawing.pixels if not p.on]
         self.light = cKDTree(np.array(light)) if light else None
 
@@ -317,6 +333,7 @@ class _Path:
             dist = float(np.linalg.norm(nozzle - self.pos)) if self.pos is not None else 0.0
             self.lines.append(" ".join(words) + " F%s" % num(speed * 60.0, 1))
             self.seconds += dist / speed
+            self.points.append(nozzle)
         self.pos = nozzle
 
 
@@ -340,9 +357,9 @@ def _clear(path, drawing, s, a, b, level):
 
 
 def render_drawing(drawing, settings, volume, standalone=True, design_name="design"):
-    """G-code lines (str) of the drawing and its duration, s. Standalone: hotend off and cooled,
-    homing per `magnet.home`, then the cells; otherwise only the part that goes before a print's
-    end G-code (the caller keeps the print's state around it)."""
+    """G-code lines (str) of the drawing and its duration, s; `drawing.path` gets the face's path.
+    Standalone: hotend off and cooled, homing per `magnet.home`, then the cells; otherwise only
+    the part that goes before a print's end G-code (the caller keeps the print's state around it)."""
     s = settings
     d = picture.view_axes(drawing.direction)[0]
     path = _Path(s, drawing, volume)
@@ -389,6 +406,7 @@ def render_drawing(drawing, settings, volume, standalone=True, design_name="desi
         if path.pos is None:
             w.append("G0 X%s Y%s F%s" % (num(high[0]), num(high[1]), num(fast * 60.0, 1)))
             path.pos = high
+            path.points.append(high)
         else:
             level = max(path.pos[2], away[2])
             if _clear(path, drawing, s, path.pos, away, level):
@@ -411,6 +429,7 @@ def render_drawing(drawing, settings, volume, standalone=True, design_name="desi
         if line.strip():
             w.append(line.strip())
     w.append("%s DRAW_END" % MARK)
+    drawing.path = np.array(path.points).reshape(-1, 3) + path.o
     return w, path.seconds
 
 
@@ -422,6 +441,29 @@ def registration_offset(gcode_path, design, settings):
 
     scan = scan_file(gcode_path)
     return register(scan, design, tolerance=settings["planning.registration_tolerance"]).offset
+
+
+def drawing_report(drawing, seconds):
+    """What a drawing will do, as the CLI's --report and the plugin's answers give it: the summary's
+    counts, the time, the registration offset, each cell's state and reason (design order) and the
+    magnet face's path in the design's frame (mm, rendered drawings)."""
+    report = drawing.summary()
+    if drawing.path is not None:
+        report["path"] = np.round(drawing.path - drawing.offset, 3).tolist()
+    report.update(seconds=round(seconds, 1), offset=[round(float(c), 4) for c in drawing.offset],
+                  unreachable=[{"id": p.id, "why": p.why} for p in drawing.pixels if not p.reachable],
+                  dark_cells=[p.id for p in drawing.pixels if p.on],
+                  pixels=[[p.id, p.state, p.why] for p in drawing.pixels])
+    return report
+
+
+def preview_file(design, darkness, settings, gcode_path, **fit):
+    """The report of a drawing of `darkness` onto `design` as printed by `gcode_path`, nothing
+    written (the editor's preview)."""
+    offset = registration_offset(gcode_path, design, settings)
+    drawing = plan_drawing(design, offset, darkness, settings, settings.volume, **fit)
+    _, seconds = render_drawing(drawing, settings, settings.volume, design_name=design.name)
+    return drawing_report(drawing, seconds)
 
 
 def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **fit):
@@ -452,8 +494,4 @@ def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    report = drawing.summary()
-    report.update(seconds=round(seconds, 1), offset=[round(float(c), 4) for c in offset],
-                  unreachable=[{"id": p.id, "why": p.why} for p in drawing.pixels if not p.reachable],
-                  dark_cells=[p.id for p in drawing.pixels if p.on])
-    return report
+    return drawing_report(drawing, seconds)
