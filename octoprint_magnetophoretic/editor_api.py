@@ -16,9 +16,11 @@ from geometry import cells as cellgeom
 from geometry import job as design_job
 from geometry import needle
 from geometry.bundle import DesignError, safe_name
+from geometry.picture import TEST_PICTURES
 
 from . import slicer
 from .api import replies, user_name
+from .engine.draw import FIT
 from .errors import BadRequest, NotFound
 from .processing import TOTALS
 from .slicing import SLICER
@@ -47,14 +49,12 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     @Permissions.FILES_LIST.require(403)
     def editor_parameters(self):
         gauge = self._config.engine()["injector.needle_gauge"]
-        params = [{"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
-                   "choices": list(p.choices) if p.choices else None, "kind": p.kind, "label": p.label,
-                   "hint": p.hint} for p in design_job.PARAMETERS]
-        return flask.jsonify({"parameters": params, "shown": list(design_job.SHOWN),
+        return flask.jsonify({"parameters": [_row(p) for p in design_job.PARAMETERS], "shown": list(design_job.SHOWN),
                               "choice_text": design_job.CHOICE_TEXT, "gauge": gauge, "needle_od": needle.outer_diameter(gauge),
                               "sizes": {shape: design_job.size_bounds(shape, gauge) for shape in cellgeom.SHAPES},
                               "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
                               "slicer_ready": self.is_slicer_configured(), "formats": list(MODEL_TYPES),
+                              "draw_fit": [_row(f) for f in FIT], "test_pictures": list(TEST_PICTURES),
                               "job": public(self._editor.job()) if self._editor else None})
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/model", methods=["POST"])
@@ -175,6 +175,12 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
                                         name=design_id, cells=len(design.cells), file=target))
         return {"design_id": design_id, "body_path": target, "design": None}
+
+
+def _row(p):
+    """A schema row as the editor's fields read it (editor_fields.js)."""
+    return {"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
+            "choices": list(p.choices) if p.choices else None, "kind": p.kind, "label": p.label, "hint": p.hint}
 
 
 def _params(raw, gauge):

@@ -123,7 +123,7 @@ class MagnetophoreticPlugin(
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
-        js = ["magnetophoretic", "editor_view", "editor_api", "editor_plan", "editor_fields", "editor"]
+        js = ["magnetophoretic", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
         return {"js": ["js/%s.js" % name for name in js], "css": ["css/magnetophoretic.css"]}
 
     ##~~ EventHandlerPlugin

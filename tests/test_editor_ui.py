@@ -141,3 +141,109 @@ def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path
     _set(page, "depth", 4)
     page.wait_for_selector("#mag-editor-error", state="hidden", timeout=30000)
     assert _uploads(server) == before + ["broken.stl"] or _uploads(server) == sorted(before + ["broken.stl"])
+
+
+def _canvas_colours(page):
+    """How many of the view's pixels are near black (a dark cell), and how many are the light
+    cells' grey: read from the WebGL canvas."""
+    return page.evaluate("""() => {
+        const c = document.querySelector('#mag-editor-view canvas');
+        const g = c.getContext('webgl2') || c.getContext('webgl');
+        const w = g.drawingBufferWidth, h = g.drawingBufferHeight, px = new Uint8Array(4 * w * h);
+        g.readPixels(0, 0, w, h, g.RGBA, g.UNSIGNED_BYTE, px);
+        let dark = 0, red = 0;
+        for (let i = 0; i < w * h; i++) {
+            const r = px[4 * i], gr = px[4 * i + 1], b = px[4 * i + 2];
+            if (r < 70 && gr < 70 && b < 70) dark++;
+            if (r > 150 && gr < 90 && b < 90) red++;
+        }
+        return {dark: dark, red: red, total: w * h};
+    }""")
+
+
+def _drawn(page, picture):
+    """Wait until the Draw step shows its answer for `picture` (checkerboard, upload:NAME…)."""
+    try:
+        page.wait_for_function("(p) => document.getElementById('mag-draw-summary').getAttribute('data-picture') === p"
+                               " && !document.querySelector('#mag-draw .fa-spinner').offsetParent", arg=picture,
+                               timeout=120000)
+    except Exception:
+        print("DEBUG", page.errors, page.get_attribute("#mag-draw-summary", "data-picture"),
+              page.inner_text("#mag-draw-error"), page.inner_text("#mag-draw-summary"),
+              page.evaluate("() => { const m = ko.dataFor(document.getElementById('mag-draw')); return [m.drawPath(), m.drawPicture(), m.canDraw(), m.drawBusy()]; }"))
+        raise
+
+
+def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
+    """The Draw step: the 40 mm panel printed from its G-code, a 7 x 7 checkerboard previewed on
+    the 3D view (25 cells dark, the magnet's path), another picture, an uploaded one, then the
+    drawing attached to the print and drawn on the Virtual Printer."""
+    from conftest import ROOT
+    from PIL import Image
+
+    panel = os.path.join(ROOT, "samples", "panel40")
+    server.command("fix_profile")
+    server.connect()
+    assert server.upload_design(os.path.join(panel, "panel.design.json"), overwrite=True).status_code == 200
+    assert server.upload(os.path.join(panel, "panel.gcode"), name="panel.gcode").status_code == 201
+    # the upload is kept; its processed copy is the file that is printed
+    server.wait(lambda: "panel.mag.gcode" in server.get("/plugin/magnetophoretic/editor/processed").json()["files"],
+                120)
+    page.reload()
+    _open_tab(page)
+    page.wait_for_function("() => Array.from(document.querySelectorAll('#mag-draw-file option'))"
+                           ".some(o => o.textContent === 'panel.mag.gcode')", timeout=60000)
+    page.select_option("#mag-draw-file", "panel.mag.gcode")
+    _drawn(page, "checkerboard")
+    assert page.inner_text("#mag-draw-summary").startswith("25 of 49 cells turn dark; the magnet reaches 49."), \
+        page.inner_text("#mag-draw-error")
+    assert [page.inner_text("#mag-draw-count-" + s) for s in ("dark", "light", "unreachable_dark", "unreachable")] \
+        == ["25", "24", "0", "0"]
+    page.wait_for_timeout(300)
+    colours = _canvas_colours(page)
+    assert colours["dark"] > 0.005 * colours["total"] and colours["red"] == 0, colours
+    page.locator("#mag-editor-view").screenshot(path=os.path.join(ARTIFACTS, "editor-draw-view.png"))
+    page.locator("#mag-draw").screenshot(path=os.path.join(ARTIFACTS, "editor-draw.png"))
+    # another picture: the letter
+    page.select_option("#mag-draw-picture", "letter")
+    _drawn(page, "letter")
+    letter = int(page.inner_text("#mag-draw-count-dark"))
+    assert 10 <= letter <= 30
+    # a line of text, typed in
+    page.select_option("#mag-draw-picture", "text")
+    page.fill("#mag-draw-text", "HI")
+    _drawn(page, "text:HI")
+    assert 5 <= int(page.inner_text("#mag-draw-count-dark")) <= 30
+    # an uploaded picture, named with markup: all black, every cell dark; the name stays text
+    black = tmp_path / "<img src=x onerror=alert(1)>.png"
+    Image.new("L", (16, 16), 0).save(black)
+    page.select_option("#mag-draw-picture", "upload")
+    page.set_input_files("#mag-draw-upload", str(black))
+    _drawn(page, "upload:" + black.name)
+    assert page.inner_text("#mag-draw-count-dark") == "49"
+    # a file that is not a picture: the reason, as text
+    fake = tmp_path / "fake.png"
+    fake.write_text("<b>not a picture</b>")
+    page.set_input_files("#mag-draw-upload", str(fake))
+    _drawn(page, "upload:fake.png")
+    assert "cannot read the picture" in page.inner_text("#mag-draw-error")
+    assert page.locator("#mag-draw-error b").count() == 0
+    # back to the checkerboard, attached to the print: one file, selected
+    page.select_option("#mag-draw-picture", "checkerboard")
+    _drawn(page, "checkerboard")
+    assert page.inner_text("#mag-draw-count-dark") == "25"
+    page.click("#mag-draw-attach")
+    page.wait_for_selector("#mag-draw-stored", state="visible", timeout=120000)
+    assert page.inner_text("#mag-draw-stored") == "panel.mag.drawn.gcode"
+    drawn = open(server.uploads("panel.mag.drawn.gcode"), "rb").read()
+    assert drawn.startswith(open(server.uploads("panel.mag.gcode"), "rb").read())
+    assert drawn.count(b";MAGNETOPHORETIC PIXEL") == 25
+    server.wait(lambda: (server.get("/api/job").json()["job"]["file"] or {}).get("path") == "panel.mag.drawn.gcode", 30)
+    # draw now: the drawing alone, started on the printer
+    page.wait_for_function("() => !document.getElementById('mag-draw-now').disabled", timeout=60000)
+    page.click("#mag-draw-now")
+    server.wait(lambda: server.get("/api/job").json()["state"].startswith("Printing"), 120)
+    assert server.get("/api/job").json()["job"]["file"]["path"] == "panel.mag.draw.gcode"
+    server.post("/api/job", json={"command": "cancel"})
+    server.wait(lambda: server.get("/api/job").json()["state"] == "Operational", 60)
+    assert not page.errors, page.errors

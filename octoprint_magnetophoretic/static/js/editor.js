@@ -1,7 +1,8 @@
 /*
  * Magnetophoretic: the design editor tab (model -> cells preview -> generate -> slice -> print).
  * Its view model; the parameter fields are editor_fields.js, the 3D view editor_view.js, the
- * server's routes editor_api.js, the plan view and its chart editor_plan.js.
+ * server's routes editor_api.js, the plan view and its chart editor_plan.js, the Draw step
+ * editor_draw.js.
  */
 $(function () {
     var M = window.MagnetophoreticEditor, View = M.View, decode = M.decode, format = M.format, api = M.api;
@@ -304,6 +305,9 @@ $(function () {
         /* -- layer view of a processed file's plan: editor_plan.js */
         M.addPlan(self);
 
+        /* -- a picture drawn by the magnet: editor_draw.js */
+        M.addDraw(self);
+
         /* -- lifecycle */
         self.start = function () {
             if (self.view) return;
@@ -325,6 +329,7 @@ $(function () {
                 self.needleOd = response.needle_od;
                 self.slicerReady(!!response.slicer_ready);
                 if (!self.fields().length) self.makeFields(response.parameters, response.shown, response.choice_text);
+                if (!self.drawFields().length) self.makeDrawFields(response.draw_fit, response.test_pictures);
                 if (response.job) self.applyJob(response.job);
             });
             self.refreshModels();

@@ -13,7 +13,8 @@
             var fields = shown.map(function (key) {
                 var p = byKey[key], kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
                 // labels, hints and choices are the server's rows' words, in OctoPrint's catalogue
-                var f = {key: key, kind: kind, label: p.label ? gettext(p.label) : key, hint: p.hint ? gettext(p.hint) : "",
+                var f = {key: key, id: "mag-param-" + key, sliderId: "mag-slider-" + key, groupId: "mag-field-" + key,
+                         kind: kind, label: p.label ? gettext(p.label) : key, hint: p.hint ? gettext(p.hint) : "",
                          unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
                 var initial = p.default;
                 if (key === "fine_region") initial = "+z";

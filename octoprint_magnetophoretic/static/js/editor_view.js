@@ -3,7 +3,9 @@
  * first shown) and the helpers the editor's modules share, as window.MagnetophoreticEditor.
  */
 (function () {
-    var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1};
+    var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1,
+                   // the Draw step: what each cell will show after the magnet's drawing
+                   dark: 0x222222, light: 0xe6e8eb, unreachable_dark: 0xd9342b, unreachable: 0xe0a100};
 
     function decode(b64, Type) {
         var raw = atob(b64), bytes = new Uint8Array(raw.length);
@@ -88,8 +90,13 @@
                                                                           metalness: 0.0, polygonOffset: true,
                                                                           polygonOffsetFactor: 1}));
             self.group.add(self.model);
+            self.frame(bounds);
+        };
+        /* The camera looking at the box `bounds` ([[x, y, z], [x, y, z]], mm) from the front right. */
+        self.frame = function (bounds) {
+            var T = self.T;
             var lo = new T.Vector3().fromArray(bounds[0]), hi = new T.Vector3().fromArray(bounds[1]);
-            var centre = lo.clone().add(hi).multiplyScalar(0.5), size = hi.clone().sub(lo).length();
+            var centre = lo.clone().add(hi).multiplyScalar(0.5), size = Math.max(hi.clone().sub(lo).length(), 1);
             self.controls.target.copy(centre);
             self.camera.position.set(centre.x + size * 0.55, centre.y - size * 1.0, centre.z + size * 0.5);
             self.camera.near = size / 100;
@@ -100,6 +107,7 @@
         };
         self.setOutlines = function (points, counts, status) {
             var T = self.T;
+            self.clear("path");
             self.clear("outlines");
             self.clear("cells");
             var segments = 0, i;
@@ -126,6 +134,7 @@
         };
         self.setCells = function (triangles, counts, status, highlight) {
             var T = self.T;
+            self.clear("path");
             self.clear("outlines");
             self.clear("cells");
             var col = new Float32Array(triangles.length), start = 0, c = new T.Color();
@@ -141,6 +150,20 @@
             geometry.computeVertexNormals();
             self.cells = new T.Mesh(geometry, new T.MeshStandardMaterial({vertexColors: true, roughness: 0.6}));
             self.group.add(self.cells);
+            self.render();
+        };
+        /* A polyline through `points` (flat x, y, z, mm): the magnet's path over the cells (as
+         * segments: the vendored three.js bundle has LineSegments, not Line). */
+        self.setPath = function (points) {
+            var T = self.T, n = points.length / 3;
+            self.clear("path");
+            if (n < 2) return self.render();
+            var pairs = new Float32Array((n - 1) * 6);
+            for (var i = 0; i < n - 1; i++) pairs.set(points.subarray(3 * i, 3 * i + 6), 6 * i);
+            var geometry = new T.BufferGeometry();
+            geometry.setAttribute("position", new T.BufferAttribute(pairs, 3));
+            self.path = new T.LineSegments(geometry, new T.LineBasicMaterial({color: 0x1f6fd6}));
+            self.group.add(self.path);
             self.render();
         };
     }
