@@ -81,10 +81,9 @@ def case(name):
                   "magnet.offset_z": -60.0}) if name == "cup" else Settings()
     offset = registration_offset(gcode, design, s)
     t0 = time.perf_counter()
-    drawing = plan_drawing(design, offset, picture.builtin_picture("checkerboard", n=7 if name == "panel" else 8), s,
-                           s.volume)
+    drawing = plan_drawing(design, offset, picture.builtin_picture("checkerboard", n=7 if name == "panel" else 8), s)
     t1 = time.perf_counter()
-    lines, seconds = render_drawing(drawing, s, s.volume, design_name=design.name)
+    lines, seconds = render_drawing(drawing, s, design_name=design.name)
     t2 = time.perf_counter()
     tri = design.body_triangles().reshape(-1, 3, 3) + offset
     cells = [dict(c, centre=list(np.asarray(c["centre"]) + offset)) for c in design.cells]

@@ -19,8 +19,8 @@ SAMPLE = os.path.join(ROOT, "samples", "panel40")
 
 def _draw(design, gcode, darkness, settings, **fit):
     offset = registration_offset(gcode, design, settings)
-    drawing = plan_drawing(design, offset, darkness, settings, settings.volume, **fit)
-    lines, seconds = render_drawing(drawing, settings, settings.volume, design_name=design.name)
+    drawing = plan_drawing(design, offset, darkness, settings, **fit)
+    lines, seconds = render_drawing(drawing, settings, design_name=design.name)
     tri = design.body_triangles().reshape(-1, 3, 3) + offset
     cells = [dict(c, centre=list(np.asarray(c["centre"]) + offset)) for c in design.cells]
     # the print's end G-code left the nozzle 10 mm over the part at the back left (Cura's Creality end)
@@ -85,7 +85,7 @@ def test_a_gradient_dithers_to_its_mean_darkness(panel_factory):
 
     offset = np.array([80.0, 80.0, 0.0])
     gradient = picture.builtin_picture("gradient")
-    drawing = plan(design, offset, gradient, Settings(), Settings().volume, dither=True)
+    drawing = plan(design, offset, gradient, Settings(), dither=True)
     on = np.array([p.on for p in drawing.pixels])
     u = np.array([p.surface[0] for p in drawing.pixels])
     assert abs(on.mean() - 0.5) < 0.08
@@ -93,7 +93,7 @@ def test_a_gradient_dithers_to_its_mean_darkness(panel_factory):
     thirds = np.array_split(np.argsort(u), 3)
     share = [on[t].mean() for t in thirds]
     assert share[0] < share[1] < share[2], share
-    plain = plan(design, offset, gradient, Settings(), Settings().volume)
+    plain = plan(design, offset, gradient, Settings())
     assert abs(np.mean([p.on for p in plain.pixels]) - 0.5) < 0.1
 
 
@@ -102,10 +102,10 @@ def test_cells_the_magnet_cannot_reach_are_named():
     # a magnet facing +x sees no upward face of a flat panel
     s = Settings({"magnet.direction": "x+"})
     with pytest.raises(DrawError, match="reaches none of the 49 cells"):
-        plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.builtin_picture("checkerboard"), s, s.volume)
+        plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.builtin_picture("checkerboard"), s)
     # a magnet mounted so far to the side that the nozzle leaves the bed for the far cells
     s = Settings({"magnet.offset_x": -120.0})
-    d = plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.builtin_picture("checkerboard"), s, s.volume)
+    d = plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.builtin_picture("checkerboard"), s)
     out = [p for p in d.pixels if not p.reachable]
     assert out and all("volume" in p.why for p in out) and len(out) < 49
 
@@ -230,7 +230,6 @@ def test_a_line_of_text_is_a_picture(tmp_path):
         picture.darkness_of(text="A", test_picture="letter")
     # a "T" on the 7 x 7 panel: its bar and stem dark, the rest light
     design = load_design(os.path.join(SAMPLE, "panel.design.json"))
-    drawing = plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.text_picture("T"), Settings(),
-                           Settings().volume)
+    drawing = plan_drawing(design, np.array([110.0, 110.0, 0.0]), picture.text_picture("T"), Settings())
     on = {p.id for p in drawing.pixels if p.on}
     assert 5 <= len(on) <= 25, len(on)

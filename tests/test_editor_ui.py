@@ -43,6 +43,38 @@ def _uploads(server):
     return sorted(os.listdir(server.uploads()))
 
 
+def _canvas_colours(page):
+    """How many of the view's pixels are near black (dark cells), red (dark but out of reach) and
+    amber (light, out of reach): read from the WebGL canvas."""
+    return page.evaluate("""() => {
+        const c = document.querySelector('#mag-editor-view canvas');
+        const g = c.getContext('webgl2') || c.getContext('webgl');
+        const w = g.drawingBufferWidth, h = g.drawingBufferHeight, px = new Uint8Array(4 * w * h);
+        g.readPixels(0, 0, w, h, g.RGBA, g.UNSIGNED_BYTE, px);
+        let dark = 0, red = 0, amber = 0;
+        for (let i = 0; i < w * h; i++) {
+            const r = px[4 * i], gr = px[4 * i + 1], b = px[4 * i + 2];
+            if (r < 70 && gr < 70 && b < 70) dark++;
+            if (r > 150 && gr < 90 && b < 90) red++;
+            if (r > 150 && gr > 90 && gr < 190 && b < 60) amber++;
+        }
+        return {dark: dark, red: red, amber: amber, total: w * h};
+    }""")
+
+
+def _drawn(page, picture):
+    """Wait until the Draw step shows its answer for `picture` (checkerboard, upload:NAME…)."""
+    try:
+        page.wait_for_function("(p) => document.getElementById('mag-draw-summary').getAttribute('data-picture') === p"
+                               " && !document.querySelector('#mag-draw .fa-spinner').offsetParent", arg=picture,
+                               timeout=120000)
+    except Exception:
+        print("DEBUG", page.errors, page.get_attribute("#mag-draw-summary", "data-picture"),
+              page.inner_text("#mag-draw-error"), page.inner_text("#mag-draw-summary"),
+              page.evaluate("() => { const m = ko.dataFor(document.getElementById('mag-draw')); return [m.drawPath(), m.drawPicture(), m.canDraw(), m.drawBusy()]; }"))
+        raise
+
+
 def test_bunny_from_upload_to_a_print(page, server, curaengine):
     server.command("fix_profile")
     server.connect()
@@ -113,6 +145,18 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     assert job["job"]["file"]["path"] == "stanford-bunny.body.gcode"
     server.post("/api/job", json={"command": "cancel"})
     server.wait(lambda: server.get("/api/job").json()["state"] == "Operational", 60)
+    # 6. the Draw step on the design just generated: its cells in the view beside the model, the
+    # few the downward magnet reaches (upward faces, nothing above them) and the rest out of reach
+    page.select_option("#mag-draw-file", "stanford-bunny.body.gcode")
+    _drawn(page, "checkerboard")
+    counts = {s: int(page.inner_text("#mag-draw-count-" + s)) for s in ("dark", "light", "unreachable_dark",
+                                                                         "unreachable")}
+    assert sum(counts.values()) == made and 0 < counts["dark"] + counts["light"] < 0.2 * made, counts
+    assert "faces away" in page.inner_text("#mag-draw-why")
+    page.wait_for_timeout(300)
+    colours = _canvas_colours(page)
+    assert colours["amber"] > 0.01 * colours["total"], colours
+    page.locator("#mag-editor-view").screenshot(path=os.path.join(ARTIFACTS, "editor-draw-bunny.png"))
     assert not page.errors, page.errors
     with open(os.path.join(ARTIFACTS, "editor-timings.txt"), "w") as f:
         f.write("bunny: %d preview cells, %d generated, generate %.1f s, slice+process %.1f s\n"
@@ -141,37 +185,6 @@ def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path
     _set(page, "depth", 4)
     page.wait_for_selector("#mag-editor-error", state="hidden", timeout=30000)
     assert _uploads(server) == before + ["broken.stl"] or _uploads(server) == sorted(before + ["broken.stl"])
-
-
-def _canvas_colours(page):
-    """How many of the view's pixels are near black (a dark cell), and how many are the light
-    cells' grey: read from the WebGL canvas."""
-    return page.evaluate("""() => {
-        const c = document.querySelector('#mag-editor-view canvas');
-        const g = c.getContext('webgl2') || c.getContext('webgl');
-        const w = g.drawingBufferWidth, h = g.drawingBufferHeight, px = new Uint8Array(4 * w * h);
-        g.readPixels(0, 0, w, h, g.RGBA, g.UNSIGNED_BYTE, px);
-        let dark = 0, red = 0;
-        for (let i = 0; i < w * h; i++) {
-            const r = px[4 * i], gr = px[4 * i + 1], b = px[4 * i + 2];
-            if (r < 70 && gr < 70 && b < 70) dark++;
-            if (r > 150 && gr < 90 && b < 90) red++;
-        }
-        return {dark: dark, red: red, total: w * h};
-    }""")
-
-
-def _drawn(page, picture):
-    """Wait until the Draw step shows its answer for `picture` (checkerboard, upload:NAME…)."""
-    try:
-        page.wait_for_function("(p) => document.getElementById('mag-draw-summary').getAttribute('data-picture') === p"
-                               " && !document.querySelector('#mag-draw .fa-spinner').offsetParent", arg=picture,
-                               timeout=120000)
-    except Exception:
-        print("DEBUG", page.errors, page.get_attribute("#mag-draw-summary", "data-picture"),
-              page.inner_text("#mag-draw-error"), page.inner_text("#mag-draw-summary"),
-              page.evaluate("() => { const m = ko.dataFor(document.getElementById('mag-draw')); return [m.drawPath(), m.drawPicture(), m.canDraw(), m.drawBusy()]; }"))
-        raise
 
 
 def test_a_picture_drawn_on_the_panel(page, server, tmp_path):

@@ -242,13 +242,14 @@ def _blocked(surface, d, s, height, along, direction, volume):
     return "", standoff
 
 
-def plan_drawing(design, offset, darkness, settings, volume, scale=1.0, rotate=0.0, shift=(0.0, 0.0),
+def plan_drawing(design, offset, darkness, settings, scale=1.0, rotate=0.0, shift=(0.0, 0.0),
                  threshold=0.5, dither=False):
     """Which cells turn dark and the order the magnet visits them: a Drawing.
 
-    `offset` (3,): print = design + offset (the registration's); `darkness` (H, W) in [0, 1];
-    `volume` ((x0, y0, z0), (x1, y1, z1)): where the nozzle may go."""
+    `offset` (3,): print = design + offset (the registration's); `darkness` (H, W) in [0, 1]; the
+    nozzle stays inside `settings.volume` ((x0, y0, z0), (x1, y1, z1))."""
     s = settings
+    volume = settings.volume
     direction = s["magnet.direction"]
     d, u, v = picture.view_axes(direction)
     offset = np.asarray(offset, dtype=float)
@@ -356,11 +357,12 @@ def _clear(path, drawing, s, a, b, level):
     return True
 
 
-def render_drawing(drawing, settings, volume, standalone=True, design_name="design"):
+def render_drawing(drawing, settings, standalone=True, design_name="design"):
     """G-code lines (str) of the drawing and its duration, s; `drawing.path` gets the face's path.
     Standalone: hotend off and cooled, homing per `magnet.home`, then the cells; otherwise only
     the part that goes before a print's end G-code (the caller keeps the print's state around it)."""
     s = settings
+    volume = settings.volume
     d = picture.view_axes(drawing.direction)[0]
     path = _Path(s, drawing, volume)
     w = path.lines
@@ -461,8 +463,8 @@ def preview_file(design, darkness, settings, gcode_path, **fit):
     """The report of a drawing of `darkness` onto `design` as printed by `gcode_path`, nothing
     written (the editor's preview)."""
     offset = registration_offset(gcode_path, design, settings)
-    drawing = plan_drawing(design, offset, darkness, settings, settings.volume, **fit)
-    _, seconds = render_drawing(drawing, settings, settings.volume, design_name=design.name)
+    drawing = plan_drawing(design, offset, darkness, settings, **fit)
+    _, seconds = render_drawing(drawing, settings, design_name=design.name)
     return drawing_report(drawing, seconds)
 
 
@@ -475,9 +477,8 @@ def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **
     import shutil
 
     offset = registration_offset(gcode_path, design, settings)
-    volume = settings.volume
-    drawing = plan_drawing(design, offset, darkness, settings, volume, **fit)
-    lines, seconds = render_drawing(drawing, settings, volume, design_name=design.name)
+    drawing = plan_drawing(design, offset, darkness, settings, **fit)
+    lines, seconds = render_drawing(drawing, settings, design_name=design.name)
     tmp = out_path + ".part"
     try:
         if append:
