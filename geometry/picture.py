@@ -88,12 +88,9 @@ def builtin_picture(name, n=7, size=280):
     raise PictureError("no test picture %r (there are %s)" % (name, ", ".join(TEST_PICTURES)))
 
 
-def text_picture(text, height=96):
-    """The darkness (h, w) of `text` set in one line, black on white, in Pillow's own font (a
-    scalable one from Pillow 10.1 on, else its small bitmap font scaled up). Runs of white space
-    become one space; more than MAX_TEXT characters or a control character is a PictureError."""
-    from PIL import Image, ImageDraw, ImageFont
-
+def check_text(text):
+    """`text` as one line (runs of white space one space), or PictureError: not a string, a control
+    character, nothing left, more than MAX_TEXT characters."""
     if not isinstance(text, str):
         raise PictureError("the text must be a string")
     if any(not ch.isprintable() and not ch.isspace() for ch in text):
@@ -103,6 +100,15 @@ def text_picture(text, height=96):
         raise PictureError("there is no text to draw")
     if len(text) > MAX_TEXT:
         raise PictureError("the text has %d characters; at most %d fit on a display" % (len(text), MAX_TEXT))
+    return text
+
+
+def text_picture(text, height=96):
+    """The darkness (h, w) of `text` set in one line, black on white, in Pillow's own font (a
+    scalable one from Pillow 10.1 on, else its small bitmap font scaled up); `check_text` first."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    text = check_text(text)
     try:
         font = ImageFont.load_default(size=height)
     except TypeError:  # Pillow < 10.1

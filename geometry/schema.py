@@ -77,6 +77,13 @@ def coerce(field, value, error=ValueError):
     return value
 
 
+def coerce_rows(fields, values, error=ValueError):
+    """{key: value} of each of `fields` from the mapping `values` (a form, JSON), each by `coerce`;
+    a key that is missing, None or empty text takes its row's default."""
+    return {f.key: coerce(f, f.default if values.get(f.key) in (None, "") else values.get(f.key), error)
+            for f in fields}
+
+
 def _nonfinite(value):
     try:
         return not isinstance(value, bool) and not math.isfinite(float(value))

@@ -16,8 +16,8 @@ from octoprint.access.permissions import Permissions
 
 from geometry.bundle import DesignError
 from geometry.cells import CellBoundsError
-from geometry.picture import TEST_PICTURES
-from geometry.schema import Field, coerce
+from geometry.picture import TEST_PICTURES, PictureError, check_text
+from geometry.schema import Field, coerce_rows
 
 from . import __version__
 from .designs import DesignExists, NotOwner
@@ -234,10 +234,8 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
                 raise TooLarge("the picture is larger than %d MB" % (MAX_PICTURE >> 20))
         test, text = values.get("test_picture"), values.get("text")
         if text is not None and picture is None:
-            from geometry.picture import PictureError, text_picture
-
             try:
-                text_picture(text, height=8)  # the text's own checks, before a worker starts
+                check_text(text)  # before a worker starts
             except PictureError as exc:
                 raise BadRequest(str(exc)) from None
             test = None
@@ -250,8 +248,7 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
         design = values.get("design")
         if design is not None and (not isinstance(design, str) or design not in self._store.ids()):
             raise NotFound("no such design")
-        switches = {f.key: coerce(f, values.get(f.key) if values.get(f.key) not in (None, "") else f.default,
-                                  BadRequest) for f in DRAW_SWITCHES}
+        switches = coerce_rows(DRAW_SWITCHES, values, BadRequest)
         path = self._processor.storage_path(values.get("path"))
         return flask.jsonify(self._processor.draw(path, design, picture=picture, test_picture=None if picture else test,
                                                   text=None if picture else text, fit=fit, **switches))

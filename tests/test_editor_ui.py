@@ -68,11 +68,10 @@ def _drawn(page, picture):
         page.wait_for_function("(p) => document.getElementById('mag-draw-summary').getAttribute('data-picture') === p"
                                " && !document.querySelector('#mag-draw .fa-spinner').offsetParent", arg=picture,
                                timeout=120000)
-    except Exception:
-        print("DEBUG", page.errors, page.get_attribute("#mag-draw-summary", "data-picture"),
-              page.inner_text("#mag-draw-error"), page.inner_text("#mag-draw-summary"),
-              page.evaluate("() => { const m = ko.dataFor(document.getElementById('mag-draw')); return [m.drawPath(), m.drawPicture(), m.canDraw(), m.drawBusy()]; }"))
-        raise
+    except Exception as exc:  # say what the page shows instead of a bare timeout
+        raise AssertionError("no answer for %s: the step shows %r, error %r, page errors %s" % (
+            picture, page.get_attribute("#mag-draw-summary", "data-picture"), page.inner_text("#mag-draw-error"),
+            page.errors)) from exc
 
 
 def test_bunny_from_upload_to_a_print(page, server, curaengine):

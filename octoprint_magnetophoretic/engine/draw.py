@@ -19,7 +19,7 @@ import numpy as np
 
 from geometry import picture
 from geometry.picture import PictureError  # noqa: F401 (this module's API)
-from geometry.schema import N_, Field, coerce
+from geometry.schema import N_, Field, coerce_rows
 
 from .writer import MARK, RenderError, num
 
@@ -49,8 +49,7 @@ class DrawError(ValueError):
 def check_fit(values, error=ValueError):
     """plan_drawing's keyword arguments from `values` (FIT's keys; a missing one takes its default),
     each checked by its row; `error` for a bad one."""
-    got = {f.key: coerce(f, values.get(f.key, f.default) if values.get(f.key) not in (None, "") else f.default,
-                         error) for f in FIT}
+    got = coerce_rows(FIT, values, error)
     return {"threshold": got["threshold"], "dither": got["dither"], "scale": got["scale"], "rotate": got["rotate"],
             "shift": (got["shift_u"], got["shift_v"])}
 
@@ -142,6 +141,12 @@ def ray_distances(origin, direction, triangles):
     return t[np.concatenate([[True], np.diff(t) > 1e-6])] if len(t) else t
 
 
+def cell_axes(design):
+    """(n, 3) unit outward axis of each cell (design.cells order); +Z for a cell without one."""
+    axes = np.array([c["axis"] if c.get("axis") is not None else (0.0, 0.0, 1.0) for c in design.cells], dtype=float)
+    return axes / np.maximum(np.linalg.norm(axes, axis=1), 1e-12)[:, None]
+
+
 def surface_points(design, offset):
     """(n, 3) the outer surface point of each cell (design.cells order) in the print frame: where a
     ray from the cell's centre along its axis leaves the body (its second crossing: the cavity's
@@ -150,8 +155,7 @@ def surface_points(design, offset):
 
     tri = np.asarray(design.body_triangles(), dtype=float).reshape(-1, 3, 3)
     centres = np.array([c["centre"] for c in design.cells], dtype=float)
-    axes = np.array([c["axis"] if c.get("axis") is not None else (0.0, 0.0, 1.0) for c in design.cells], dtype=float)
-    axes /= np.maximum(np.linalg.norm(axes, axis=1), 1e-12)[:, None]
+    axes = cell_axes(design)
     p = design.parameters or {}
     depth, screen = float(p.get("depth", 3.0)), float(p.get("screen", 0.6))
     out = centres + axes * (depth / 2.0 + screen)
@@ -257,8 +261,7 @@ def plan_drawing(design, offset, darkness, settings, scale=1.0, rotate=0.0, shif
     height = extent_field(tri, "down")
     along = height if direction == "down" else extent_field(tri, direction)
     surfaces = surface_points(design, offset)
-    axes = np.array([c["axis"] if c.get("axis") is not None else (0.0, 0.0, 1.0) for c in design.cells], dtype=float)
-    faces = picture.facing(axes, direction, s["magnet.max_angle"])
+    faces = picture.facing(cell_axes(design), direction, s["magnet.max_angle"])
     why, standoff = [], []
     for i, surface in enumerate(surfaces):
         w, off = ("faces away", 0.0) if not faces[i] else _blocked(surface, d, s, height, along, direction, volume)
@@ -459,12 +462,18 @@ def drawing_report(drawing, seconds):
     return report
 
 
+def _drawing_of(design, darkness, settings, gcode_path, fit):
+    """(Drawing, its G-code lines, seconds) of `darkness` onto `design` as printed by `gcode_path`."""
+    offset = registration_offset(gcode_path, design, settings)
+    drawing = plan_drawing(design, offset, darkness, settings, **fit)
+    lines, seconds = render_drawing(drawing, settings, design_name=design.name)
+    return drawing, lines, seconds
+
+
 def preview_file(design, darkness, settings, gcode_path, **fit):
     """The report of a drawing of `darkness` onto `design` as printed by `gcode_path`, nothing
     written (the editor's preview)."""
-    offset = registration_offset(gcode_path, design, settings)
-    drawing = plan_drawing(design, offset, darkness, settings, **fit)
-    _, seconds = render_drawing(drawing, settings, design_name=design.name)
+    drawing, _, seconds = _drawing_of(design, darkness, settings, gcode_path, fit)
     return drawing_report(drawing, seconds)
 
 
@@ -476,9 +485,7 @@ def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **
     scale, rotate, shift, threshold, dither."""
     import shutil
 
-    offset = registration_offset(gcode_path, design, settings)
-    drawing = plan_drawing(design, offset, darkness, settings, **fit)
-    lines, seconds = render_drawing(drawing, settings, design_name=design.name)
+    drawing, lines, seconds = _drawing_of(design, darkness, settings, gcode_path, fit)
     tmp = out_path + ".part"
     try:
         if append:

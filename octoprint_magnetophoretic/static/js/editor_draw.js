@@ -65,12 +65,7 @@
                 return {value: p, text: names[p] || p};
             }).concat([{value: "upload", text: gettext("My picture…")}, {value: "text", text: gettext("Text…")}]));
             self.drawFields(rows.map(function (p) {
-                var f = {key: p.key, id: "mag-draw-" + p.key, sliderId: "mag-draw-slider-" + p.key,
-                         groupId: "mag-draw-field-" + p.key, visible: true, choices: [], kind: p.kind === "bool" ? "bool" : "number",
-                         label: p.label ? gettext(p.label) : p.key, hint: p.hint ? gettext(p.hint) : "",
-                         unit: p.unit, step: p.step || 0.1, lo: p.lo, hi: p.hi};
-                f.value = ko.observable(f.kind === "number" ? String(p.default) : p.default);
-                f.rangeText = "(" + self.msg("range") + " " + p.lo + "–" + p.hi + " " + p.unit + ")";
+                var f = self.makeField(p, {id: "mag-draw-", slider: "mag-draw-slider-", group: "mag-draw-field-"});
                 f.value.subscribe(function () { self.scheduleDraw(); });
                 return f;
             }));

@@ -5,28 +5,35 @@
  */
 (function () {
     function addFields(self) {
-        self.makeFields = function (table, shown, choiceText) {
+        /* One field (the template mag-field-template) from a server row `p` (a geometry.schema
+         * Field); its element ids are `ids.id`, `ids.slider`, `ids.group` + the key. Labels, hints
+         * and choices are the row's words, in OctoPrint's catalogue. */
+        self.makeField = function (p, ids, choiceText) {
             choiceText = choiceText || {};
+            var kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
+            var f = {key: p.key, id: ids.id + p.key, sliderId: ids.slider + p.key, groupId: ids.group + p.key,
+                     kind: kind, label: p.label ? gettext(p.label) : p.key, hint: p.hint ? gettext(p.hint) : "",
+                     unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
+            f.value = ko.observable(kind === "number" ? String(p.default) : p.default);
+            f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
+                return {value: c, text: choiceText[c] ? gettext(choiceText[c]) : c};
+            });
+            f.rangeText = ko.pureComputed(function () {
+                return "(" + self.msg("range") + " " + f.lo() + "–" + f.hi() + " " + f.unit + ")";
+            });
+            f.visible = ko.pureComputed(function () { return true; });
+            return f;
+        };
+
+        self.makeFields = function (table, shown, choiceText) {
             // the fields the editor shows, in order, come with the parameters (geometry.job.SHOWN)
             var byKey = {};
             table.forEach(function (p) { byKey[p.key] = p; });
             var fields = shown.map(function (key) {
-                var p = byKey[key], kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
-                // labels, hints and choices are the server's rows' words, in OctoPrint's catalogue
-                var f = {key: key, id: "mag-param-" + key, sliderId: "mag-slider-" + key, groupId: "mag-field-" + key,
-                         kind: kind, label: p.label ? gettext(p.label) : key, hint: p.hint ? gettext(p.hint) : "",
-                         unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
-                var initial = p.default;
-                if (key === "fine_region") initial = "+z";
+                var f = self.makeField(byKey[key], {id: "mag-param-", slider: "mag-slider-", group: "mag-field-"},
+                                       choiceText);
+                if (key === "fine_region") f.value("+z");
                 if (key === "fine_size") f.lo(0);
-                f.value = ko.observable(kind === "number" ? String(initial) : initial);
-                f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
-                    return {value: c, text: choiceText[c] ? gettext(choiceText[c]) : c};
-                });
-                f.rangeText = ko.pureComputed(function () {
-                    return "(" + self.msg("range") + " " + f.lo() + "–" + f.hi() + " " + f.unit + ")";
-                });
-                f.visible = ko.pureComputed(function () { return true; });
                 return f;
             });
             var get = function (k) { return fields.filter(function (f) { return f.key === k; })[0]; };
