@@ -46,8 +46,10 @@ setup(
     extras_require={
         # the plugin itself; the engine and the CLI run without it
         "octoprint": ["OctoPrint>=1.11,<2"],
-        "test": ["pytest>=7.4,<10", "OctoPrint>=1.11,<2", "playwright>=1.40,<2", "requests>=2.32.3,<3",
-                 "vermin>=1.6,<2"],
+        # pytest-xdist: ./dev test runs the suite on every core (up to 4), tests that share a
+        # server kept on one worker
+        "test": ["pytest>=7.4,<10", "pytest-xdist>=3.5,<4", "OctoPrint>=1.11,<2", "playwright>=1.40,<2",
+                 "requests>=2.32.3,<3", "vermin>=1.6,<2"],
     },
     entry_points={
         "octoprint.plugin": ["magnetophoretic = octoprint_magnetophoretic",

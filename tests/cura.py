@@ -4,6 +4,8 @@ import os
 import shutil
 import subprocess
 
+import slicecache
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_DEFS = os.path.join(ROOT, ".cache", "cura", "usr", "share", "cura", "resources")
 
@@ -26,8 +28,9 @@ def available():
         os.path.join(definitions(), "definitions", "creality_ender3pro.def.json"))
 
 
-def slice_models(models, out, groups=None, **settings):
-    """Slice the STL files `models` (one mesh group, or `groups` lists of files) into `out`."""
+def slice_models(models, out, groups=None, cache=True, **settings):
+    """Slice the STL files `models` (one mesh group, or `groups` lists of files) into `out`; the
+    same slice asked again is copied from the run's slice cache (`slicecache`) unless `cache` is False."""
     defs = definitions()
     env = dict(os.environ, CURA_ENGINE_SEARCH_PATH=os.pathsep.join(
         [os.path.join(defs, "definitions"), os.path.join(defs, "extruders")]))
@@ -42,14 +45,25 @@ def slice_models(models, out, groups=None, **settings):
         values.setdefault(key, expand(known.get(key, ""), known))
     for key, value in values.items():
         cmd += ["-s", "%s=%s" % (key, value)]
-    for i, group in enumerate(groups or [models]):
+    # the models from paths named by their bytes: Cura writes the path into its ;MESH: lines
+    groups = [slicecache.stage(group) for group in (groups or [models])]
+    for i, group in enumerate(groups):
         if i:
             cmd.append("--next")  # a new mesh group (Cura front end: one per object "one at a time")
         for model in group:
             cmd += ["-l", model]
-    cmd += ["-o", out]
-    proc = subprocess.run(cmd, env=env, cwd=os.path.dirname(os.path.abspath(models[0] if models else groups[0][0])),
-                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=600)
-    if proc.returncode != 0 or not os.path.isfile(out):
-        raise RuntimeError("CuraEngine failed (%d): %s" % (proc.returncode, proc.stderr.decode()[-2000:]))
-    return out
+    cwd = os.path.dirname(os.path.abspath(groups[0][0]))
+
+    def run(path):
+        proc = subprocess.run(cmd + ["-o", path], env=env, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              timeout=600)
+        if proc.returncode != 0 or not os.path.isfile(path) or not os.path.getsize(path):
+            raise RuntimeError("CuraEngine failed (%d): %s" % (proc.returncode, proc.stderr.decode()[-2000:]))
+        return path
+
+    if not cache:
+        return run(out)
+    definitions_digest = [slicecache.tree_digest(os.path.join(defs, sub)) for sub in ("definitions", "extruders")]
+    key = slicecache.key_of(slicecache.slicer_identity("CuraEngine", ["--help"]), values, groups,
+                            extra={"definition": "creality_ender3pro", "definitions": definitions_digest})
+    return slicecache.cached(key, out, run)

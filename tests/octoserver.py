@@ -154,6 +154,11 @@ class Server:
                                                 "printerProfile": "_default", "autoconnect": False})
         assert r.status_code == 204, r.text
         self.wait(lambda: self.get("/api/connection").json()["current"]["state"] == "Operational", 30)
+        # a real Marlin starts in absolute positioning, and slicers' start G-code counts on it; the
+        # Virtual Printer starts relative, which times every absolute coordinate as a move of that
+        # length (a 14 mm panel's skirt took 40 s a loop instead of 0.5 s)
+        r = self.post("/api/printer/command", json={"commands": ["G90"]})
+        assert r.status_code == 204, r.text
 
     def wait(self, predicate, timeout=30, step=0.25):
         deadline = time.time() + timeout

@@ -184,12 +184,10 @@ def test_a_klipper_drawing_runs_on_klipper(klippy, tmp_path):
     assert klippy.problems(str(path)) == {}
 
 
-def test_a_side_magnet_draws_the_cups_front(curaengine, tmp_path):
+def test_a_side_magnet_draws_the_cups_front(curaengine, showcase, tmp_path):
     """The espresso cup from the showcase, its front facing -Y, drawn by a magnet facing +Y on a
     60 mm arm below the nozzle: the cells that face it and that the dump tray does not hide."""
-    import test_showcase
-
-    design = load_design(test_showcase.showcase.build("cup", str(tmp_path))[0])
+    design = load_design(showcase("cup"))
     gcode = curaengine.slice_models([os.path.join(design.folder, design.body_file)], str(tmp_path / "cup.gcode"))
     s = Settings({"magnet.direction": "y+", "magnet.offset_x": 0.0, "magnet.offset_y": 0.0, "magnet.offset_z": -60.0})
     drawing, lines, seconds, result = _draw(design, gcode, picture.builtin_picture("checkerboard", n=8), s)

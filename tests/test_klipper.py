@@ -73,11 +73,9 @@ def test_prusaslicer_panel_with_refills_runs_on_klipper(prusaslicer, klippy, pan
     assert klippy.problems(out) == {}
 
 
-def test_showcase_designs_run_on_klipper(curaengine, klippy, tmp_path):
-    import test_showcase
-
-    for name in test_showcase.showcase.SHOWCASE:
-        design_path = test_showcase.showcase.build(name, str(tmp_path / name))[0]
+def test_showcase_designs_run_on_klipper(curaengine, klippy, showcase, tmp_path):
+    for name in showcase.names:
+        design_path = showcase(name)
         d = load_design(design_path)
         src = curaengine.slice_models([os.path.join(d.folder, d.body_file)], str(tmp_path / ("%s.gcode" % name)))
         report, found = _both(src, design_path, tmp_path, klippy, name)

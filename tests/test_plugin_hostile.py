@@ -129,6 +129,7 @@ def test_a_bundle_that_inflates_to_a_gigabyte_leaves_the_server_flat(server, own
     assert server.get("/api/version").status_code == 200
 
 
+@pytest.mark.server  # its own server, started cold
 def test_uploads_from_the_first_moment_are_processed_never_refused(tmp_path_factory, panel_factory, curaengine):
     """A client that waits for a rebooting printer's server uploads as soon as /api/version
     answers: over three starts, the design and a burst of its G-code files at once meet no 500,

@@ -1,26 +1,19 @@
 """The paper's showcase designs (examples/showcase.py): the cup front's 16 x 10 squares, a strap's
 straight rows, a tile of hexagons — closed, injectable bundles whose cells form grids."""
 
-import importlib.util
 import os
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from conftest import ROOT
 from geometry.bundle import load_design
 from geometry.placement import place_cells
 
-spec = importlib.util.spec_from_file_location("showcase", os.path.join(ROOT, "examples", "showcase.py"))
-showcase = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(showcase)
-
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    out = str(tmp_path_factory.mktemp("showcase"))
-    return {name: load_design(showcase.build(name, out)[0]) for name in showcase.SHOWCASE}
+def built(showcase):
+    return {name: load_design(showcase(name)) for name in showcase.names}
 
 
 def _clusters(values, tol):
@@ -46,8 +39,8 @@ def test_cup_front_has_the_papers_16_by_10_squares(built):
     assert _clusters(angles, 2.0) == [10] * 16  # 16 columns of 10
 
 
-def test_cup_squares_are_aligned_with_their_rows():
-    mesh = showcase.cup_model()
+def test_cup_squares_are_aligned_with_their_rows(showcase):
+    mesh = showcase.module.cup_model()
     region = {"direction": (0, -1, 0), "angle": 74.0, "box": [[-40, -40, 3.0], [40, 0, 50.0]]}
     placed = place_cells(mesh, "square", 4.0, 1.0, region=region, layout="grid")
     u = np.array([p[4] for p in placed])
