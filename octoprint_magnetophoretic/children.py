@@ -22,6 +22,9 @@ NICE = 10
 #: The one child entry point (`worker`): every job of the plugin runs as `python -m WORKER <job>`.
 WORKER = "octoprint_magnetophoretic.worker"
 
+#: The variables that set the BLAS libraries' thread counts (OpenBLAS, OpenMP, MKL).
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
 
 def spawn(job_name, log, memory=None):
     """Start the worker child for `job_name` with this checkout importable; stderr to the file `log`.
@@ -30,6 +33,11 @@ def spawn(job_name, log, memory=None):
     hostile file that would take gigabytes ends the child with a MemoryError, not the server."""
     env = dict(os.environ)
     env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    # OpenBLAS (numpy's, scipy's) sizes a buffer per thread when it loads; under a tight address
+    # space limit that fails and it hangs instead of raising (a 256 MB child sat until its deadline,
+    # 120 s). The work here is small matrices and our own numpy loops: one BLAS thread loses nothing.
+    for var in BLAS_THREADS:
+        env.setdefault(var, "1")
     with open(log, "w", encoding="utf-8") as err:
         return subprocess.Popen([sys.executable, "-m", WORKER, job_name], stdin=subprocess.PIPE,
                                 stdout=subprocess.PIPE, stderr=err, env=env, text=True, bufsize=1,
