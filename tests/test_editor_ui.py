@@ -7,6 +7,7 @@ import time
 import pytest
 
 from browser import ARTIFACTS, logged_in_page
+from octoprint_magnetophoretic.engine import mark
 from conftest import MODELS
 
 BUNNY = os.path.join(MODELS, "stanford-bunny.obj")
@@ -248,7 +249,12 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
     page.wait_for_selector("#mag-draw-stored", state="visible", timeout=120000)
     assert page.inner_text("#mag-draw-stored") == "panel.mag.drawn.gcode"
     drawn = open(server.uploads("panel.mag.drawn.gcode"), "rb").read()
-    assert drawn.startswith(open(server.uploads("panel.mag.gcode"), "rb").read())
+    printed = open(server.uploads("panel.mag.gcode"), "rb").read()
+    # the print, then the drawing: the same bytes but the processed mark's seal, made anew for
+    # the longer file (engine/mark.py)
+    start, end = mark.span(printed)
+    assert drawn[:start] == printed[:start] and drawn[end:len(printed)] == printed[end:]
+    assert mark.sealed(server.uploads("panel.mag.drawn.gcode")) and drawn[start:end] != printed[start:end]
     assert drawn.count(b";MAGNETOPHORETIC PIXEL") == 25
     server.wait(lambda: (server.get("/api/job").json()["job"]["file"] or {}).get("path") == "panel.mag.drawn.gcode", 30)
     # draw now: the drawing alone, started on the printer

@@ -21,6 +21,7 @@ from geometry import picture
 from geometry.picture import PictureError  # noqa: F401 (this module's API)
 from geometry.schema import N_, Field, coerce_rows
 
+from . import mark
 from .writer import MARK, RenderError, num
 
 #: How a picture is fit onto the cells (the CLI's options and the plugin's /draw fields).
@@ -489,12 +490,15 @@ def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **
     tmp = out_path + ".part"
     try:
         if append:
+            was_sealed = mark.sealed(gcode_path)
             shutil.copyfile(gcode_path, tmp)
             with open(tmp, "rb") as f:
                 f.seek(max(0, os.path.getsize(tmp) - 2))
                 ending = b"" if f.read().endswith(b"\n") else b"\n"
             with open(tmp, "ab") as f:
                 f.write(ending + ("\n".join(lines) + "\n").encode("ascii"))
+            if was_sealed:  # the engine's print with the engine's drawing: sealed anew, never a file it did not seal
+                mark.seal(tmp)
         else:
             with open(tmp, "w", encoding="ascii", newline="\n") as f:
                 f.write("\n".join(lines) + "\n")

@@ -13,6 +13,7 @@ import re
 from geometry.bundle import NAME_RULE
 
 from .. import __version__
+from . import mark
 from .clearance import ClearanceError, Obstacles
 from .parts import brush, dump, filament, fork, syringe
 from .text import shown
@@ -154,7 +155,7 @@ def render_header(plan, design, settings, added_seconds, mixture):
         raise RenderError("the design's name %s is not a plain name" % shown(design.name))
     lines = [
         "%s BEGIN header" % MARK,
-        "%s PROCESSED version=%s settings=%s design=%s" % (MARK, __version__, settings.digest(), design.name),
+        mark.line("version=%s settings=%s design=%s" % (__version__, settings.digest(), design.name)),
         "%s cells_injected=%d not_injectable=%d blocks=%d liquid_ml=%s added_time_s=%d"
         % (MARK, len(plan.targets), len(plan.skipped), len(plan.blocks), num(plan.liquid_ul / 1000.0, 3),
            round(added_seconds)),

@@ -5,11 +5,12 @@ written to a temporary file beside the destination and moved into place only whe
 an error never leaves a partial file and never touches the input.
 """
 
+import hashlib
 import os
 import tempfile
 
 from .. import __version__
-from . import mixture
+from . import mark, mixture
 from .plan import make_plan
 from .render import RenderError, render_block, render_header
 from .scan import scan_file
@@ -51,11 +52,13 @@ def inject_file(gcode_path, design, settings, out_path, progress=None):
                               "cells": [c.id for c in block.cells], "liquid_ul": round(block.liquid, 2),
                               "refill": block.refill, "seconds": round(seconds, 1)})
     grams = mixture.grams(plan.liquid_ul / 1000.0)
-    header = render_header(plan, design, settings, added, grams)
-    inserts.insert(0, (scan.header_end, header))
+    header = _encode(render_header(plan, design, settings, added, grams), scan.line_ending)
     report_progress(0.8)
-    _splice(gcode_path, out_path, [(pos, _encode(lines, scan.line_ending)) for pos, lines in inserts],
-            lambda f: report_progress(0.8 + 0.2 * f))
+    # the header is the first insert: in the output, it begins where it is inserted in the input
+    seal = scan.header_end + header.index(b"sha256=" + mark.ZEROS) + len(b"sha256=")
+    _splice(gcode_path, out_path, [(scan.header_end, header)] +
+            [(pos, _encode(lines, scan.line_ending)) for pos, lines in inserts],
+            lambda f: report_progress(0.8 + 0.2 * f), seal=seal)
     report = _report(gcode_path, design, settings, scan, plan, block_reports, added, grams)
     report["strategies"] = _strategies(plan, added, settings)
     return report
@@ -87,14 +90,17 @@ def _encode(lines, ending):
     return ending.join(line.encode("utf-8") for line in lines) + ending
 
 
-def _splice(src, dst, inserts, progress):
-    """Copy `src` to `dst`, adding bytes at the given offsets [(offset, bytes)] (sorted)."""
+def _splice(src, dst, inserts, progress, seal=None):
+    """Copy `src` to `dst`, adding bytes at the given offsets [(offset, bytes)] (sorted). `seal`:
+    the output's offset of the processed mark's digest (mark.py), filled in from what was written."""
     inserts = sorted(inserts, key=lambda item: item[0])
     folder = os.path.dirname(os.path.abspath(dst))
     fd, tmp = tempfile.mkstemp(prefix=".magnetophoretic-", suffix=".part", dir=folder)
+    hasher = hashlib.sha256() if seal is not None else None
     try:
         size = os.path.getsize(src)
-        with open(src, "rb") as inp, os.fdopen(fd, "wb") as out:
+        with open(src, "rb") as inp, os.fdopen(fd, "w+b") as out:
+            write = out.write if hasher is None else (lambda data: (hasher.update(data), out.write(data)))
             pos = 0
             for offset, data in inserts + [(size, b"")]:
                 remaining = offset - pos
@@ -102,11 +108,13 @@ def _splice(src, dst, inserts, progress):
                     chunk = inp.read(min(COPY_CHUNK, remaining))
                     if not chunk:
                         raise IOError("the input file changed while it was processed")
-                    out.write(chunk)
+                    write(chunk)
                     remaining -= len(chunk)
                 pos = offset
-                out.write(data)
+                write(data)
                 progress(pos / max(size, 1))
+            if hasher is not None:
+                mark.seal_at(out, seal, hasher)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; the output is an ordinary file

@@ -9,7 +9,7 @@ this module feeds it the file, in two processes for large files. The data it ret
 import os
 import re
 
-from . import cura, prusa
+from . import cura, mark, prusa
 from .forked import fork_map, workers
 from .layers import ForeignGcode, GcodeError, Layer, Scan  # noqa: F401 (this module's API)
 
@@ -35,6 +35,9 @@ def scan_file(path, progress=None, parallel=None):
         head = handle.read(HEAD_BYTES)
         size = os.fstat(handle.fileno()).st_size
         info = read_header(head, size)
+        # processed: sealed by the engine (a copied mark line is not enough), or holding its
+        # blocks (the sections find them): either way no blocks are added again
+        info["processed"] = info["processed"] and mark.sealed(path, head)
         if parallel is None:
             parallel = size >= PARALLEL_MIN and workers() > 1
         if parallel:
@@ -67,7 +70,7 @@ def read_header(head, size):
     for reader in READERS:
         info = reader.header(text, head)
         if info is not None:
-            info.update(reader=reader, processed=";MAGNETOPHORETIC PROCESSED" in text,
+            info.update(reader=reader, processed=mark.span(head) is not None,
                         line_ending=b"\r\n" if b"\r\n" in head[:4096] else b"\n")
             return info
     lower = text.lower()

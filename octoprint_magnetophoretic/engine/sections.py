@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 
+from . import mark
 from .layers import GcodeError, Scan, grow_box, merge_box
 from .state import State, Tracker, cura_marks
 
@@ -61,7 +62,7 @@ class SectionScanner:
     # -- one section: the start G-code, a layer (from its marker on), or the last layer and the end
     def section(self, data, offset, final):
         """Read the section `data` found at byte `offset`; `final`: the file's last."""
-        if b";MAGNETOPHORETIC BEGIN" in data:
+        if mark.BLOCK in data:  # an injection block: processed once already
             self.processed = True
         self._count(data)
         if not data.startswith(self.SECTION):
