@@ -40,29 +40,64 @@ def view_axes(direction):
     return tuple(np.array(a, dtype=float) for a in DIRECTIONS[direction])
 
 
+#: The formats a picture may have (Pillow's names); Pillow is asked to parse no other.
+FORMATS = ("PNG", "JPEG", "GIF", "BMP", "WEBP")
+MAX_BYTES = 20 << 20     # a picture file larger than this is refused before it is read
+
+
+def open_regular(path, max_bytes=MAX_BYTES):
+    """A binary file object of `path` if it is a regular file of at most `max_bytes`: never a
+    link, a FIFO, a device or a folder (opened without following a link and without blocking, so
+    a FIFO or a serial port cannot hold the reader). PictureError otherwise."""
+    import os
+    import stat
+
+    flags = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0)
+    try:
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise PictureError("the picture did not arrive (no such file)") from None
+    except OSError:
+        raise PictureError("the picture cannot be opened") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise PictureError("the picture is not a file")
+        if info.st_size > max_bytes:
+            raise PictureError("the picture is larger than %d MB" % (max_bytes >> 20))
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def load_image(path, max_pixels=MAX_PIXELS):
     """The darkness (H, W) float in [0, 1] of a PNG / JPEG / GIF / BMP / WebP file: 1 - luminance,
-    transparent pixels white. PictureError for anything that is not a picture or is too large."""
+    transparent pixels white. PictureError for anything that is not a regular file, not a picture
+    of those formats, or too large."""
     try:
         from PIL import Image
     except ImportError:  # pragma: no cover - a dependency
         raise PictureError("reading pictures needs Pillow (pip install Pillow)") from None
-    try:
-        with Image.open(path) as img:
-            w, h = img.size
-            if w < 1 or h < 1 or w * h > max_pixels:
-                raise PictureError("the picture is %d x %d pixels; at most %d pixels are read" % (w, h, max_pixels))
-            img.draft("L", (min(w, 2048), min(h, 2048)))  # JPEGs decode smaller, quicker
-            la = img.convert("LA")
-            # a display has at most a few thousand cells: 1024 pixels across are plenty (and
-            # keep a Pi's memory low)
-            la.thumbnail((MAX_SIDE, MAX_SIDE))
-            rgba = np.asarray(la, dtype=np.float32) / 255.0
-    except PictureError:
-        raise
-    except Exception as exc:  # PIL raises many kinds for a file that is not a picture
-        raise PictureError("cannot read the picture: %s" % (" ".join(str(exc).split()) or exc.__class__.__name__)) \
-            from None
+    with open_regular(path) as handle:
+        try:
+            with Image.open(handle, formats=FORMATS) as img:
+                w, h = img.size
+                if w < 1 or h < 1 or w * h > max_pixels:
+                    raise PictureError("the picture is %d x %d pixels; at most %d pixels are read" % (w, h, max_pixels))
+                img.draft("L", (min(w, 2048), min(h, 2048)))  # JPEGs decode smaller, quicker
+                la = img.convert("LA")
+                # a display has at most a few thousand cells: 1024 pixels across are plenty (and
+                # keep a Pi's memory low)
+                la.thumbnail((MAX_SIDE, MAX_SIDE))
+                rgba = np.asarray(la, dtype=np.float32) / 255.0
+        except PictureError:
+            raise
+        except Image.UnidentifiedImageError:
+            raise PictureError("cannot read the picture: it is not a PNG, JPEG, GIF, BMP or WebP file") from None
+        except Exception as exc:  # PIL raises many kinds for a file that is not a picture
+            raise PictureError("cannot read the picture: %s" % (" ".join(str(exc).split()) or exc.__class__.__name__)) \
+                from None
     luminance, alpha = rgba[..., 0], rgba[..., 1]
     return np.clip((1.0 - luminance) * alpha, 0.0, 1.0)
 

@@ -84,6 +84,25 @@ def coerce_rows(fields, values, error=ValueError):
             for f in fields}
 
 
+def plain_value(key, value, error=ValueError):
+    """A free-form setting's value (a slicer's "extra" settings) as a number, a boolean or a
+    one-piece text: finite and not absurd (|x| < 1e9), text without NUL and at most 64 kB;
+    otherwise `error` naming `key`."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)):
+        if not math.isfinite(value) or abs(value) >= 1e9:
+            raise error("%s must be a finite number, not %s" % (key, _shown(value)))
+        return value
+    if isinstance(value, str):
+        if "\0" in value or len(value) > 65536:
+            raise error("%s must be a text of at most 64 kB without NUL characters" % key)
+        if _nonfinite(value):
+            raise error("%s must be a finite number, not %s" % (key, _shown(value)))
+        return value
+    raise error("%s must be a number, true/false or a text, not %s" % (key, _shown(value)))
+
+
 def _nonfinite(value):
     try:
         return not isinstance(value, bool) and not math.isfinite(float(value))

@@ -8,6 +8,9 @@ the plugin's parts as `self._config`, `_store`, `_processor` and `_control`.
 
 import functools
 import os
+import re
+import stat
+import tempfile
 
 import flask
 import octoprint.plugin
@@ -16,17 +19,17 @@ from octoprint.access.permissions import Permissions
 
 from geometry.bundle import DesignError
 from geometry.cells import CellBoundsError
+from geometry.picture import MAX_BYTES as MAX_PICTURE
 from geometry.picture import TEST_PICTURES, PictureError, check_text
 from geometry.schema import Field, coerce_rows
 
 from . import __version__
 from .designs import DesignExists, NotOwner
 from .editor import EditorBusy, EditorError
-from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TooLarge
+from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TimedOut, TooLarge, Unavailable
 
 IDENTIFIER = "magnetophoretic"
 MAX_UPLOAD = 200 << 20
-MAX_PICTURE = 20 << 20
 #: The /draw request's switches beside engine.draw.FIT's fit (rows: "true", "1", "on" … accepted,
 #: anything else refused with its name).
 DRAW_SWITCHES = (
@@ -42,7 +45,7 @@ STATUS = (
     (NotFound, 404, "missing"),
     (Printing, 409, "printing"), (DesignExists, 409, "exists"), (Conflict, 409, "conflict"),
     (EditorBusy, 429, "busy"), (Busy, 429, "busy"), (EditorError, 409, "conflict"),
-    (TooLarge, 413, "too_large"),
+    (TooLarge, 413, "too_large"), (TimedOut, 504, "timeout"), (Unavailable, 503, "unavailable"),
     (CellBoundsError, 400, "bounds"), (BadRequest, 400, "bad"), (DesignError, 400, "bad"),
 )
 
@@ -102,6 +105,47 @@ def user_name():
         return current_user.get_name() if current_user and not current_user.is_anonymous else None
     except Exception:
         return None
+
+
+#: The temporary files OctoPrint's upload handler (tornado's UploadStorageFallbackHandler) writes.
+_STREAMED = re.compile(r"^octoprint-file-upload-.*\.tmp$")
+
+
+def json_object():
+    """The request's JSON body as a dict ({} for none), or BadRequest for a body that is JSON but
+    not an object (a list, a string, a number)."""
+    if not flask.request.get_data(cache=True):
+        return {}
+    body = flask.request.get_json(silent=True)
+    if not isinstance(body, dict):
+        raise BadRequest("the request body must be a JSON object")
+    return body
+
+
+def streamed_files(suffixes):
+    """{field: (file name the client gave, temporary path)} of the files OctoPrint's upload handler
+    streamed to disk for this request. Only a multipart request's form fields count (OctoPrint
+    refuses clients that send those fields themselves there, not in a JSON body or a query), and
+    each path must be a regular file OctoPrint's handler wrote in the temporary folder."""
+    if flask.request.mimetype != "multipart/form-data":
+        return {}
+    name_suffix, path_suffix = suffixes
+    form = flask.request.form
+    found = {}
+    tmp = os.path.realpath(tempfile.gettempdir())
+    for key in list(form.keys()):
+        if not key.endswith(path_suffix):
+            continue
+        field, path = key[: -len(path_suffix)], form[key]
+        real = os.path.realpath(path)
+        try:
+            regular = stat.S_ISREG(os.lstat(path).st_mode)
+        except OSError:
+            regular = False
+        if os.path.dirname(real) != tmp or not _STREAMED.match(os.path.basename(real)) or not regular:
+            raise BadRequest("the upload %s did not arrive as a file" % field)
+        found[field] = (form.get(field + name_suffix) or field, path)
+    return found
 
 
 def upload_asked(flag):
@@ -165,10 +209,10 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
             self._store.associate(self._processor.storage_path(data.get("path")), data.get("design"))
             return flask.jsonify({"ok": True})
         if command == "delete_design":
-            try:
-                self._store.delete(str(data.get("design")))
-            except DesignError as exc:
-                raise NotFound(str(exc)) from None
+            design_id = data.get("design")
+            if not isinstance(design_id, str) or design_id not in self._store.ids():
+                raise NotFound("there is no design %s" % (design_id if isinstance(design_id, str) else "of that id"))
+            self._store.delete(design_id, user=user_name(), admin=Permissions.ADMIN.can())
             return flask.jsonify({"ok": True})
         # process: a stored file with its design
         return flask.jsonify(self._processor.process_stored(self._processor.storage_path(data.get("path")),
@@ -193,23 +237,15 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
     def upload_design(self):
         files = {}
         total = 0
-        # OctoPrint's upload handler has streamed each part to a temporary file and passes
-        # <field>.name / <field>.path (it rejects clients that send such fields themselves)
-        name_suffix, path_suffix = self._config.upload_suffixes()
-        values = flask.request.values
-        for key in list(values.keys()):
-            if not key.endswith(path_suffix):
-                continue
-            field = key[: -len(path_suffix)]
-            name = values.get(field + name_suffix) or field
-            tmp = values[key]
+        # OctoPrint's upload handler has streamed each part to a temporary file (streamed_files)
+        for field, (name, tmp) in streamed_files(self._config.upload_suffixes()).items():
             total += os.path.getsize(tmp)
             if total > MAX_UPLOAD:
                 raise TooLarge("the design bundle is larger than %d MB" % (MAX_UPLOAD >> 20))
             files[os.path.basename(name)] = tmp  # a path: the store copies it, nothing is read into memory
         if not files:
             raise BadRequest("no file in the upload")
-        overwrite = str(values.get("overwrite", "")).lower() in ("1", "true", "yes")
+        overwrite = str(flask.request.values.get("overwrite", "")).lower() in ("1", "true", "yes")
         design_id = self._store.add_bundle(files, owner=user_name(), overwrite=overwrite,
                                            admin=Permissions.ADMIN.can())
         self._notify("designs", gettext("Design %(name)s stored", name=design_id))
@@ -224,14 +260,20 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
         or JSON; fields `path` (the print's G-code), `design`, `test_picture` or `text`, the fit (`threshold`,
         `dither`, `scale`, `rotate`, `shift_u`, `shift_v`) and DRAW_SWITCHES (`append`, `preview`,
         `cells`)."""
-        values = flask.request.values if flask.request.files or flask.request.form else \
-            (flask.request.get_json(silent=True) or {})
-        picture = None
-        name_suffix, path_suffix = self._config.upload_suffixes()
-        if "picture" + path_suffix in values:
-            picture = values["picture" + path_suffix]
-            if os.path.getsize(picture) > MAX_PICTURE:
-                raise TooLarge("the picture is larger than %d MB" % (MAX_PICTURE >> 20))
+        suffixes = self._config.upload_suffixes()
+        if flask.request.mimetype == "multipart/form-data":
+            values = flask.request.form
+            streamed = streamed_files(suffixes)
+        else:
+            values, streamed = json_object(), {}
+            if any(str(key) == "picture" or str(key).endswith(suffixes) for key in values):
+                raise BadRequest("a picture comes as a file upload (multipart/form-data), never as a path")
+        unknown = sorted(set(streamed) - {"picture"})
+        if unknown:
+            raise BadRequest("the only file a drawing takes is its picture (not %s)" % ", ".join(unknown))
+        picture = streamed["picture"][1] if "picture" in streamed else None
+        if picture is not None and os.path.getsize(picture) > MAX_PICTURE:
+            raise TooLarge("the picture is larger than %d MB" % (MAX_PICTURE >> 20))
         test, text = values.get("test_picture"), values.get("text")
         if text is not None and picture is None:
             try:

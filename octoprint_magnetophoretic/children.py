@@ -44,6 +44,13 @@ def spawn(job_name, log, memory=None):
                                 preexec_fn=(lambda: _limit(memory)) if hasattr(os, "nice") else None)
 
 
+def start(cmd, memory=None, **popen):
+    """Start another program (a slicer) as a child like the worker: a lower priority and at most
+    `memory` bytes of address space; text output. `popen`: subprocess.Popen's other arguments."""
+    return subprocess.Popen(cmd, text=True, errors="replace",
+                            preexec_fn=(lambda: _limit(memory)) if hasattr(os, "nice") else None, **popen)
+
+
 def _limit(memory):
     try:
         os.nice(NICE)
@@ -60,9 +67,15 @@ def _limit(memory):
 
 def run(job_name, job, timeout, log, memory=None, on_progress=lambda msg: None):
     """One job in a new child: its result message, or {"ok": False, "kind": "internal", "error"}
-    saying why there is none (it took too long, or it stopped: killed, out of memory, crashed)."""
+    saying why there is none (it took too long, or it stopped: killed, out of memory, crashed).
+    An exception `on_progress` raises ends the child and is raised here."""
     proc = spawn(job_name, log=log, memory=memory)
-    result, expired = converse(proc, job, timeout, on_progress)
+    try:
+        result, expired = converse(proc, job, timeout, on_progress)
+    except BaseException:  # `on_progress` refused what the child said so far: the child is not needed
+        proc.kill()
+        proc.wait()
+        raise
     if result is None:
         reason = "it took longer than %d s" % timeout if expired else \
             "it stopped (exit %s) %s" % (proc.returncode, last_line(log))
@@ -72,9 +85,12 @@ def run(job_name, job, timeout, log, memory=None, on_progress=lambda msg: None):
 
 @contextlib.contextmanager
 def deadline(proc, timeout):
-    """Kill `proc` if the block takes longer than `timeout` s; yields an Event that says whether
-    it did (a child killed by someone else is not one that ran out of time)."""
+    """Kill `proc` if the block takes longer than `timeout` s (None: no deadline); yields an Event
+    that says whether it did (a child killed by someone else is not one that ran out of time)."""
     expired = threading.Event()
+    if timeout is None:
+        yield expired
+        return
 
     def expire():
         expired.set()

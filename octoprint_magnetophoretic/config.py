@@ -23,6 +23,9 @@ PLUGIN_TABLE = (
     Setting("slicer.curaengine", "", "text"),
     Setting("slicer.definitions", "", "text"),
     Setting("slicer.prusaslicer", "", "text"),
+    # a slice that runs away (a huge model, a profile's absurd values) is stopped, not waited for
+    Setting("slicer.timeout", 3600, "float", 60, 86400, "s"),
+    Setting("slicer.memory_mb", 4096, "int", 0, 65536, "MB"),
     Setting("editor.max_faces", 3000000, "int", 1000, 20000000, "triangles"),
     Setting("editor.timeout", 1800, "float", 30, 14400, "s"),
     Setting("editor.memory_mb", 2048, "int", 0, 65536, "MB"),
@@ -43,7 +46,7 @@ def _plugin_problem(flat):
     suffix = str(flat["output.suffix"])
     if not suffix.strip() or any(c in suffix for c in "/\\"):
         return "output.suffix must be a non-empty name part without slashes"
-    for key in ("processing.memory_mb", "editor.memory_mb"):
+    for key in ("processing.memory_mb", "editor.memory_mb", "slicer.memory_mb"):
         if flat[key] != 0 and flat[key] < 256:
             return "%s must be 0 (no limit) or between 256 and 65536 MB" % key
     folder = str(flat["output.folder"] or "")
@@ -114,8 +117,9 @@ class Config:
         return value
 
     def memory(self, group="processing"):
-        """Address space a worker child may take in bytes (`processing.memory_mb` for the engine
-        and bundle checks, `editor.memory_mb` for the editor's children); 0: no limit."""
+        """Address space a child may take in bytes (`processing.memory_mb` for the engine and
+        bundle checks, `editor.memory_mb` for the editor's children, `slicer.memory_mb` for a
+        slicer); 0: no limit."""
         return max(0, self.get(group + ".memory_mb")) << 20
 
     def upload_suffixes(self):
@@ -126,6 +130,8 @@ class Config:
     # -- saving
     def validate(self, data):
         """Error messages for merging `data` into the current settings (empty: valid)."""
+        if data is not None and not isinstance(data, dict):
+            return ["the settings must be an object of setting names and values"]
         merged = self.engine_flat()
         plugin = self.plugin_flat()
         for key, value in flatten(data or {}).items():

@@ -12,6 +12,8 @@ import threading
 
 from flask_babel import gettext
 
+from geometry.schema import Field, coerce
+
 from . import injector
 from .engine.settings import SettingsError
 from .engine.text import shown
@@ -22,6 +24,8 @@ FIRMWARE_TROUBLE = ("cold extrusion prevented", "too long extrusion prevented")
 KLIPPER_TROUBLE = ("extrude only move too long", "move exceeds maximum extrusion", "extrude below minimum temp")
 _ACTIVATE = re.compile(r"^\s*ACTIVATE_EXTRUDER\s+EXTRUDER=extruder(\d*)\s*$", re.I)
 MAX_MANUAL_UL = 5000
+#: The panel commands' switches: "false" (text) or {} must never lower the needle (bool() did).
+SWITCHES = {key: Field(key, False, "bool") for key in ("enabled", "down")}
 
 
 class InjectorControl:
@@ -76,7 +80,15 @@ class InjectorControl:
 
     # -- manual commands
     def command(self, command, data):
-        """Run a manual injector command from the panel; the new state, or Refused."""
+        """Run a manual injector command from the panel; the new state, or Refused. The request's
+        values are checked first (BadRequest), then whether the printer and the injector allow it."""
+        if command in ("injector_mode", "needle"):
+            key = "enabled" if command == "injector_mode" else "down"
+            switch = coerce(SWITCHES[key], data.get(key), BadRequest)
+        elif command in ("prime", "retract", "test_inject"):
+            volume = _volume(data.get("volume_ul"))
+        else:
+            raise BadRequest("unknown injector command %s" % shown(command))
         printer = self._printer
         if printer.is_printing() or printer.is_paused():
             raise Conflict(gettext("The injector cannot be moved by hand while printing."))
@@ -86,14 +98,14 @@ class InjectorControl:
         with self._lock:
             state = self._state
             if command == "injector_mode":
-                on = bool(data.get("enabled"))
+                on = switch
                 problem = self.profile_problem() if on else None
                 if problem:
                     raise Conflict(problem)
                 self._send(injector.mode_on(s) if on else injector.mode_off(s))
                 self._set(injector_mode=on, tool=s["injector.tool"] if on else 0)
             elif command == "needle":
-                down = bool(data.get("down"))
+                down = switch
                 if down == state["needle_down"]:
                     raise Conflict(gettext("The needle is already %(where)s.",
                                            where=gettext("down") if down else gettext("up")))
@@ -102,7 +114,6 @@ class InjectorControl:
             elif command in ("prime", "retract", "test_inject"):
                 if not state["injector_mode"]:
                     raise Conflict(gettext("Switch injector mode on first."))
-                volume = _volume(data.get("volume_ul"))
                 if command == "prime":
                     self._send(injector.dispense(s, volume))
                 elif command == "retract":
@@ -111,8 +122,6 @@ class InjectorControl:
                     if not state["needle_down"]:
                         raise Conflict(gettext("Lower the needle first."))
                     self._send(injector.test_inject(s, volume))
-            else:
-                raise BadRequest("unknown injector command %s" % shown(command))
             return dict(self._state)
 
     # -- print events and serial hooks

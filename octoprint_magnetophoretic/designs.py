@@ -48,17 +48,21 @@ class NotOwner(DesignError):
 OWNER_FILE = "owner.json"
 
 
-def check_in_process(design_json):
-    """Read a stored-to-be bundle whole: (name, body file name), or DesignError."""
+def check_in_process(design_json, named=None):
+    """Read a stored-to-be bundle whole: (name, body file name), or DesignError. `named(name,
+    body file)` may refuse the design once its record is read, before the solids are built."""
     design = load_design(design_json)
+    if named is not None:
+        named(design.name, design.body_file)
     design.cell_solids()  # proves the cells file is complete and closed
     design.body_solid()
     return design.name, design.body_file
 
 
 class DesignStore:
-    """`check(design_json) -> (name, body file)` reads a bundle before it is stored (default: in
-    this process; the plugin runs it in a worker child with limits)."""
+    """`check(design_json, named) -> (name, body file)` reads a bundle before it is stored
+    (default: in this process; the plugin runs it in a worker child with limits), calling
+    `named(name, body file)` as soon as the name is known."""
 
     def __init__(self, folder, check=check_in_process):
         self._check_bundle = check
@@ -128,22 +132,15 @@ class DesignStore:
             jsons = [n for n in os.listdir(tmp) if n.endswith(".design.json")]
             if len(jsons) != 1:
                 raise DesignError("a design bundle needs exactly one .design.json file (got %d)" % len(jsons))
-            # the slow part, outside the lock: other requests of the store go on meanwhile
-            design_id, body_file = self._check_bundle(os.path.join(tmp, jsons[0]))
+            # the slow part, outside the lock: other requests of the store go on meanwhile; who
+            # may store it is decided as soon as its name is read, before its solids are built
+            design_id, body_file = self._check_bundle(
+                os.path.join(tmp, jsons[0]), lambda name, body: self._may_store(name, body, owner, overwrite, admin))
             with open(os.path.join(tmp, OWNER_FILE), "w", encoding="utf-8") as handle:
                 json.dump({"owner": owner}, handle)
             with self._lock:
                 target = os.path.join(self.folder, design_id)
-                if os.path.isdir(target):
-                    if not overwrite:
-                        raise DesignExists("a design named %s is stored already; replace it explicitly" % design_id)
-                    stored_by = self.owner(design_id)
-                    if not admin and stored_by is not None and stored_by != owner:
-                        raise NotOwner("the design %s belongs to another user" % design_id)
-                for other in self.summary():
-                    if other["id"] != design_id and other.get("body_file") == body_file:
-                        raise DesignExists("the design %s has the body file %s already; a G-code file could not "
-                                           "tell the two apart" % (other["id"], body_file))
+                self._may_store(design_id, body_file, owner, overwrite, admin)  # again: others stored meanwhile
                 old = None
                 if os.path.isdir(target):
                     old = tempfile.mkdtemp(prefix=".old-", dir=self.folder)
@@ -173,11 +170,36 @@ class DesignStore:
         except (OSError, ValueError, AttributeError):
             return None
 
-    def delete(self, design_id):
+    def _may_store(self, design_id, body_file, owner, overwrite, admin):
+        """Raise DesignExists / NotOwner unless a bundle named `design_id` with `body_file` may be
+        stored now by `owner`."""
+        if not isinstance(design_id, str) or not _ID.match(design_id):
+            raise DesignError("the design's name %r is not a plain name" % (design_id,))
+        if os.path.isdir(os.path.join(self.folder, design_id)):
+            if not overwrite:
+                raise DesignExists("a design named %s is stored already; replace it explicitly" % design_id)
+            self.may_change(design_id, owner, admin)
+        for other in self.summary():
+            if other["id"] != design_id and other.get("body_file") == body_file:
+                raise DesignExists("the design %s has the body file %s already; a G-code file could not "
+                                   "tell the two apart" % (other["id"], body_file))
+
+    def may_change(self, design_id, user, admin=False):
+        """Raise NotOwner unless `user` may replace or delete the design: an admin, the user who
+        stored it, or anyone for a design stored without an owner (by the CLI, or before owners
+        were kept). The one ownership rule of every design command."""
+        stored_by = self.owner(design_id)
+        if not admin and stored_by is not None and stored_by != user:
+            raise NotOwner("the design %s belongs to another user" % design_id)
+
+    def delete(self, design_id, user=None, admin=True):
+        """Delete a design (NotOwner unless `user` may change it; the default is the store's own
+        caller, who may)."""
         with self._lock:
             target = os.path.join(self.folder, self._check(design_id))
             if not os.path.isdir(target):
                 raise DesignError("there is no design %r" % design_id)
+            self.may_change(design_id, user, admin)
             shutil.rmtree(target)
             self._summaries.pop(design_id, None)
             assoc = {k: v for k, v in self._associations().items() if v != design_id}

@@ -62,7 +62,7 @@ class PreviewWorker:
             code = proc.wait()
             self._proc = None
             if expired.is_set():
-                return {"ok": False, "kind": "model", "error": "the preview took longer than %d s" % timeout}
+                return {"ok": False, "kind": "timeout", "error": "the preview took longer than %d s" % timeout}
             return {"ok": False, "kind": "internal", "error": "the preview process stopped (exit %s) %s; it "
                     "restarts on the next change" % (code, children.last_line(self._log))}
         return json.loads(line)

@@ -19,7 +19,7 @@ from geometry.bundle import DesignError, safe_name
 from geometry.picture import TEST_PICTURES
 
 from . import slicer
-from .api import replies, user_name
+from .api import json_object, replies, user_name
 from .engine.draw import FIT
 from .errors import BadRequest, NotFound
 from .processing import TOTALS
@@ -73,7 +73,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     @Permissions.FILES_UPLOAD.require(403)
     @replies
     def editor_generate(self):
-        data = flask.request.get_json(silent=True) or {}
+        data = json_object()
         path, disk = self._model_path(data.get("path"))
         settings = self._config.engine()
         params = _params(data.get("params"), settings["injector.needle_gauge"])
@@ -145,7 +145,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         return flask.jsonify({"files": self._processor.processed_files()})
 
     def _editor_request(self, op):
-        data = flask.request.get_json(silent=True) or {}
+        data = json_object()
         path, disk = self._model_path(data.get("path"))
         settings = self._config.engine()
         gauge = settings["injector.needle_gauge"]
@@ -157,7 +157,9 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             reply = self._editor.preview(disk, params, gauge, faces, settings.as_nested(),
                                          slicer.DEFAULT_PROFILE["layer_height"], label=path)
         if not reply.get("ok"):
-            return flask.make_response(flask.jsonify(reply), 400 if reply.get("kind") in ("model", "bounds", "memory") else 500)
+            # the user's model or values: 400; the child's deadline: 504; a child that stopped: 503
+            status = {"model": 400, "bounds": 400, "memory": 400, "timeout": 504}.get(reply.get("kind"), 503)
+            return flask.make_response(flask.jsonify(reply), status)
         return flask.jsonify(reply)
 
     def _model_path(self, path):

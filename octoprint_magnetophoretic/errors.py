@@ -45,3 +45,30 @@ class Printing(Conflict):
 
 class TooLarge(Refused):
     kind = "too_large"
+
+
+class TimedOut(Refused):
+    """A worker child took longer than its setting allows and was stopped."""
+
+    kind = "timeout"
+
+
+class Unavailable(Refused):
+    """A worker child stopped without an answer (killed, out of memory, crashed): the server is
+    fine, the work was not done."""
+
+    kind = "unavailable"
+
+
+def worker_failure(result, what):
+    """The Refused for a worker's failed result message (`what`: "the drawing", "processing"):
+    the user's input (400), the child's deadline (504) or its end without an answer (503)."""
+    error = result.get("error") or "it failed"
+    kind = result.get("kind")
+    if kind == "busy":
+        return Busy(error)
+    if kind == "internal":
+        if "took longer than" in error:
+            return TimedOut("%s took too long: %s" % (what, error))
+        return Unavailable("%s failed: %s" % (what, error))
+    return BadRequest(error)

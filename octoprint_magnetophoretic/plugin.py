@@ -11,6 +11,7 @@
 """
 
 
+import flask
 import octoprint.plugin
 from flask_babel import gettext
 from octoprint.access import ADMIN_GROUP
@@ -19,7 +20,7 @@ from octoprint.events import Events
 from geometry.needle import GAUGES
 
 from . import __version__
-from .api import IDENTIFIER, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
+from .api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
 from .config import PLUGIN_TABLE, Config, defaults
 from .control import InjectorControl
 from .designs import DesignStore
@@ -53,9 +54,10 @@ class MagnetophoreticPlugin(
         folder = self.get_plugin_data_folder()
         self._config = Config(self._settings, self._printer_profile_manager)
         # the store reads bundles in a worker child with the processing limits
-        self._store = DesignStore(folder, check=lambda path: self._processor.check_bundle(path))
+        self._store = DesignStore(folder, check=lambda path, named=None: self._processor.check_bundle(path, named))
         self._processor = Processor(self._config, self._file_manager, self._printer, self._store, folder,
-                                    IDENTIFIER, self._notify, self._message, upload_asked, self._logger)
+                                    IDENTIFIER, self._notify, self._message, upload_asked, self._logger,
+                                    in_request=flask.has_request_context)
         self._control = InjectorControl(self._config, self._printer, folder, "plugin:" + IDENTIFIER,
                                         lambda state: self._message({"type": "state", "state": state}),
                                         self._notify, self._processor.is_processed, self._processor.design_for)
@@ -69,6 +71,8 @@ class MagnetophoreticPlugin(
     def on_shutdown(self):
         if self._editor is not None:
             self._editor.close()
+        if self._processor is not None:
+            self._processor.close()
 
     ##~~ SettingsPlugin
 
@@ -174,7 +178,9 @@ class MagnetophoreticPlugin(
         return {"model": {t: [t] for t in MODEL_TYPES if t != "stl"}}
 
     def hook_bodysize(self, current_max_body_sizes, *args, **kwargs):
-        return [("POST", r"/designs", MAX_UPLOAD)]
+        # every route that takes a file; room above the route's own limit, so that a file a little
+        # too large gets the route's sentence (413) instead of OctoPrint's bare refusal
+        return [("POST", r"/designs", MAX_UPLOAD + (1 << 20)), ("POST", r"/draw", 2 * MAX_PICTURE)]
 
     def hook_permissions(self, *args, **kwargs):
         return [

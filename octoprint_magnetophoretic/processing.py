@@ -5,10 +5,12 @@ The engine runs in a worker child (`worker`, through `children.run`); at most `E
 once. No Flask here: refusals are `errors.Refused`.
 """
 
+import concurrent.futures
 import os
 import re
 import tempfile
 import threading
+import time
 
 from flask_babel import gettext
 from octoprint.filemanager import valid_file_type
@@ -17,10 +19,10 @@ from octoprint.filemanager.util import DiskFileWrapper
 from geometry.bundle import DesignError
 
 from . import __version__, children
-from .errors import BadRequest, Busy, NotFound, Printing
+from .engine import mark
+from .errors import BadRequest, Busy, NotFound, Printing, worker_failure
 
 ENGINE_SLOTS = 2
-MARK = b";MAGNETOPHORETIC PROCESSED"
 #: What a process that died mid-way (power cut, OOM killer) leaves in the data folder.
 LEFTOVER = re.compile(r"^((upload|process)-.*\.gcode(\.mag)?|(engine|check)-\d+\.log)$")
 TOTALS = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
@@ -28,9 +30,11 @@ TOTALS = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "adde
 
 class Processor:
     """`notify(level, text, **extra)` shows a message; `message(dict)` sends a plugin message to
-    the browsers; `asked(flag)` says whether the current upload asked to "select" or "print"."""
+    the browsers; `asked(flag)` says whether the current upload asked to "select" or "print";
+    `in_request()` whether this thread is serving an HTTP request (it never waits for a slot)."""
 
-    def __init__(self, config, files, printer, store, folder, identifier, notify, message, asked, logger):
+    def __init__(self, config, files, printer, store, folder, identifier, notify, message, asked, logger,
+                 in_request=lambda: False):
         self._config = config
         self._files = files
         self._printer = printer
@@ -40,11 +44,14 @@ class Processor:
         self._notify = notify
         self._message = message
         self._asked = asked
+        self._in_request = in_request
         self._logger = logger
         self._slots = threading.BoundedSemaphore(ENGINE_SLOTS)
         self._own_adds = set()  # paths this plugin is adding itself: never processed again
         self._pending_meta = {}
         self._select_after = {}
+        self._deferred = {}  # upload path -> (design, print?, select?): processed once stored
+        self._later = concurrent.futures.ThreadPoolExecutor(ENGINE_SLOTS, thread_name_prefix="magnetophoretic-later")
         for name in os.listdir(folder):
             if LEFTOVER.match(name):
                 _unlink(os.path.join(folder, name))
@@ -77,9 +84,8 @@ class Processor:
             finally:
                 stream.close()
         keep = DiskFileWrapper(file_object.filename, original, move=True)
-        with open(original, "rb") as handle:
-            if MARK in handle.read(64 << 10):
-                return keep  # already processed: never twice
+        if mark.sealed(original):
+            return keep  # already processed: never twice
         design_id, how = self._store.match(path, original)
         if how == "ambiguous":
             self._notify("warning", gettext("%(file)s was stored unprocessed: several designs have its body; "
@@ -89,6 +95,14 @@ class Processor:
         sliced = bool(links) and any(kind == "model" for kind, _ in links)
         processed = original + ".mag"
         result = self._run_engine(original, self._store.json_path(design_id), processed, path)
+        if result.get("kind") == "busy" and not sliced:
+            # every slot is taken and this is a request thread: stored now, processed once OctoPrint
+            # has stored it and a slot is free (the upload does not wait for one)
+            _unlink(processed)
+            self._deferred[path] = (design_id, self._asked("print"), self._asked("select"))
+            self._notify("info", gettext("%(file)s is stored; it is processed as soon as the files before it are "
+                                         "done.", file=path), path=path)
+            return keep
         if not result.get("ok"):
             level = "warning" if result.get("kind") == "foreign" else "error"
             self._notify(level, gettext("%(file)s was stored unprocessed: %(reason)s", file=path,
@@ -96,6 +110,11 @@ class Processor:
             _unlink(processed)
             return keep
         report = result["report"]
+        if report.get("already_processed"):  # injection blocks, but no seal: changed after processing
+            _unlink(processed)
+            self._notify("warning", gettext("%(file)s holds injection blocks but was changed after it was processed: "
+                                            "it was stored as it is. Process the slicer's file instead.", file=path))
+            return keep
         if sliced or self._config.get("output.mode") == "folder":
             # the processed file takes the name; the original is kept in the originals folder
             if not sliced:
@@ -124,12 +143,13 @@ class Processor:
             raise BadRequest("no design belongs to %s; associate one" % path)
         fd, tmp = tempfile.mkstemp(prefix="process-", suffix=".gcode", dir=self._folder)
         os.close(fd)
-        result = self._run_engine(disk, self._store.json_path(design_id), tmp, path, wait=False)
+        result = self._run_engine(disk, self._store.json_path(design_id), tmp, path)
         if not result.get("ok"):
             _unlink(tmp)
-            if result.get("kind") == "busy":
-                raise Busy(result["error"])
-            return result
+            raise worker_failure(result, "processing")
+        if result["report"].get("already_processed"):
+            _unlink(tmp)
+            raise BadRequest("%s is processed already (or holds injection blocks): process the slicer's file" % path)
         target = self.processed_name(path)
         if self.is_being_printed(target):
             _unlink(tmp)
@@ -178,13 +198,75 @@ class Processor:
         elif original and self._asked("select"):
             self._select_after[original] = target
 
+    def close(self):
+        """At shutdown: uploads still waiting to be processed are left as they were stored."""
+        self._later.shutdown(wait=False, cancel_futures=True)
+
+    # -- uploads processed later (every slot was taken when they came)
+    def _process_later(self, path, design_id, print_it, select_it):
+        """Process the stored upload `path` as its upload would have been (in this plugin's own
+        thread, waiting for a slot): the processed copy beside it, or in folder mode in its place
+        with the original moved to the originals folder; then select or print it as the upload
+        asked (a print OctoPrint started from the original is held at its start and replaced)."""
+        try:
+            if not self._files.file_exists("local", path) or design_id not in self._store.ids():
+                return
+            fd, tmp = tempfile.mkstemp(prefix="process-", suffix=".gcode", dir=self._folder)
+            os.close(fd)
+            result = self._run_engine(self._files.path_on_disk("local", path), self._store.json_path(design_id), tmp,
+                                      path, wait=True)
+            report = result.get("report") or {}
+            if not result.get("ok") or report.get("already_processed"):
+                _unlink(tmp)
+                reason = result.get("error") or "it holds injection blocks but was changed after it was processed"
+                self._notify("warning" if result.get("kind") == "foreign" else "error",
+                             gettext("%(file)s was stored unprocessed: %(reason)s", file=path, reason=reason))
+                return
+            target = self.processed_name(path)
+            if self._config.get("output.mode") == "folder" and not self.is_being_printed(path):
+                folder = self._config.get("output.folder")
+                self._files.add_folder("local", folder, ignore_existing=True)
+                self._own_adds.add(path)
+                try:
+                    self._files.move_file("local", path, self._files.join_path("local", folder,
+                                                                                 os.path.basename(path)))
+                finally:
+                    self._own_adds.discard(path)
+                target = path
+            if self.is_being_printed(target):
+                _unlink(tmp)
+                self._notify("error", gettext("%(file)s is being printed; it cannot be replaced now", file=target))
+                return
+            self.add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
+            self._after_processing(target, report, design_id, print_it=False)
+            self._start_instead(path, target, print_it, select_it)
+        except Exception:
+            self._logger.exception("Processing %s later failed", path)
+            self._notify("error", gettext("Processing %(file)s failed; it was stored unchanged.", file=path))
+
+    def _start_instead(self, original, target, print_it, select_it):
+        """Select or print `target` as the upload of `original` asked; a print of the original that
+        is held at its start (control.py pauses unprocessed design G-code) is cancelled first."""
+        job = ((self._printer.get_current_job() or {}).get("file") or {}).get("path")
+        if print_it and job == original and self._printer.is_paused():
+            self._printer.cancel_print()
+            deadline = time.time() + 30
+            while not self._printer.is_ready() and time.time() < deadline:
+                time.sleep(0.2)
+        if (print_it or select_it) and self._printer.is_ready():
+            self._printer.select_file(self._files.path_on_disk("local", target), False, bool(print_it))
+
     # -- file events
     def on_file_added(self, payload):
-        pending = self._pending_meta.pop(payload.get("path"), None)
+        path = payload.get("path")
+        pending = self._pending_meta.pop(path, None)
         if pending and payload.get("storage") == "local":
             meta, text = pending
             self._files.set_additional_metadata("local", payload["path"], self._id, meta, overwrite=True)
             self._notify("processed", text, path=payload["path"], report={k: meta[k] for k in TOTALS})
+        later = self._deferred.pop(path, None)
+        if later and payload.get("storage") == "local":
+            self._later.submit(self._process_later, path, *later)
 
     def on_file_selected(self, payload):
         target = self._select_after.pop(payload.get("path"), None)
@@ -192,11 +274,12 @@ class Processor:
             self._printer.select_file(self._files.path_on_disk("local", target), False, False)
 
     # -- the engine in a worker child
-    def _run_engine(self, src, design_json, out, label, wait=True):
-        """Inject `src` into `out` in a worker child: the worker's result message. `wait` False
-        answers at once (kind "busy") when every slot is taken."""
+    def _run_engine(self, src, design_json, out, label, wait=False):
+        """Inject `src` into `out` in a worker child: the worker's result message; kind "busy" when
+        every slot is taken (`_take_slot`; `wait`: for as long as it takes, in this plugin's own
+        thread)."""
         timeout = self._config.get("processing.timeout")
-        if not self._slots.acquire(timeout=timeout if wait else 0):
+        if not (self._slots.acquire() if wait else self._take_slot()):
             return {"ok": False, "kind": "busy", "error": "%d files are being processed; try again shortly" % ENGINE_SLOTS}
         try:
             job = {"src": src, "design": design_json, "out": out, "settings": self._config.engine().as_nested()}
@@ -247,25 +330,44 @@ class Processor:
             self._slots.release()
         if not result.get("ok"):
             _unlink(tmp)
-            error = result.get("error") or "the drawing failed"
-            if result.get("kind") in ("picture", "draw", "gcode", "design", "settings", "memory"):
-                raise BadRequest(error)
-            raise RuntimeError("the drawing failed: " + error)
+            raise worker_failure(result, "the drawing")
         if preview:
             return dict(result, design=design_id, path=path)
         self.add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
         return {"ok": True, "path": target, "design": design_id, "report": result["report"]}
 
-    def check_bundle(self, design_json):
+    def check_bundle(self, design_json, named=None):
         """Read a design bundle whole in a worker child with the memory and time limits (the
-        store's check): (name, body file), or DesignError with the reason."""
-        result = self._child("check", {"check": design_json}, self._config.get("processing.timeout"), "check")
+        store's check): (name, body file), or DesignError with the reason. `named(name, body
+        file)` is called as soon as the child has read the record, and may raise to refuse the
+        design before its solids are built. Busy when every engine slot is taken (a request
+        never waits for one)."""
+        if not self._take_slot():
+            raise Busy("%d files are being processed; try again shortly" % ENGINE_SLOTS)
+
+        def progress(msg):
+            if msg.get("stage") == "named" and named is not None:
+                named(str(msg.get("name")), str(msg.get("body_file")))
+
+        try:
+            result = self._child("check", {"check": design_json}, self._config.get("processing.timeout"), "check",
+                                 progress)
+        finally:
+            self._slots.release()
         if not result.get("ok"):
             reason = result.get("error") or "it could not be read"
             if result.get("kind") == "internal":
                 reason = "the bundle could not be read: " + reason
             raise DesignError(reason)
         return result["name"], result["body_file"]
+
+    def _take_slot(self):
+        """An engine slot: at once or not at all in a request thread (OctoPrint serves requests from
+        a handful of threads: one that waits holds up the job API, pause and cancel); elsewhere
+        (slicing results, the editor's jobs) waiting up to processing.timeout."""
+        if self._in_request():
+            return self._slots.acquire(timeout=0)
+        return self._slots.acquire(timeout=self._config.get("processing.timeout"))
 
     def _child(self, job_name, job, timeout, what, progress=None):
         log = os.path.join(self._folder, "%s-%d.log" % (what, threading.get_ident()))
@@ -311,9 +413,8 @@ class Processor:
             return False
         if self.metadata(path):
             return True
-        try:
-            with open(self._files.path_on_disk("local", path), "rb") as handle:
-                return MARK in handle.read(64 << 10)
+        try:  # a copied mark line, or a processed file edited since, does not count
+            return mark.sealed(self._files.path_on_disk("local", path))
         except OSError:
             return False
 

@@ -11,12 +11,15 @@ import re
 import shutil
 import subprocess
 
-from geometry.schema import Field, coerce
+from geometry.schema import Field, coerce, plain_value
+
+from . import children
 
 #: A profile's own keys, one row each (the rest of PrusaSlicer's settings go in "extra").
 ROWS = (
-    Field("layer_height", 0.2, "float", 0.01, 2.0, "mm"),
-    Field("first_layer_height", 0.2, "float", 0.01, 2.0, "mm"),
+    # 0.04 mm: finer layers slice for many minutes and print for days
+    Field("layer_height", 0.2, "float", 0.04, 1.0, "mm"),
+    Field("first_layer_height", 0.2, "float", 0.04, 1.0, "mm"),
     # the machine's print speed before the paper's factor (an Ender 3 Pro's, as Cura has it)
     Field("print_speed", 50.0, "float", 1.0, 1000.0, "mm/s"),
     Field("speed_factor", 0.55, "float", 0.05, 2.0),
@@ -128,13 +131,8 @@ def config(profile, printer_profile=None, slicer_version=None):
             raise ValueError("%s is set by the plugin (the injection needs it as it is)" % key)
         if key == "gcode_flavor" and str(value) not in FLAVORS:
             raise ValueError("gcode_flavor must be one of %s" % ", ".join(FLAVORS))
-        if isinstance(value, bool):
-            value = int(value)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError("%s must be a finite number" % key)
-        if not isinstance(value, (str, int, float)):
-            raise ValueError("%s must be a number or a text" % key)
-        values[key] = value
+        value = plain_value(key, value, ValueError)
+        values[key] = int(value) if isinstance(value, bool) else value
     if str(values.get("use_relative_e_distances", 0)) in ("1", "true") and "layer_gcode" not in values:
         values["layer_gcode"] = "G92 E0"  # PrusaSlicer requires it with relative E (and refuses it without)
     # labels as PrusaSlicer 2.5 writes them for OctoPrint; 2.6 made the option a choice
@@ -166,22 +164,25 @@ def _env():
     return dict(os.environ, LANG="C.UTF-8", LC_ALL="C.UTF-8")
 
 
-def run(cmd, on_progress=None, register=None):
-    """Run PrusaSlicer; report progress 0..1; `register(proc)` lets the caller cancel. Returns the
-    return code and the tail of its output."""
-    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            errors="replace")
+def run(cmd, on_progress=None, register=None, timeout=None, memory=None):
+    """Run PrusaSlicer (at a lower priority, within `memory` bytes of address space, killed after
+    `timeout` s); report progress 0..1; `register(proc)` lets the caller cancel. Returns the return
+    code and the tail of its output (its last line says why, when it was stopped)."""
+    proc = children.start(cmd, memory, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     if register:
         register(proc)
     tail, done = [], 0
-    for line in proc.stdout:
-        m = _PROGRESS.match(line)
-        if m:
-            # its steps are not reported in order (70 "infilling" before 30 "preparing infill")
-            done = max(done, min(int(m.group(1)), 100))
-            if on_progress:
-                on_progress(done / 100.0)
-        elif line.strip():
-            tail = (tail + [line.rstrip()])[-20:]
-    proc.wait()
+    with children.deadline(proc, timeout) as expired:
+        for line in proc.stdout:
+            m = _PROGRESS.match(line)
+            if m:
+                # its steps are not reported in order (70 "infilling" before 30 "preparing infill")
+                done = max(done, min(int(m.group(1)), 100))
+                if on_progress:
+                    on_progress(done / 100.0)
+            elif line.strip():
+                tail = (tail + [line.rstrip()])[-20:]
+        proc.wait()
+    if expired.is_set():
+        tail.append("it took longer than %g s (setting slicer.timeout)" % timeout)
     return proc.returncode, "\n".join(tail)

@@ -11,6 +11,10 @@ import re
 import shutil
 import subprocess
 
+from geometry.schema import Field, coerce, plain_value
+
+from . import children
+
 #: Where Cura's printer definitions are looked for (Debian's cura package, or ./dev's copy).
 DEFINITION_DIRS = (
     os.environ.get("MAGNETOPHORETIC_CURA_DEFINITIONS", ""),
@@ -19,15 +23,20 @@ DEFINITION_DIRS = (
                  "cura", "resources"),
 )
 
-DEFAULT_PROFILE = {
-    "machine": "creality_ender3pro",
-    "layer_height": 0.2,
-    "speed_factor": 0.55,
-    "infill_sparse_density": 20,
-    "support_enable": False,
-    "adhesion_type": "skirt",
-    "extra": {},
-}
+#: A profile's own keys, one row each (any other CuraEngine setting goes in "extra"); every value
+#: a profile holds is checked by these rows (or, in "extra", by schema.plain_value) before a slice.
+ROWS = (
+    Field("machine", "creality_ender3pro", "text", help="Cura's printer definition"),
+    # 0.04 mm: finer layers slice for many minutes and print for days
+    Field("layer_height", 0.2, "float", 0.04, 1.0, "mm"),
+    Field("speed_factor", 0.55, "float", 0.05, 2.0),
+    Field("infill_sparse_density", 20, "int", 0, 100, "%"),
+    Field("support_enable", False, "bool"),
+    Field("adhesion_type", "skirt", "choice", choices=("skirt", "brim", "raft", "none")),
+)
+DEFAULT_PROFILE = dict({f.key: f.default for f in ROWS}, extra={})
+#: What the engine needs of CuraEngine's G-code, or what would run code: not for "extra".
+FIXED = ("machine_gcode_flavor", "support_type", "print_sequence", "machine_extruder_count")
 _PROGRESS = re.compile(r"Progress:[^:]*:(\d+):(\d+)")
 #: Cura's start/end G-code tokens: {setting} or {setting, extruder}
 _TOKEN = re.compile(r"\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:,\s*([A-Za-z0-9_]+)\s*)?\}")
@@ -155,9 +164,13 @@ def machine_speed(definitions, machine):
 
 def command(engine, definitions, profile, model, out):
     """The CuraEngine command line slicing `model` into `out` with `profile` (a dict)."""
-    p = dict(DEFAULT_PROFILE, **(profile or {}))
+    given = dict(profile or {})
+    p = {f.key: coerce(f, given.get(f.key, f.default), ValueError) for f in ROWS}
+    p["extra"] = given.get("extra") or {}
+    if not isinstance(p["extra"], dict):
+        raise ValueError("extra must be a mapping of CuraEngine settings")
     machine = p["machine"]
-    if not re.match(r"^[A-Za-z0-9_.-]+$", str(machine)):
+    if not re.match(r"^[A-Za-z0-9_.-]{1,100}$", str(machine)):
         raise ValueError("machine %r is not a definition name" % machine)
     definition = os.path.join(definitions, "definitions", machine + ".def.json")
     if not os.path.isfile(definition):
@@ -180,10 +193,12 @@ def command(engine, definitions, profile, model, out):
         "adhesion_type": p["adhesion_type"],
     }
     values.update({k: round(v, 3) for k, v in speeds.items()})
-    for key, value in (p.get("extra") or {}).items():
-        if not re.match(r"^[a-z0-9_]+$", str(key)):
-            raise ValueError("%r is not a Cura setting name" % key)
-        values[key] = value
+    for key, value in p["extra"].items():
+        if not isinstance(key, str) or not re.match(r"^[a-z][a-z0-9_]{0,100}$", key):
+            raise ValueError("%r is not a Cura setting name" % (key,))
+        if key in FIXED:
+            raise ValueError("%s is set by the plugin (the injection needs it as it is)" % key)
+        values[key] = plain_value(key, value, ValueError)
     known = machine_settings(definitions, machine)
     known.update(values)
     for key in ("machine_start_gcode", "machine_end_gcode"):
@@ -195,21 +210,24 @@ def command(engine, definitions, profile, model, out):
     return cmd
 
 
-def run(cmd, definitions, on_progress=None, register=None):
-    """Run CuraEngine; report progress 0..1; `register(proc)` lets the caller cancel. Returns the
-    return code and the tail of its log."""
+def run(cmd, definitions, on_progress=None, register=None, timeout=None, memory=None):
+    """Run CuraEngine (at a lower priority, within `memory` bytes of address space, killed after
+    `timeout` s); report progress 0..1; `register(proc)` lets the caller cancel. Returns the return
+    code and the tail of its log (its last line says why, when it was stopped)."""
     env = dict(os.environ, CURA_ENGINE_SEARCH_PATH=os.pathsep.join(
         [os.path.join(definitions, "definitions"), os.path.join(definitions, "extruders")]))
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            errors="replace")
+    proc = children.start(cmd, memory, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     if register:
         register(proc)
     tail = []
-    for line in proc.stderr:
-        m = _PROGRESS.search(line)
-        if m and on_progress:
-            done, total = int(m.group(1)), max(int(m.group(2)), 1)
-            on_progress(min(done / total, 1.0))
-        tail = (tail + [line.rstrip()])[-20:]
-    proc.wait()
+    with children.deadline(proc, timeout) as expired:
+        for line in proc.stderr:
+            m = _PROGRESS.search(line)
+            if m and on_progress:
+                done, total = int(m.group(1)), max(int(m.group(2)), 1)
+                on_progress(min(done / total, 1.0))
+            tail = (tail + [line.rstrip()])[-20:]
+        proc.wait()
+    if expired.is_set():
+        tail.append("it took longer than %g s (setting slicer.timeout)" % timeout)
     return proc.returncode, "\n".join(tail)

@@ -36,6 +36,11 @@ class _Slicer(octoprint.plugin.SlicerPlugin):
     def is_slicer_configured(self):
         return self._configured()
 
+    @staticmethod
+    def _limits(config):
+        """The slicer child's deadline and memory (settings slicer.timeout, slicer.memory_mb)."""
+        return {"timeout": config.get("slicer.timeout"), "memory": config.memory("slicer") or None}
+
     def get_slicer_properties(self):
         return {"type": self.TYPE, "name": self.NAME, "same_device": True, "progress_report": True,
                 "source_file_types": ["stl"], "destination_extensions": ["gcode"]}
@@ -123,7 +128,7 @@ class CuraSlicer(_Slicer):
     def _slice(self, profile, model, out, printer_profile, position, progress, register):
         engine, definitions = self._engine_paths()
         cmd = slicer.command(engine, definitions, profile, model, out)
-        code, log = slicer.run(cmd, definitions, progress, register)
+        code, log = slicer.run(cmd, definitions, progress, register, **self._limits(self._config))
         return code == 0, "CuraEngine failed (%s): %s" % (code, (log.splitlines() or [""])[-1])
 
 
@@ -136,12 +141,13 @@ class PrusaSlicer(_Slicer):
     DEFAULTS = prusaslicer.DEFAULT_PROFILE
     MAIN = "magnetophoretic"
 
-    def _executable(self):
+    def _main_config(self):
         info = self._plugin_manager.get_plugin_info(self.MAIN, require_enabled=True)
-        config = getattr(getattr(info, "implementation", None), "_config", None)
-        if config is None:
-            return None
-        return prusaslicer.find_executable(config.get("slicer.prusaslicer"))
+        return getattr(getattr(info, "implementation", None), "_config", None)
+
+    def _executable(self):
+        config = self._main_config()
+        return None if config is None else prusaslicer.find_executable(config.get("slicer.prusaslicer"))
 
     def _configured(self):
         return self._executable() is not None
@@ -162,5 +168,6 @@ class PrusaSlicer(_Slicer):
         with tempfile.TemporaryDirectory(prefix="prusaslicer-") as folder:
             ini = os.path.join(folder, "profile.ini")
             prusaslicer.write_ini(values, ini)
-            code, log = prusaslicer.run(prusaslicer.command(executable, ini, model, out, center), progress, register)
+            code, log = prusaslicer.run(prusaslicer.command(executable, ini, model, out, center), progress, register,
+                                        **self._limits(self._main_config()))
         return code == 0, "PrusaSlicer failed (%s): %s" % (code, (log.splitlines() or [""])[-1])

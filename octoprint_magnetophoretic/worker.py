@@ -84,6 +84,8 @@ def check(job, say):
     from geometry.bundle import load_design
 
     design = load_design(job["check"])
+    # the name first: the store refuses a design the user may not store before the slow part
+    say({"stage": "named", "name": design.name, "body_file": design.body_file})
     design.cell_solids()  # proves the cells file is complete and closed
     design.body_solid()
     return {"ok": True, "name": design.name, "body_file": design.body_file}

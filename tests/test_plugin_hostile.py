@@ -170,11 +170,17 @@ def test_uploads_from_the_first_moment_are_processed_never_refused(tmp_path_fact
                 codes = list(pool.map(lambda n: srv.upload(gcode, name=n).status_code, names))
             statuses.append((stored, codes))
             assert stored in (200, 409) and codes == [201] * 4, (start, statuses)
+            # two engine slots: the uploads beyond them are stored at once and processed right after
             for name in names:
-                assert os.path.isfile(srv.uploads(name.replace(".gcode", ".mag.gcode"))), (name, statuses)
+                srv.wait(lambda: os.path.isfile(srv.uploads(name.replace(".gcode", ".mag.gcode"))), 120)
             if start:
                 left = [n for n in os.listdir(data) if n.endswith((".log", ".gcode"))]
                 assert not left and not os.path.exists(os.path.join(data, "designs", ".upload-abc")), left
+            # OctoPrint's own analyses done before the stop: OctoPrint 1.11 answers 500 to an upload
+            # that comes while it aborts a pending analysis left from the last run (AttributeError in
+            # GcodeAnalysisQueue._do_abort), whatever the plugin does
+            for name in names + [n.replace(".gcode", ".mag.gcode") for n in names]:
+                srv.wait(lambda: "gcodeAnalysis" in srv.get("/api/files/local/" + name).json(), 60)
             srv.stop()
     finally:
         srv.stop()
@@ -282,7 +288,7 @@ def test_an_editor_child_over_its_memory_limit_fails_alone(server, tmp_path):
         # the running preview child keeps its old limit: end it, so the next request starts one anew
         _kill_preview(server)
         r = server.post("/plugin/magnetophoretic/editor/model", json={"path": "lump.stl", "params": {}})
-        assert r.status_code in (400, 500) and r.json()["ok"] is False, r.text
+        assert r.status_code in (400, 503) and r.json()["ok"] is False, r.text
         assert server.get("/api/version").status_code == 200
     finally:
         limit(2048)
@@ -338,3 +344,207 @@ def test_a_printer_profile_too_small_for_the_brush_and_fork_is_named(server):
     finally:
         server.patch("/api/printerprofiles/_default", json={"profile": {"volume": {"width": 235.0, "depth": 235.0}}})
     assert server.get("/api/plugin/magnetophoretic").json()["volume_problem"] is None
+
+
+# -- the second trust pass (#25): files only as uploads, no request thread waits, one ownership rule
+
+def _draw(server, key=None, **data):
+    return requests.post(server.url + "/plugin/magnetophoretic/draw", json=data, timeout=120,
+                         headers=server.headers(server.api_key if key is None else key))
+
+
+@pytest.fixture(scope="module")
+def printed(server):
+    """The sample panel's design and its processed G-code in the server (what /draw draws on)."""
+    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+    assert server.upload_design(os.path.join(sample, "panel.design.json"), overwrite=True).status_code == 200
+    assert server.upload(os.path.join(sample, "panel.gcode"), name="drawn-on.gcode").status_code == 201
+    server.wait(lambda: os.path.isfile(server.uploads("drawn-on.mag.gcode")), 120)
+    return "drawn-on.mag.gcode"
+
+
+def test_a_picture_is_never_a_path_from_the_request(server, printed, tmp_path):
+    """OctoPrint refuses upload fields a client sends in a form, not in a JSON body: a picture
+    named by path there (outside uploads, a FIFO, a missing file) is refused at once, and reads
+    nothing; the same field sent in a form is OctoPrint's to refuse."""
+    from PIL import Image
+
+    outside = tmp_path / "outside.png"
+    Image.new("L", (8, 8), 0).save(outside)
+    fifo = tmp_path / "fifo.png"
+    os.mkfifo(str(fifo))
+    for path in (str(outside), str(fifo), str(tmp_path / "missing.png"), "/etc/passwd"):
+        t0 = time.time()
+        r = _draw(server, path=printed, preview=True, **{"picture.path": path, "picture.name": "x.png"})
+        assert r.status_code == 400 and "file upload" in r.json()["error"], (path, r.text)
+        assert time.time() - t0 < 5 and path not in r.text
+    r = requests.post(server.url + "/plugin/magnetophoretic/draw", headers=server.headers(),
+                      data={"path": printed, "preview": "true", "picture.path": str(outside)}, timeout=60)
+    assert r.status_code == 400
+    # the engine's slots are free: a test picture draws at once
+    assert _draw(server, path=printed, preview=True, test_picture="checkerboard").status_code == 200
+
+
+def _picture_upload(server, printed, name, data):
+    return requests.post(server.url + "/plugin/magnetophoretic/draw", headers=server.headers(), timeout=300,
+                         data={"path": printed, "preview": "true"}, files={"picture": (name, data)})
+
+
+def test_pictures_up_to_the_stated_size_reach_the_plugin(server, printed):
+    """The body-size limit covers /draw: a 160 kB and a 19 MB picture are drawn (OctoPrint's own
+    limit answered a bare 400 above about 100 kB); a 25 MB one is refused with the README's 20 MB;
+    a format outside PNG / JPEG / GIF / BMP / WebP is not parsed, and no message names a path."""
+    from PIL import Image
+
+    def png(side):  # noise: PNG cannot compress it, the file is as large as its pixels
+        buf = io.BytesIO()
+        Image.frombytes("RGB", (side, side), os.urandom(3 * side * side)).save(buf, "PNG")
+        return buf.getvalue()
+
+    small = png(230)
+    assert 120 << 10 < len(small) < 200 << 10
+    r = _picture_upload(server, printed, "small.png", small)
+    assert r.status_code == 200, r.text
+    big = png(2550)
+    assert 18 << 20 < len(big) < 20 << 20
+    r = _picture_upload(server, printed, "big.png", big)
+    assert r.status_code == 200, r.text
+    r = _picture_upload(server, printed, "huge.png", big + b"\0" * (6 << 20))
+    assert r.status_code == 413 and "20 MB" in r.json()["error"], r.text
+    buf = io.BytesIO()
+    Image.new("L", (8, 8), 0).save(buf, "TIFF")
+    r = _picture_upload(server, printed, "black.tif", buf.getvalue())
+    assert r.status_code == 400 and "not a PNG, JPEG, GIF, BMP or WebP file" in r.json()["error"], r.text
+    assert "/tmp" not in r.text and "octoprint-file-upload" not in r.text
+
+
+def test_bodies_of_the_wrong_json_type_are_refused(server, printed):
+    for route in ("/plugin/magnetophoretic/draw", "/plugin/magnetophoretic/editor/model",
+                  "/plugin/magnetophoretic/editor/preview", "/plugin/magnetophoretic/editor/generate"):
+        for body in ([printed], "x", 5):
+            r = requests.post(server.url + route, json=body, headers=server.headers(), timeout=60)
+            assert r.status_code == 400 and "JSON object" in r.json()["error"], (route, body, r.text)
+    server.connect()  # the printer there: the commands' values are what is refused
+    for body in ([1], "x", {"command": "prime", "volume_ul": "lots"}, {"command": "prime", "volume_ul": [5]},
+                 {"command": "needle", "down": {"x": 1}}, {"command": "needle", "down": "maybe"},
+                 {"command": "injector_mode", "enabled": [True]}, {"command": "process", "path": ["a"]},
+                 {"command": "associate", "path": {"a": 1}, "design": "panel"}):
+        r = requests.post(server.url + "/api/plugin/magnetophoretic", json=body, headers=server.headers(), timeout=60)
+        assert r.status_code == 400, (body, r.status_code, r.text)
+    # "false" as text is false (bool("false") would have lowered the needle)
+    r = server.command("needle", down="false")
+    assert r.status_code == 409 and "already up" in r.json()["error"], r.text
+    assert server.get("/api/plugin/magnetophoretic").json()["needle_down"] is False
+    r = server.command("validate_settings", settings="all of them")  # the check itself answers: not valid
+    assert r.status_code == 200 and r.json()["ok"] is False and "must be an object" in r.json()["errors"][0]
+
+
+def test_a_design_is_deleted_only_by_its_owner_or_an_admin(server, owned):
+    assert server.upload_design(owned, overwrite=True).status_code == 200  # the admin's
+    r = server.command("delete_design", key=USER_KEY, design="owned")
+    assert r.status_code == 403 and "belongs to another user" in r.json()["error"], r.text
+    assert "owned" in [d["id"] for d in server.get("/plugin/magnetophoretic/designs").json()["designs"]]
+    assert server.command("delete_design", key=USER_KEY, design="nothing-of-that-name").status_code == 404
+    for design in (["owned"], {"a": 1}, None):
+        assert server.command("delete_design", design=design).status_code in (400, 404)
+    r = server.upload_design(owned, key=USER_KEY)  # the maker's own, now
+    assert server.command("delete_design", design="owned").status_code == 200  # the admin may
+    assert server.upload_design(owned, key=USER_KEY).status_code == 200
+    assert server.command("delete_design", key=USER_KEY, design="owned").status_code == 200  # and the owner
+
+
+def _burst(url, key, kind, i, files):
+    """One request of a burst, in its own process: (status, seconds)."""
+    t0 = time.time()
+    headers = {"X-Api-Key": key}
+    if kind == "gcode":
+        r = requests.post(url + "/api/files/local", headers=headers, timeout=600,
+                          files={"file": ("burst-%d.gcode" % i, files["gcode"])})
+    else:
+        r = requests.post(url + "/plugin/magnetophoretic/designs", headers=headers, timeout=600,
+                          files=[("file%d" % k, (n, data)) for k, (n, data) in enumerate(files["bundle"].items())],
+                          data={"overwrite": "true"})
+    return r.status_code, time.time() - t0
+
+
+def _during(server, kinds, files, key):
+    """Run the burst while timing the job API and a pause (409: nothing printing): (codes, slowest)."""
+    import concurrent.futures
+    import multiprocessing
+
+    slowest = {"job": 0.0, "pause": 0.0}
+    with concurrent.futures.ProcessPoolExecutor(max_workers=len(kinds), mp_context=multiprocessing.get_context("fork")) \
+            as pool:
+        futures = [pool.submit(_burst, server.url, key, kind, i, files) for i, kind in enumerate(kinds)]
+        while not all(f.done() for f in futures):
+            t0 = time.time()
+            assert server.get("/api/job").status_code == 200
+            slowest["job"] = max(slowest["job"], time.time() - t0)
+            t0 = time.time()
+            assert server.post("/api/job", json={"command": "pause", "action": "pause"}).status_code == 409
+            slowest["pause"] = max(slowest["pause"], time.time() - t0)
+            time.sleep(0.05)
+        return [f.result()[0] for f in futures], slowest
+
+
+def test_no_request_thread_waits_on_heavy_work(server, owned):
+    """20 bundle uploads at once, 20 uploads over another user's design, 20 uploads of a design's
+    G-code: OctoPrint serves requests from a few threads, and none of them waits for the work (a
+    slot is free or the answer comes at once), so the job API and a pause answer in 0.5 s, or
+    about as fast as while OctoPrint takes 20 uploads of G-code of no design (up to 1 s on a busy
+    host: it reads every upload in its own loop); the foreign overwrites are refused as soon as
+    the record is read, and every G-code file is processed once a slot is free."""
+    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+    assert server.upload_design(os.path.join(sample, "panel.design.json"), overwrite=True).status_code == 200
+    assert server.upload_design(owned, overwrite=True).status_code == 200  # the admin's design
+    gcode = open(os.path.join(sample, "panel.gcode"), "rb").read()
+    files = {"bundle": _bundle(owned), "gcode": gcode.replace(b";MESH:panel.body.stl", b";MESH:no-design.stl")}
+    figures = {}
+    codes, figures["gcode of no design"] = _during(server, ["gcode"] * 20, files, server.api_key)
+    assert codes == [201] * 20, codes
+    codes, figures["bundles"] = _during(server, ["bundle"] * 20, files, server.api_key)
+    assert set(codes) <= {200, 429} and 200 in codes, codes
+    codes, figures["foreign overwrites"] = _during(server, ["bundle"] * 20, files, USER_KEY)
+    assert set(codes) <= {403, 429} and 403 in codes, codes
+    files["gcode"] = gcode
+    codes, figures["design gcode"] = _during(server, ["gcode"] * 20, files, server.api_key)
+    assert codes == [201] * 20, codes
+    for i in range(20):
+        server.wait(lambda: os.path.isfile(server.uploads("burst-%d.mag.gcode" % i)), 240)
+    print("bursts of 20, slowest answers: %s" % json.dumps(figures))
+    # a request that waited for the work would take seconds (one panel processes in 2-3 s; 11-22 s
+    # were measured before): the bound is 0.5 s, or OctoPrint's own cost with room for a busy host
+    floor = max(figures["gcode of no design"].values())
+    for burst, slowest in figures.items():
+        for what, seconds in slowest.items():
+            assert seconds <= max(0.5, 1.5 * floor + 0.25), (burst, what, seconds, floor)
+
+
+def test_a_copied_processed_mark_is_not_a_processed_file(server, tmp_path):
+    """The mark line of a processed file pasted into another file (a slicer's start G-code): the
+    upload is processed as any other, and the file with the pasted line alone is held at its start
+    as unprocessed G-code of a design."""
+    import re
+
+    sample = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "panel40")
+    assert server.upload_design(os.path.join(sample, "panel.design.json"), overwrite=True).status_code == 200
+    assert server.upload(os.path.join(sample, "panel.gcode"), name="genuine.gcode").status_code == 201
+    server.wait(lambda: os.path.isfile(server.uploads("genuine.mag.gcode")), 120)
+    line = re.search(rb"^;MAGNETOPHORETIC PROCESSED [^\n]*\n", open(server.uploads("genuine.mag.gcode"), "rb").read(),
+                     re.M).group(0)
+    data = open(os.path.join(sample, "panel.gcode"), "rb").read()
+    start = data.index(b"\nG28") + 1
+    faked = tmp_path / "faked.gcode"
+    faked.write_bytes(data[:start] + line + data[start:])
+    assert server.upload(str(faked)).status_code == 201
+    server.wait(lambda: os.path.isfile(server.uploads("faked.mag.gcode")), 120)
+    assert b";MAGNETOPHORETIC INJECT" in open(server.uploads("faked.mag.gcode"), "rb").read()
+    # the faked file itself, printed: the plugin does not take it for processed
+    server.connect()
+    r = server.post("/api/files/local/faked.gcode", json={"command": "select", "print": True})
+    assert r.status_code == 204
+    try:
+        server.wait(lambda: server.get("/api/job").json()["state"].startswith("Paused"), 60)
+    finally:
+        server.post("/api/job", json={"command": "cancel"})
+        server.wait(lambda: server.get("/api/job").json()["state"] in ("Operational",), 60)

@@ -2,6 +2,7 @@
 
 import os
 import re
+import time
 
 import pytest
 
@@ -255,6 +256,32 @@ def test_a_slicing_profile_cannot_run_commands_or_turn_off_what_the_engine_needs
         ready.wait(lambda: "%s is set by the plugin" % key in ready.log_tail(20000), 60)
         assert not os.path.exists(ready.uploads(name + ".gcode"))
     assert not marker.exists()
+
+
+def test_cura_profile_values_are_checked_before_curaengine_runs(ready, small_design):
+    """A CuraEngine profile stored through OctoPrint's API with a NaN or negative speed factor or a
+    0.0005 mm layer (CuraEngine crashed, wrote G1 F-6000, or sliced 3 901 layers for minutes): the
+    slice fails at once with the field's name, and nothing is stored."""
+    import requests
+
+    from geometry.bundle import load_design
+
+    d = load_design(small_design)
+    with open(os.path.join(d.folder, d.body_file), "rb") as f:
+        assert requests.post(ready.url + "/api/files/local", files={"file": (d.body_file, f)},
+                             headers=ready.headers(), timeout=60).status_code == 201
+    for name, data, words in (("nan", {"speed_factor": "nan"}, "speed_factor must be a finite number"),
+                              ("negative", {"speed_factor": -5}, "speed_factor = -5  is out of range"),
+                              ("thin", {"layer_height": 0.0005}, "layer_height = 0.0005 mm is out of range")):
+        r = requests.put(ready.url + "/api/slicing/magnetophoretic_cura/profiles/" + name,
+                         json={"displayName": name, "data": data}, headers=ready.headers(), timeout=60)
+        assert r.status_code == 201, r.text
+        t0 = time.time()
+        r = ready.post("/api/files/local/" + d.body_file, json={"command": "slice", "slicer": "magnetophoretic_cura",
+                                                                "gcode": name + ".gcode", "profile": name})
+        assert r.status_code == 202, r.text
+        ready.wait(lambda: words in ready.log_tail(20000), 60)
+        assert time.time() - t0 < 30 and not os.path.exists(ready.uploads(name + ".gcode"))
 
 
 def test_firmware_refusal_pauses_the_print(ready, sliced):

@@ -66,6 +66,26 @@ def test_the_cura_slicer_writes_no_template_token(curaengine, panel, tmp_path):
     assert not re.search(r"^[^;\n]*\{", text, re.M)
 
 
+@pytest.mark.usefixtures("prusaslicer")
+def test_a_slicer_child_is_stopped_at_its_deadline_and_held_to_its_memory(curaengine, panel, tmp_path):
+    """Like the engine's children: a slice over slicer.timeout is killed and says so; one over
+    slicer.memory_mb fails instead of taking the printer's host down."""
+    d, body = _body(panel)
+    out = str(tmp_path / "late.gcode")
+    cmd = slicer.command(slicer.find_engine(), curaengine.definitions(), {"layer_height": 0.04}, body, out)
+    code, log = slicer.run(cmd, curaengine.definitions(), timeout=0.02)
+    assert code != 0 and log.splitlines()[-1] == "it took longer than 0.02 s (setting slicer.timeout)"
+    code, log = slicer.run(cmd, curaengine.definitions(), memory=48 << 20)
+    assert code != 0
+    exe = prusaslicer.find_executable()
+    ini = str(tmp_path / "p.ini")
+    prusaslicer.write_ini(prusaslicer.config({}, ENDER, prusaslicer.version(exe)), ini)
+    code, log = prusaslicer.run(prusaslicer.command(exe, ini, body, out, (117.5, 117.5)), timeout=0.05)
+    assert code != 0 and log.splitlines()[-1].startswith("it took longer than")
+    code, log = prusaslicer.run(prusaslicer.command(exe, ini, body, out, (117.5, 117.5)), memory=48 << 20)
+    assert code != 0
+
+
 # -- PrusaSlicer's settings
 
 def test_prusaslicer_settings_are_the_papers_and_the_printer_profiles():
@@ -96,7 +116,8 @@ def test_prusaslicer_settings_are_the_papers_and_the_printer_profiles():
     ({"gcode_flavor": "reprapfirmware"}, "gcode_flavor must be one of"),
     ({"extra": {"Bad Key": 1}}, "not a PrusaSlicer setting name"),
     ({"extra": {"fill_angle": float("inf")}}, "fill_angle must be a finite number"),
-    ({"extra": {"fill_angle": [1, 2]}}, "fill_angle must be a number or a text"),
+    ({"extra": {"fill_angle": [1, 2]}}, "fill_angle must be a number, true/false or a text"),
+    ({"layer_height": 0.0005}, "layer_height = 0.0005 mm is out of range"),
     ({"layer_height": float("nan")}, "layer_height must be a finite number"),
     ({"speed_factor": "fast"}, "speed_factor must be a number"),
     ({"layer_height": 5}, "layer_height = 5 mm is out of range"),
@@ -105,6 +126,28 @@ def test_prusaslicer_settings_are_the_papers_and_the_printer_profiles():
 def test_prusaslicer_profiles_that_cannot_be_used_are_refused(profile, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         prusaslicer.config(profile, ENDER, (2, 5))
+
+
+@pytest.mark.parametrize("profile, message", [
+    ({"speed_factor": "nan"}, "speed_factor must be a finite number"),
+    ({"speed_factor": -5}, "speed_factor = -5  is out of range"),
+    ({"layer_height": 0.0005}, "layer_height = 0.0005 mm is out of range"),
+    ({"infill_sparse_density": 250}, "infill_sparse_density = 250 % is out of range"),
+    ({"adhesion_type": "glue"}, "adhesion_type must be one of skirt, brim, raft, none"),
+    ({"support_enable": "maybe"}, "support_enable must be true or false"),
+    ({"machine": "../../etc/passwd"}, "is not a definition name"),
+    ({"extra": {"speed_print": float("nan")}}, "speed_print must be a finite number"),
+    ({"extra": {"speed_print": "inf"}}, "speed_print must be a finite number"),
+    ({"extra": {"machine_gcode_flavor": "RepRap (RepRap)"}}, "machine_gcode_flavor is set by the plugin"),
+    ({"extra": {"Bad Key": 1}}, "not a Cura setting name"),
+    ({"extra": {"material_print_temperature": {"a": 1}}}, "must be a number, true/false or a text"),
+    ({"extra": [1]}, "extra must be a mapping"),
+])
+def test_cura_profiles_that_cannot_be_used_are_refused(curaengine, profile, message):
+    """Every value of a CuraEngine profile through its row (the extra settings: finite, plain):
+    CuraEngine crashed on a NaN speed and sliced 3 901 layers of 0.0005 mm for minutes."""
+    with pytest.raises(ValueError, match=re.escape(message)):
+        slicer.command("CuraEngine", curaengine.definitions(), profile, "m.stl", "m.gcode")
 
 
 def _prusa_slice(panel, tmp_path, profile=None, center=(117.5, 117.5)):

@@ -360,4 +360,9 @@ DE = {
     'Attach to the print': 'An den Druck anhängen',
     'Text…': 'Text…',
     'A line of text': 'Eine Zeile Text',
+    "%(file)s holds injection blocks but was changed after it was processed: it was stored as it is. Process the slicer's file instead.": "%(file)s enthält Injektionsblöcke, wurde aber nach der Verarbeitung verändert: Die Datei wurde so gespeichert, wie sie ist. Verarbeiten Sie stattdessen die Datei des Slicers.",
+    "%(file)s is being printed; it cannot be replaced now": "%(file)s wird gerade gedruckt; die Datei kann jetzt nicht ersetzt werden",
+    "%(file)s is stored; it is processed as soon as the files before it are done.": "%(file)s ist gespeichert; die Datei wird verarbeitet, sobald die Dateien davor fertig sind.",
+
+    "The picture is larger than 20 MB: pick a smaller one.": "Das Bild ist größer als 20 MB: Wählen Sie ein kleineres.",
 }

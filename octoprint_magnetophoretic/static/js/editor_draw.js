@@ -94,9 +94,15 @@
             return OctoPrint.postJson(URL, data);
         }
 
+        var MAX_PICTURE = 20 * 1024 * 1024;  // api.MAX_PICTURE: larger pictures are refused
         self.pickDrawFile = function (model, event) {
-            var files = event.target.files;
-            self.drawFile(files && files.length ? files[0] : null);
+            var files = event.target.files, file = files && files.length ? files[0] : null;
+            if (file && file.size > MAX_PICTURE) {  // said here, not after minutes of uploading
+                self.drawFile(null);
+                self.drawError(gettext("The picture is larger than 20 MB: pick a smaller one."));
+                return;
+            }
+            self.drawFile(file);
             if (self.drawFile()) self.drawPicture("upload");
             self.scheduleDraw();
         };
