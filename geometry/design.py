@@ -7,6 +7,8 @@ tapering the outer end, then shrinking, then dropping a cell; the body is the wa
 cells, checked by its volume.
 """
 
+from typing import NamedTuple
+
 import numpy as np
 
 from . import cells as cellgeom
@@ -21,6 +23,25 @@ TAPER = 0.6
 #: How far (mm) a cell's surface may move when its triangles are thinned: its inner end carries
 #: the model's own triangulation, which the slicer would otherwise get in full.
 CELL_TOLERANCE = 0.01
+
+
+class _Cell(NamedTuple):
+    """A cell solid before the spacing check: its foot on M, axis, the solid clipped to the layer,
+    and the outline it was cut from (shape, size, the outline's x axis)."""
+    foot: np.ndarray
+    axis: np.ndarray
+    solid: object
+    shape: str
+    size: float
+    u: np.ndarray
+
+
+class _Kept(NamedTuple):
+    """A cell as kept: `adjusted` when it was tapered or shrunk to keep the minimum wall."""
+    foot: np.ndarray
+    axis: np.ndarray
+    solid: object
+    adjusted: bool
 
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
@@ -58,103 +79,134 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                        cells=(ends, largest + 2.0 * grid))
     say("cells")
     model = to_manifold(mesh)
-    layer = shell.outer - model  # where cells may be: between M and M'
-    spacing = largest + gap
-    from . import needle
-    from .injection import injectable as injectable_at, printed_layers
-
-    # layers as a slicer will print them once the body stands on the bed (its lowest point is the
-    # outer screen's)
-    box = shell.wall.bounding_box()
-    layers = printed_layers(box[2], box[5], layer_height)
-    od = needle.outer_diameter(needle_gauge)
-
-    def injectable(cell):
-        return injectable_at(cell, layers, od) is True
-
-    solids, fixes, dropped, tapered = [], 0, 0, 0
     why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}
     if shell.overlap:
-        # parts of the model overlap: a cell on a face buried in another part would be a pocket
-        # inside the print, so cells whose foot lies inside the model are left out
-        from .winding import point_winding
-
-        feet = np.array([c + n * min(0.3, depth / 4.0) for c, n, _, _, _ in placed])
-        buried = point_winding(surface.v, surface.f, feet) > 0
-        why["buried"] = int(buried.sum())
-        dropped += why["buried"]
-        placed = [p for p, b in zip(placed, buried) if not b]
-        if not placed:
-            raise cellgeom.CellBoundsError("no cell fits the selected region")
-    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer)):
-        if cell is None or cell.volume() <= 1e-6:
-            dropped += 1
-            why["outside the wall"] += 1
-            continue
-        solids.append((c, n, cell, shp, sz, u))
-    # neighbours closer than the minimum wall: taper, then shrink the later cell about its axis, then drop it
-    solids_kept = {}  # index in `solids` -> the cell as kept (maybe shrunk); absent if dropped
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(np.array([x[0] for x in solids]))
-    radius = 2.0 * spacing + min_wall
-    near = {}
-
-    def attempt(i, step):
-        c, n, whole, shp, sz, u = solids[i]
-        if i not in near:
-            near[i] = [j for j in tree.query_ball_point(c, radius) if j < i]
-        # (a smaller cell lies within the hull of the whole one: clipped to that cell, not the layer)
-        candidate = whole if step == STEPS[0] else _clip(_hull(shp, sz * step[0], c, n, depth, step[1], u), whole)
-        if candidate is None:
-            return None
-        if not all(kept is None or candidate.min_gap(kept, min_wall) >= min_wall
-                   for kept in (solids_kept.get(j) for j in near[i])):
-            return False
-        if step != STEPS[0] and not injectable(candidate):
-            return False  # a fix that leaves the cell empty is no fix: try the next, or drop it
-        if candidate.volume() > 1e-6:
-            solids_kept[i] = candidate
-        return True
-
-    chosen = resolve(len(solids), attempt)
-    shrunk = {i for i, step in enumerate(chosen) if step not in (None, STEPS[0])}
-    fixes = len(shrunk)
-    tapered = sum(1 for i in shrunk if chosen[i][0] == 1.0)
-    dropped += len(solids) - len(solids_kept)
-    why["too close"] += len(solids) - len(solids_kept)
-    kept = [(x[0], x[1], solids_kept[i], i in shrunk) for i, x in enumerate(solids) if i in solids_kept]
-    wall = shell.wall
-    if access > 0:
-        # an opening through the base into the hollow, for the erasing magnet; cells it would cut go
-        hole = _access_hole(shell, model, access)
-        if hole is not None:
-            wall = wall - hole
-            before = len(kept)
-            kept = [k for k in kept if (k[2] ^ hole).volume() <= 1e-9]
-            dropped += before - len(kept)
-            why["access opening"] += before - len(kept)
+        placed = _unburied(placed, surface, depth, why)
+    candidates = _cut(placed, depth, shell.outer - model, why)  # the layer between M and M'
+    kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
+                           _injectable(shell.wall, layer_height, needle_gauge), why)
+    wall, kept = _with_access(shell, model, access, kept, why)
     say("body")
-    cells = [k[2] for k in kept]
-    body = m3.Manifold.batch_boolean([wall] + cells, m3.OpType.Subtract)
-    expected = wall.volume() - sum(c.volume() for c in cells)
-    checks = {"volume_error_mm3": float(body.volume() - expected), "status": body.status().name,
-              "cavities": len(cells)}
-    # stand the body on the bed (the outer screen reaches below the model)
-    bb = body.bounding_box()
-    shift = [0.0, 0.0, -bb[2]]
-    body = body.translate(shift)
-    cells = [c.translate(shift) for c in cells]
-    model_bounds = np.array([bb[:3], bb[3:]]) + np.array(shift)
+    body, cells, checks, shift, model_bounds = _body(m3, wall, [k.solid for k in kept])
     dump = None
     if dump_tray:
         from .panel import TRAY_GAP, TRAY_SIZE, tray
 
-        height = float(model_bounds[1][2])
-        t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE, height)
+        t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE,
+                       float(model_bounds[1][2]))
         body = body + t
-    out = [(i, to_trimesh(cell), tuple(float(v) for v in k[1])) for i, (k, cell) in enumerate(zip(kept, cells))]
-    adjusted = [i for i, k in enumerate(kept) if k[3]]
+    out = [(i, to_trimesh(cell), tuple(float(v) for v in k.axis)) for i, (k, cell) in enumerate(zip(kept, cells))]
+    info = {"shell": shell.deviation, "fixes": len(shrunk), "tapered": sum(1 for s in shrunk.values() if s[0] == 1.0),
+            "adjusted": [i for i, k in enumerate(kept) if k.adjusted], "dropped": sum(why.values()),
+            "dropped_why": why, "checks": checks, "grid": grid,
+            "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
+            "shift": shift}
+    return to_trimesh(body), out, info
+
+
+def _unburied(placed, surface, depth, why):
+    """The placed cells whose foot lies outside the model: where parts of the model overlap, a cell
+    on a face buried in another part would be a pocket inside the print."""
+    from .winding import point_winding
+
+    feet = np.array([c + n * min(0.3, depth / 4.0) for c, n, _, _, _ in placed])
+    buried = point_winding(surface.v, surface.f, feet) > 0
+    why["buried"] = int(buried.sum())
+    placed = [p for p, b in zip(placed, buried) if not b]
+    if not placed:
+        raise cellgeom.CellBoundsError("no cell fits the selected region")
+    return placed
+
+
+def _cut(placed, depth, layer, why):
+    """Each placed cell's solid in the layer (`_Cell`s); the ones with nothing inside it counted out."""
+    candidates = []
+    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer)):
+        if cell is None or cell.volume() <= 1e-6:
+            why["outside the wall"] += 1
+            continue
+        candidates.append(_Cell(c, n, cell, shp, sz, u))
+    return candidates
+
+
+def _injectable(wall, layer_height, needle_gauge):
+    """A test of a cell solid: can the needle fill it at the layers a slicer prints this body at
+    once it stands on the bed (its lowest point is the outer screen's)?"""
+    from . import needle
+    from .injection import injectable, printed_layers
+
+    box = wall.bounding_box()
+    layers = printed_layers(box[2], box[5], layer_height)
+    od = needle.outer_diameter(needle_gauge)
+    return lambda cell: injectable(cell, layers, od) is True
+
+
+def _spaced(candidates, spacing, min_wall, depth, injectable, why):
+    """Neighbours closer than the minimum wall: the later cell tapered at its outer end, then shrunk
+    about its axis (only into a shape that stays `injectable`), then dropped. Returns the `_Kept`
+    cells and {index in `candidates`: the step (outer scale, size scale)} of those adjusted."""
+    from scipy.spatial import cKDTree
+
+    kept = {}  # index in `candidates` -> the solid as kept (maybe shrunk); absent if dropped
+    tree = cKDTree(np.array([x.foot for x in candidates]))
+    radius = 2.0 * spacing + min_wall
+    near = {}
+
+    def attempt(i, step):
+        cand = candidates[i]
+        if i not in near:
+            near[i] = [j for j in tree.query_ball_point(cand.foot, radius) if j < i]
+        # (a smaller cell lies within the hull of the whole one: clipped to that cell, not the layer)
+        solid = cand.solid if step == STEPS[0] else _clip(
+            _hull(cand.shape, cand.size * step[0], cand.foot, cand.axis, depth, step[1], cand.u), cand.solid)
+        if solid is None:
+            return None
+        if not all(other is None or solid.min_gap(other, min_wall) >= min_wall
+                   for other in (kept.get(j) for j in near[i])):
+            return False
+        if step != STEPS[0] and not injectable(solid):
+            return False  # a fix that leaves the cell empty is no fix: try the next, or drop it
+        if solid.volume() > 1e-6:
+            kept[i] = solid
+        return True
+
+    chosen = resolve(len(candidates), attempt)
+    shrunk = {i: step for i, step in enumerate(chosen) if step not in (None, STEPS[0])}
+    why["too close"] += len(candidates) - len(kept)
+    return [_Kept(x.foot, x.axis, kept[i], i in shrunk) for i, x in enumerate(candidates) if i in kept], shrunk
+
+
+def _with_access(shell, model, access, kept, why):
+    """The wall with an opening of `access` mm through the base into the hollow, for the erasing
+    magnet (none when 0 or where it does not fit), and the cells it does not cut."""
+    wall = shell.wall
+    if access > 0:
+        hole = _access_hole(shell, model, access)
+        if hole is not None:
+            wall = wall - hole
+            before = len(kept)
+            kept = [k for k in kept if (k.solid ^ hole).volume() <= 1e-9]
+            why["access opening"] += before - len(kept)
+    return wall, kept
+
+
+def _body(m3, wall, cells):
+    """The wall minus the cells, stood on the bed (the outer screen reaches below the model): the
+    body, the cells moved with it, the volume check, the move and the body's bounds on the bed
+    ((2, 3), mm)."""
+    body = m3.Manifold.batch_boolean([wall] + cells, m3.OpType.Subtract)
+    expected = wall.volume() - sum(c.volume() for c in cells)
+    checks = {"volume_error_mm3": float(body.volume() - expected), "status": body.status().name,
+              "cavities": len(cells)}
+    bb = body.bounding_box()
+    shift = [0.0, 0.0, -bb[2]]
+    bounds = np.array([bb[:3], bb[3:]]) + np.array(shift)
+    return body.translate(shift), [c.translate(shift) for c in cells], checks, shift, bounds
+
+
+def _warnings(shell, screen, why):
+    """What the user should know of the shell: overlapping parts, offsets off by more than half the
+    screen, thin screens in the offsets' creases."""
     warnings = []
     worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
     thinnest = min(shell.deviation["screens"].values())
@@ -171,10 +223,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         # flat faces cut the creases of the offsets (where two parts of the model are equally near)
         warnings.append("the thinnest screen is %.2f mm (asked: %.2f mm), in creases of the offsets; a finer grid "
                         "(--grid) makes it thicker" % (thinnest, screen))
-    info = {"shell": shell.deviation, "fixes": fixes, "tapered": tapered, "adjusted": adjusted, "dropped": dropped,
-            "dropped_why": why, "checks": checks, "grid": grid,
-            "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": warnings, "shift": shift}
-    return to_trimesh(body), out, info
+    return warnings
 
 
 def _access_hole(shell, model, diameter):

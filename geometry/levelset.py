@@ -73,68 +73,12 @@ def level_set(a_values, b_values, lo, h, level):
     a_values = np.asarray(a_values)
     b_values = np.asarray(b_values)
     lo = np.asarray(lo, dtype=np.float64)
-    a_in = a_values > level
-    b_in = b_values > level
-    # the border counts as outside, so the surface closes on a box that cuts the solid
-    for flags in (a_in, b_in):
-        for k in range(3):
-            index = [slice(None)] * 3
-            for end in (0, -1):
-                index[k] = end
-                flags[tuple(index)] = False
-    na = np.array(a_values.shape)
-    nb = np.array(b_values.shape)
-    # global numbers of lattice edges: A-A by (A node, axis), B-B by (B node, axis), A-B by
-    # (A node, which of its 8 B neighbours)
-    base_bb = 3 * int(na.prod())
-    base_ab = base_bb + 3 * int(nb.prod())
-    a_stride = np.array([na[1] * na[2], na[2], 1])
-    b_stride = np.array([nb[1] * nb[2], nb[2], 1])
-
+    grid = _Numbering(np.array(a_values.shape), np.array(b_values.shape))
+    inside = (_inside(a_values, level), _inside(b_values, level))
     faces, edge_ids, points = [], [], []
     for axis in range(3):
-        across = [k for k in range(3) if k != axis]
-        span = na.copy()
-        span[axis] -= 1  # A-A edges start at these A nodes
-        e = np.zeros(3, dtype=int)
-        e[axis] = 1
-
-        def window(flags, off):
-            return flags[tuple(slice(off[k], off[k] + span[k]) for k in range(3))]
-
-        a0 = window(a_in, np.zeros(3, dtype=int)).astype(np.uint8)
-        a1 = window(a_in, e).astype(np.uint8)
         for turn in range(4):
-            o2, o3 = e.copy(), e.copy()  # B index along the edge: its midpoint's, p + 1
-            o2[across] = AROUND[turn]
-            o3[across] = AROUND[(turn + 1) % 4]
-            code = a0 | a1 << 1 | window(b_in, o2).astype(np.uint8) << 2 | window(b_in, o3).astype(np.uint8) << 3
-            cut = (code != 0) & (code != 15)
-            p = np.argwhere(cut)
-            if not len(p):
-                continue
-            code = code[cut]
-            nodes = [(0, p), (0, p + e), (1, p + o2), (1, p + o3)]  # (0 = A / 1 = B, indices)
-            # each node's position and field, once for the six edges
-            pos = [_position(kind, idx, lo, h) for kind, idx in nodes]
-            field = [_value(node, a_values, b_values) - level for node in nodes]
-            # the lattice is translation invariant: one orientation for all tetrahedra of this turn
-            positive = np.linalg.det(np.array([pos[n][0] - pos[0][0] for n in (1, 2, 3)])) > 0
-            tet_ids = np.empty((len(p), 6), dtype=np.int64)
-            for k, (u, v) in enumerate(EDGES):
-                tet_ids[:, k] = _edge_id(nodes[u], nodes[v], a_stride, b_stride, base_bb, base_ab)
-                fu, fv = field[u], field[v]
-                crossed = (fu > 0) != (fv > 0)
-                pu, pv = pos[u][crossed], pos[v][crossed]
-                # clamped off the nodes: a node exactly at the level would put two vertices on it
-                s = np.clip(fu[crossed] / (fu[crossed] - fv[crossed]), 0.01, 0.99)[:, None]
-                edge_ids.append(tet_ids[crossed, k])
-                points.append(pu + (pv - pu) * s)
-            for c in np.unique(code):
-                rows = code == c
-                for tri in TABLE[c]:
-                    faces.append(tet_ids[rows][:, tri if positive else tri[::-1]])
-
+            _cut_tetrahedra(axis, turn, inside, (a_values, b_values), level, lo, h, grid, faces, edge_ids, points)
     if not faces:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
     # one vertex per cut lattice edge (shared by every tetrahedron around that edge)
@@ -143,6 +87,79 @@ def level_set(a_values, b_values, lo, h, level):
     vertices = np.concatenate(points)[first]
     faces = np.searchsorted(unique_ids, np.concatenate(faces))
     return vertices, faces
+
+
+def _inside(values, level):
+    """Where the field exceeds `level`, the lattice's border counted as outside (so the surface
+    closes on a box that cuts the solid)."""
+    flags = values > level
+    for k in range(3):
+        index = [slice(None)] * 3
+        for end in (0, -1):
+            index[k] = end
+            flags[tuple(index)] = False
+    return flags
+
+
+class _Numbering:
+    """Global numbers of lattice edges: A-A by (A node, axis), B-B by (B node, axis), A-B by (A node,
+    which of its 8 B neighbours); `na`, `nb` are the node counts per axis ((3,) each)."""
+
+    def __init__(self, na, nb):
+        self.na = na
+        self.base_bb = 3 * int(na.prod())
+        self.base_ab = self.base_bb + 3 * int(nb.prod())
+        self.a_stride = np.array([na[1] * na[2], na[2], 1])
+        self.b_stride = np.array([nb[1] * nb[2], nb[2], 1])
+
+    def edge(self, n0, n1):
+        return _edge_id(n0, n1, self.a_stride, self.b_stride, self.base_bb, self.base_ab)
+
+
+def _cut_tetrahedra(axis, turn, inside, values, level, lo, h, grid, faces, edge_ids, points):
+    """The triangles of the tetrahedra around the A-A edges along `axis` whose two B nodes are the
+    `turn`-th pair around it: appended to `faces` (by edge number), with each cut edge's number
+    and point to `edge_ids` and `points`."""
+    a_in, b_in = inside
+    across = [k for k in range(3) if k != axis]
+    span = grid.na.copy()
+    span[axis] -= 1  # A-A edges start at these A nodes
+    e = np.zeros(3, dtype=int)
+    e[axis] = 1
+
+    def window(flags, off):
+        return flags[tuple(slice(off[k], off[k] + span[k]) for k in range(3))]
+
+    o2, o3 = e.copy(), e.copy()  # B index along the edge: its midpoint's, p + 1
+    o2[across] = AROUND[turn]
+    o3[across] = AROUND[(turn + 1) % 4]
+    code = (window(a_in, np.zeros(3, dtype=int)).astype(np.uint8) | window(a_in, e).astype(np.uint8) << 1
+            | window(b_in, o2).astype(np.uint8) << 2 | window(b_in, o3).astype(np.uint8) << 3)
+    cut = (code != 0) & (code != 15)
+    p = np.argwhere(cut)
+    if not len(p):
+        return
+    code = code[cut]
+    nodes = [(0, p), (0, p + e), (1, p + o2), (1, p + o3)]  # (0 = A / 1 = B, indices)
+    # each node's position and field, once for the six edges
+    pos = [_position(kind, idx, lo, h) for kind, idx in nodes]
+    field = [_value(node, *values) - level for node in nodes]
+    # the lattice is translation invariant: one orientation for all tetrahedra of this turn
+    positive = np.linalg.det(np.array([pos[n][0] - pos[0][0] for n in (1, 2, 3)])) > 0
+    tet_ids = np.empty((len(p), 6), dtype=np.int64)
+    for k, (u, v) in enumerate(EDGES):
+        tet_ids[:, k] = grid.edge(nodes[u], nodes[v])
+        fu, fv = field[u], field[v]
+        crossed = (fu > 0) != (fv > 0)
+        pu, pv = pos[u][crossed], pos[v][crossed]
+        # clamped off the nodes: a node exactly at the level would put two vertices on it
+        s = np.clip(fu[crossed] / (fu[crossed] - fv[crossed]), 0.01, 0.99)[:, None]
+        edge_ids.append(tet_ids[crossed, k])
+        points.append(pu + (pv - pu) * s)
+    for c in np.unique(code):
+        rows = code == c
+        for tri in TABLE[c]:
+            faces.append(tet_ids[rows][:, tri if positive else tri[::-1]])
 
 
 def _position(kind, index, lo, h):

@@ -35,7 +35,7 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
 
     `layout` 'spread': an even, irregular spread (see `_spread`; with `depth` (mm) the cells' outer
     ends keep their distance too), each cell oriented by the world Z. 'grid': a lattice grown over
-    the surface (see `_grow`) whose rows follow it, so squares form grids and hexagons tile.
+    the surface (see `lattice`) whose rows follow it, so squares form grids and hexagons tile.
 
     `surface` : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
     """
@@ -45,7 +45,9 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
 
     def cells_of(shp, sz, spec, offset):
         if layout == "grid":
-            c, n, u = _grow(mesh, surface, shp, float(sz), gap, spec, seed + offset)
+            from .lattice import grow
+
+            c, n, u = grow(mesh, surface, shp, float(sz), gap, spec, seed + offset)
         else:
             c, n = _spread(mesh, surface, float(sz) + gap, seed + offset, depth=depth)
             u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
@@ -73,151 +75,8 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
 
 
 def _intersect(a, b):
-    """A selection that holds where both `a` and `b` do (as a callable spec for `_grow`)."""
+    """A selection that holds where both `a` and `b` do (a spec for `lattice.grow`)."""
     return {"all": [x for x in (a, b) if x]}
-
-
-def _grow(mesh, surface, shape, size, gap, spec, seed, max_seeds=64):
-    """A lattice of cell centres grown over the surface from a seed, one step at a time.
-
-    Squares step `size + gap` along two perpendicular directions, hexagons and circles along six
-    directions 60° apart (hexagons by their width across flats plus `gap`, so neighbours face
-    flat to flat). Each new centre is the surface point closest to the step taken in the tangent
-    plane of its parent, and inherits the parent's orientation turned into its own tangent plane
-    (parallel transport): on developable surfaces (a cup, a strap) the rows stay straight. Steps
-    that leave the selection, fold over an edge or come closer than 0.85 steps to a centre are
-    refused; a new seed starts wherever the lattice has not come within 1.5 steps. In a selected
-    region the first lattice is fitted: moved to take one more row or column where there is room,
-    then centred so that its margins match.
-
-    Returns centres (n, 3), normals (n, 3), orientations u (n, 3).
-    """
-    import trimesh
-
-    if shape == "square":
-        step = size + gap
-        dirs = [((1, 0), 0.0), ((0, 1), 90.0), ((-1, 0), 180.0), ((0, -1), 270.0)]
-    else:
-        step = (cellgeom.opening(shape, size) if shape == "hexagon" else size) + gap
-        dirs = [((1, 0), 0.0), ((0, 1), 60.0), ((-1, 1), 120.0), ((-1, 0), 180.0), ((0, -1), 240.0),
-                ((1, -1), 300.0)]
-    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (step / 3.0) ** 2) + 500, seed=seed)
-    dense_n = mesh.face_normals[faces]
-    todo = _selects(spec, dense, dense_n)
-    rad = np.radians([a for _, a in dirs])
-    offsets = np.column_stack([np.cos(rad), np.sin(rad)])      # lattice steps in the (u, v) frame
-    from collections import deque
-
-    from scipy.spatial import cKDTree
-
-    def component(p0, n0, u0, taken):
-        """One lattice grown from p0: (centres, normals, frames, xy (lattice position, mm))."""
-        got = {"c": [p0], "n": [n0], "u": [u0], "xy": [np.zeros(2)]}
-        buckets = {}
-
-        def near(q):
-            key = np.floor(q / step).astype(int)
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    for dz in (-1, 0, 1):
-                        cell = (key[0] + dx, key[1] + dy, key[2] + dz)
-                        for other in buckets.get(cell, []) + taken.get(cell, []):
-                            if np.dot(other - q, other - q) < (0.85 * step) ** 2:
-                                return True
-            return False
-
-        buckets.setdefault(tuple(np.floor(p0 / step).astype(int)), []).append(p0)
-        queue = deque([((0, 0), 0)])
-        seen = {(0, 0)}
-        while queue:
-            (i, j), k = queue.popleft()
-            p, n, u = got["c"][k], got["n"][k], got["u"][k]
-            v = np.cross(n, u)
-            qs, fs = surface.closest(p + step * (offsets[:, :1] * u + offsets[:, 1:] * v))
-            for ((di, dj), _), off, q, f in zip(dirs, offsets, qs, fs):
-                key = (i + di, j + dj)
-                if key in seen:
-                    continue
-                seen.add(key)
-                nq = surface.fn[f]
-                if np.dot(nq, n) < 0.5 or not _selects(spec, q[None, :], nq[None, :])[0] or near(q):
-                    continue
-                uq = u - np.dot(u, nq) * nq
-                norm = np.linalg.norm(uq)
-                if norm < 1e-6:
-                    continue
-                got["c"].append(q)
-                got["n"].append(nq)
-                got["u"].append(uq / norm)
-                got["xy"].append(got["xy"][k] + step * off)
-                buckets.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
-                queue.append((key, len(got["c"]) - 1))
-        return got
-
-    def margins(got):
-        """(low, high) room left between the lattice and the selection's edge along u and v, mm."""
-        c = np.array(got["c"])
-        d, k = cKDTree(c).query(dense[todo], distance_upper_bound=1.5 * step)
-        ok = np.isfinite(d)
-        if not ok.any():
-            return np.zeros(2), np.zeros(2)
-        pts, k = dense[todo][ok], k[ok]
-        rel = pts - c[k]
-        u = np.array(got["u"])[k]
-        v = np.cross(np.array(got["n"])[k], u)
-        xy = np.array(got["xy"])[k] + np.column_stack([np.einsum("ij,ij->i", rel, u), np.einsum("ij,ij->i", rel, v)])
-        lattice = np.array(got["xy"])
-        return lattice.min(axis=0) - xy.min(axis=0), xy.max(axis=0) - lattice.max(axis=0)
-
-    def moved(p0, n0, u0, shift):
-        q, f = surface.closest((p0 + shift[0] * u0 + shift[1] * np.cross(n0, u0))[None, :])
-        nq = surface.fn[f[0]]
-        uq = u0 - np.dot(u0, nq) * nq
-        return q[0], nq, uq / max(np.linalg.norm(uq), 1e-12)
-
-    centres, normals, frames = [], [], []
-    taken = {}
-    for round_ in range(max_seeds):
-        if not todo.any():
-            break
-        idx = np.nonzero(todo)[0]
-        # the first seed: the selected point nearest the selection's centroid; later ones: the
-        # first point not yet covered
-        pick = idx[np.argmin(np.linalg.norm(dense[idx] - dense[idx].mean(axis=0), axis=1))] if not centres else idx[0]
-        seed_p, seed_n = dense[pick], dense_n[pick]
-        seed_u = _frame(seed_n)[0]
-        got = component(seed_p, seed_n, seed_u, taken)
-        if spec and round_ == 0:
-            # fit the lattice to a selected region: slide it to one edge if another row or column
-            # would fit that way, then centre it so that the margins match
-            low, high = margins(got)
-            if np.any(low + high >= step):
-                shift = np.where(low + high >= step, -low + 0.02 * step, 0.0)
-                seed_p, seed_n, seed_u = moved(seed_p, seed_n, seed_u, shift)
-                got = component(seed_p, seed_n, seed_u, taken)
-                low, high = margins(got)
-            shift = np.clip((high - low) / 2.0, -step / 2.0, step / 2.0)
-            if np.any(np.abs(shift) > 0.02 * step):
-                candidate = component(*moved(seed_p, seed_n, seed_u, shift), taken)
-                if len(candidate["c"]) >= len(got["c"]):
-                    got = candidate
-        if len(got["c"]) == 1 and any(np.dot(o - got["c"][0], o - got["c"][0]) < (0.85 * step) ** 2
-                                      for o in centres):
-            todo[pick] = False
-            continue
-        for q, nq, uq in zip(got["c"], got["n"], got["u"]):
-            centres.append(q)
-            normals.append(nq)
-            frames.append(uq)
-            taken.setdefault(tuple(np.floor(q / step).astype(int)), []).append(q)
-        # dense points the lattice now covers are done
-        # (a point within 1.5 steps of a centre is a lattice's edge, not ground to seed again)
-        d, _ = cKDTree(np.array(centres)).query(dense[todo], distance_upper_bound=1.5 * step)
-        todo[np.nonzero(todo)[0][np.isfinite(d)]] = False
-        todo[pick] = False
-    if not centres:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-    return np.array(centres), np.array(normals), np.array(frames)
 
 
 def _selects(spec, points, normals):

@@ -146,54 +146,67 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     lo = mesh.bounds[0] - pad
     counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
     g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
-    # three offsets, each vertex moved onto the exact offset surface (the lattice's linear
-    # interpolation is off by up to a third of the spacing in creases, which would thin the
-    # screens there), then cleaned of voids and crumbs (where parts of a model overlap, the inner
-    # offset also keeps its distance to the buried faces)
     near = None
     if cells is not None:
         from scipy.spatial import cKDTree
 
         tree, radius = cKDTree(np.asarray(cells[0], dtype=np.float64).reshape(-1, 3)), float(cells[1])
         near = lambda x: np.isfinite(tree.query(x, distance_upper_bound=radius)[0])  # noqa: E731
-
-    def offset(level, refine=True, where=None):
-        """(the offset at `level` as a Manifold, its measured points: see _measured)."""
-        # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
-        box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
-        try:
-            solid = to_manifold(g.level_set(level, box))
-        except ValueError as exc:
-            raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
-        # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
-        # within a fiftieth of the spacing (about half the triangles go)
-        mesh_gl = solid.simplify(SIMPLIFY * grid).to_mesh()
-        # an offset farther than a lattice step lies wholly on its side of the model; nearer
-        # ones take each point's side from its closest face
-        side = np.sign(level) if abs(level) > grid else None
-        verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
-                                 directions=True, side=side)
-        faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
-        if refine:
-            verts, faces, dirs = refine_creases(verts, faces, dirs, level,
-                                                lambda x: sd.project(x, level, directions=True, side=side),
-                                                where=where)
-        return _clean(to_manifold((verts, faces))), _measured(verts, faces, dirs)
-
     # the screens thin where M' bulges out between its vertices (over concave regions) and where
     # the inner offset bulges toward M (in concave corners); the outer screen's own surface only
     # strays inward over convex regions, by grid^2 / 8R, so it is left as it is
-    outer, outer_at = offset(-depth, where=near)
-    outer_screen, screen_at = offset(-(depth + screen), refine=False)
-    inner, inner_at = offset(screen)
+    outer, outer_at = _offset(mesh, sd, g, -depth, where=near)
+    outer_screen, screen_at = _offset(mesh, sd, g, -(depth + screen), refine=False)
+    inner, inner_at = _offset(mesh, sd, g, screen)
     wall = outer_screen - inner
     for name, solid in (("outer offset", outer), ("wall", wall)):
         if solid.status() != m3.Error.NoError or solid.is_empty():
             raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
-    # the wall is the outer screen's surface and the inner offset's: each measured once, for its
-    # deviation and its screen (outer screen surface to M' over the cells, inner surface to M)
-    # (unsigned: where parts of a model overlap, a closest face can point the wrong way, and the
-    # offsets' sides are known anyway)
+    dev = _deviation(sd, depth, screen, (outer, outer_at), (outer_screen, screen_at), inner_at, near)
+    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
+
+
+def _offset(mesh, sd, g, level, refine=True, where=None):
+    """The offset of `mesh` at `level` (mm, negative outwards) from the lattice `g` as a Manifold,
+    with its measured points (see `_measured`).
+
+    Each vertex is moved onto the exact offset surface (the lattice's linear interpolation is off
+    by up to a third of the spacing in creases, which would thin the screens there), then the
+    solid is cleaned of voids and crumbs (where parts of a model overlap, the inner offset also
+    keeps its distance to the buried faces). `where`: a mask of points, the only ones refined.
+    """
+    grid = g.h
+    # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
+    box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
+    try:
+        solid = to_manifold(g.level_set(level, box))
+    except ValueError as exc:
+        raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
+    # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
+    # within a fiftieth of the spacing (about half the triangles go)
+    mesh_gl = solid.simplify(SIMPLIFY * grid).to_mesh()
+    # an offset farther than a lattice step lies wholly on its side of the model; nearer
+    # ones take each point's side from its closest face
+    side = np.sign(level) if abs(level) > grid else None
+    verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
+                             directions=True, side=side)
+    faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
+    if refine:
+        verts, faces, dirs = refine_creases(verts, faces, dirs, level,
+                                            lambda x: sd.project(x, level, directions=True, side=side),
+                                            where=where)
+    return _clean(to_manifold((verts, faces))), _measured(verts, faces, dirs)
+
+
+def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
+    """How far the shell's surfaces stray from their offsets and how thin its screens come out.
+
+    The wall is the outer screen's surface and the inner offset's: each measured once, for its
+    deviation and its screen (outer screen surface to M' over the cells, inner surface to M),
+    unsigned (where parts of a model overlap, a closest face can point the wrong way, and the
+    offsets' sides are known anyway). `outer` and `outer_screen` are (Manifold, measured points).
+    """
+    (outer, outer_at), (outer_screen, screen_at) = outer, outer_screen
     inner_d = sd.unsigned(inner_at[0])
     wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
     dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),
@@ -205,7 +218,7 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
                 for pts, to in ((screen_at[0], outer), (outer_at[0], outer_screen))
                 for pts in [pts if near is None else pts[near(pts)]] if len(pts)]
     dev["screens"] = {"outer": float(min(thinnest, default=screen)), "inner": float(np.nanmin(inner_d))}
-    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
+    return dev
 
 
 def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3, where=None):
