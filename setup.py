@@ -53,7 +53,7 @@ setup(
     },
     entry_points={
         "octoprint.plugin": ["magnetophoretic = octoprint_magnetophoretic",
-                             "magnetophoretic_prusaslicer = octoprint_magnetophoretic.prusa_plugin"],
+                             "magnetophoretic_prusaslicer = octoprint_magnetophoretic.slicers.prusa_plugin"],
         "console_scripts": ["magnetophoretic = octoprint_magnetophoretic.cli:main"],
     },
 )

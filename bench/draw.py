@@ -27,7 +27,7 @@ CACHE = os.path.join(ROOT, ".cache", "bench", "draw")
 
 
 def _slice(design, name):
-    from octoprint_magnetophoretic import slicer
+    from octoprint_magnetophoretic.slicers import cura as slicer
 
     out = os.path.join(CACHE, name + ".gcode")
     if not os.path.exists(out):
@@ -61,7 +61,7 @@ def _design(name):
             with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, \
                     open(model, "wb") as dst:
                 shutil.copyfileobj(src, dst)
-            params = job.check({"model_size": 60, "up": "y"})
+            params = job.check_parameters({"model_size": 60, "up": "y"})
             mesh, repairs = job.load(model, params)
             job.run(mesh, params, os.path.join(CACHE, name), name, repairs=repairs)
     return load_design(path)

@@ -77,7 +77,7 @@ def build(name, out, progress=None):
     mesh = make()
     os.makedirs(out, exist_ok=True)
     mesh.export(os.path.join(out, name + ".model.stl"))
-    params = job.check(raw)
+    params = job.check_parameters(raw)
     return job.run(mesh, params, out, name, progress=progress, model_name=name + ".model.stl")
 
 

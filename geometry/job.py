@@ -85,7 +85,7 @@ def size_bounds(shape, needle_gauge=14):
     return round(lo + 0.005, 2), round(cellgeom.MAX_OPENING / per_mm - 0.005, 2)
 
 
-def check(raw, needle_gauge=14):
+def check_parameters(raw, needle_gauge=14):
     """Typed parameters from `raw` (a mapping; missing keys take defaults).
 
     Raises cells.CellBoundsError naming the parameter, its value and its bounds.

@@ -158,3 +158,27 @@ def _vector(field, value, error):
     if field.kind == "direction" and not any(flat):
         raise error("%s must not be the zero vector" % field.key)
     return flat
+
+
+def flatten(mapping, prefix=""):
+    """Nested dict -> flat dict with dotted keys. Keys already dotted pass through."""
+    flat = {}
+    for key, value in mapping.items():
+        full = prefix + str(key)
+        if isinstance(value, dict):
+            flat.update(flatten(value, full + "."))
+        else:
+            flat[full] = value
+    return flat
+
+
+def nest(flat):
+    """Flat dict with dotted keys -> nested dict (`flatten`'s inverse)."""
+    nested = {}
+    for key, value in flat.items():
+        node = nested
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return nested

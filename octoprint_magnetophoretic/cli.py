@@ -218,7 +218,7 @@ def _design(args):
         raw[key] = field.off if value is None and field.off != "never" else value
     raw["region"] = raw["region"] or "all"
     raw["dump_tray"] = not args.no_dump_tray
-    params = job.check(raw, needle_gauge=args.injector_needle_gauge)
+    params = job.check_parameters(raw, needle_gauge=args.injector_needle_gauge)
     say("loading %s" % args.model)
     mesh, repairs = job.load(args.model, params)
     for repair in repairs:
@@ -268,10 +268,9 @@ def _progress(fraction):
 
 
 def _write_json(path, data):
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as handle:
-        json.dump(data, handle, indent=1)
-    os.replace(tmp, path)
+    from geometry.atomic import write_json
+
+    write_json(path, data)
 
 
 def _one_line(exc):

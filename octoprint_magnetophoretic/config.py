@@ -5,6 +5,7 @@ the printer profile's build volume. No Flask here.
 
 import os
 import re
+import threading
 
 from flask_babel import gettext
 
@@ -78,19 +79,32 @@ class Config:
     def __init__(self, settings, profiles):
         self._settings = settings
         self._profiles = profiles
+        self._lock = threading.Lock()
+        self._engine = None
 
     # -- the engine's settings
-    def engine_flat(self):
+    def engine_flat(self, volume=None):
         flat = {}
         for spec in TABLE:
             value = self._settings.get(spec.key.split("."))
             flat[spec.key] = spec.default if value is None else value
-        flat.update(self.profile_volume())
+        flat.update(self.profile_volume() if volume is None else volume)
         return flat
 
     def engine(self):
-        """Validated engine `Settings`, the printer profile's volume included."""
-        return Settings(self.engine_flat())
+        """Validated engine `Settings`, the printer profile's volume included: the same (immutable)
+        object until the settings are saved (`changed`) or the current printer profile's volume
+        is another (a status request used to build and check them three times)."""
+        volume = self.profile_volume()
+        with self._lock:
+            if self._engine is None or self._engine[0] != volume:
+                self._engine = (volume, Settings(self.engine_flat(volume)))
+            return self._engine[1]
+
+    def changed(self):
+        """The stored settings changed: the next `engine` builds them anew."""
+        with self._lock:
+            self._engine = None
 
     def profile(self):
         return self._profiles.get_current_or_default()

@@ -12,9 +12,10 @@ import threading
 
 from flask_babel import gettext
 
+from geometry.atomic import write_json
 from geometry.schema import Field, coerce
 
-from . import injector
+from .engine import panel
 from .engine.settings import SettingsError
 from .engine.text import shown
 from .errors import BadRequest, Conflict
@@ -71,9 +72,7 @@ class InjectorControl:
             pass
 
     def _save(self):
-        with open(self._path + ".tmp", "w", encoding="utf-8") as handle:
-            json.dump({"needle_down": self._state["needle_down"]}, handle)
-        os.replace(self._path + ".tmp", self._path)
+        write_json(self._path, {"needle_down": self._state["needle_down"]}, indent=None)
 
     def _send(self, lines):
         self._printer.commands(lines, tags={self._tag})
@@ -102,26 +101,26 @@ class InjectorControl:
                 problem = self.profile_problem() if on else None
                 if problem:
                     raise Conflict(problem)
-                self._send(injector.mode_on(s) if on else injector.mode_off(s))
+                self._send(panel.mode_on(s) if on else panel.mode_off(s))
                 self._set(injector_mode=on, tool=s["injector.tool"] if on else 0)
             elif command == "needle":
                 down = switch
                 if down == state["needle_down"]:
                     raise Conflict(gettext("The needle is already %(where)s.",
                                            where=gettext("down") if down else gettext("up")))
-                self._send(injector.needle(s, down))
+                self._send(panel.needle(s, down))
                 self._set(needle_down=down)
             elif command in ("prime", "retract", "test_inject"):
                 if not state["injector_mode"]:
                     raise Conflict(gettext("Switch injector mode on first."))
                 if command == "prime":
-                    self._send(injector.dispense(s, volume))
+                    self._send(panel.dispense(s, volume))
                 elif command == "retract":
-                    self._send(injector.dispense(s, -volume))
+                    self._send(panel.dispense(s, -volume))
                 else:
                     if not state["needle_down"]:
                         raise Conflict(gettext("Lower the needle first."))
-                    self._send(injector.test_inject(s, volume))
+                    self._send(panel.test_inject(s, volume))
             return dict(self._state)
 
     # -- print events and serial hooks
@@ -147,7 +146,7 @@ class InjectorControl:
             job = (self._printer.get_current_job() or {}).get("file") or {}
             payload = {"path": job.get("path"), "origin": job.get("origin")}
             if self._is_processed(payload):
-                return injector.print_start(s)
+                return panel.print_start(s)
             if job.get("origin") == "local" and job.get("path") and self._design_for(job["path"]):
                 # ask before hours are spent on a display without liquid: pause (once OctoPrint has
                 # left its "Starting" state, which would undo an earlier pause), the UI asks
@@ -156,13 +155,13 @@ class InjectorControl:
         with self._lock:
             down, tool = self._state["needle_down"], self._state["tool"]
             if script_name == "afterPrintCancelled" and (self.printing_processed or down or tool):
-                lines = injector.safe_stop(s, down, tool)
+                lines = panel.safe_stop(s, down, tool)
                 self._set(needle_down=False, tool=0, injector_mode=False)
                 return lines
             if script_name == "afterPrintPaused" and down:
-                return injector.pause(s, down)
+                return panel.pause(s, down)
             if script_name == "beforePrintResumed" and down:
-                return injector.resume(s, down)
+                return panel.resume(s, down)
         return None
 
     def _hold_unprocessed(self, path, tries=20):

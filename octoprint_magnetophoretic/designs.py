@@ -14,6 +14,7 @@ import tempfile
 import threading
 import zipfile
 
+from geometry.atomic import write_json
 from geometry.bundle import NAME_RULE, DesignError, load_design
 
 _ID = re.compile(NAME_RULE)
@@ -23,11 +24,12 @@ HEAD = 4 << 20
 MAX_BUNDLE = 200 << 20
 
 
-def mesh_names(path):
+def mesh_names(path, head=None):
     """Object names (Cura's ;MESH: lines without NONMESH, PrusaSlicer's object labels) in the first
-    HEAD bytes of a G-code file."""
-    with open(path, "rb") as handle:
-        head = handle.read(HEAD)
+    HEAD bytes of a G-code file (`head`, if read already)."""
+    if head is None:
+        with open(path, "rb") as handle:
+            head = handle.read(HEAD)
     names = []
     for raw in _MESH.findall(head):
         name = raw.decode("utf-8", "replace").strip()
@@ -35,6 +37,14 @@ def mesh_names(path):
         if name != "NONMESH" and base not in names:
             names.append(base)
     return names
+
+
+def store_summary(design):
+    """What the store lists of a design (a geometry.bundle.Design): name, body file, cells, liquid,
+    parameters, whether it has a dump tray."""
+    return {"name": design.name, "body_file": design.body_file, "cells": len(design.cells),
+            "liquid_ml": round(sum(c["volume"] for c in design.cells) / 1000.0, 3),
+            "parameters": design.parameters, "dump_tray": bool(design.dump)}
 
 
 class DesignExists(DesignError):
@@ -48,9 +58,10 @@ class NotOwner(DesignError):
 OWNER_FILE = "owner.json"
 
 
-def check_in_process(design_json, named=None):
-    """Read a stored-to-be bundle whole: (name, body file name), or DesignError. `named(name,
-    body file)` may refuse the design once its record is read, before the solids are built."""
+def read_here(design_json, named=None):
+    """Read a stored-to-be bundle whole in this process: (name, body file name), or DesignError.
+    `named(name, body file)` may refuse the design once its record is read, before the solids
+    are built."""
     design = load_design(design_json)
     if named is not None:
         named(design.name, design.body_file)
@@ -59,13 +70,38 @@ def check_in_process(design_json, named=None):
     return design.name, design.body_file
 
 
-class DesignStore:
-    """`check(design_json, named) -> (name, body file)` reads a bundle before it is stored
-    (default: in this process; the plugin runs it in a worker child with limits), calling
-    `named(name, body file)` as soon as the name is known."""
+class BundleReader:
+    """`read_here` in a worker child in an engine slot (`jobs.runner.Runner`), with the processing
+    limits: what the plugin's store reads an uploaded bundle with."""
 
-    def __init__(self, folder, check=check_in_process):
-        self._check_bundle = check
+    def __init__(self, runner):
+        self._runner = runner
+
+    def __call__(self, design_json, named=None):
+        def progress(msg):
+            if msg.get("stage") == "named" and named is not None:
+                named(str(msg.get("name")), str(msg.get("body_file")))
+
+        result = self._runner.run("read", {"read": design_json}, "read", progress)
+        if result.get("kind") == "busy":
+            from .errors import Busy
+
+            raise Busy(result["error"])
+        if not result.get("ok"):
+            reason = result.get("error") or "it could not be read"
+            if result.get("kind") == "internal":
+                reason = "the bundle could not be read: " + reason
+            raise DesignError(reason)
+        return result["name"], result["body_file"]
+
+
+class DesignStore:
+    """`read(design_json, named) -> (name, body file)` reads a bundle before it is stored
+    (default: in this process; the plugin's is a BundleReader, a worker child with limits),
+    calling `named(name, body file)` as soon as the name is known."""
+
+    def __init__(self, folder, read=read_here):
+        self._read_bundle = read
         self.folder = os.path.join(folder, "designs")
         self._assoc_path = os.path.join(folder, "associations.json")
         self._lock = threading.RLock()
@@ -82,7 +118,7 @@ class DesignStore:
 
     def get(self, design_id):
         """The geometry.bundle.Design with this id, or DesignError."""
-        path = self._json(self._check(design_id))
+        path = self._json(self._valid_id(design_id))
         if not path:
             raise DesignError("there is no design %r" % design_id)
         return load_design(path)
@@ -98,10 +134,7 @@ class DesignStore:
             cached = self._summaries.get(design_id)
             if cached is None or cached[0] != stamp:
                 try:
-                    d = self.get(design_id)
-                    item = {"id": design_id, "name": d.name, "body_file": d.body_file, "cells": len(d.cells),
-                            "liquid_ml": round(sum(c["volume"] for c in d.cells) / 1000.0, 3),
-                            "parameters": d.parameters, "dump_tray": bool(d.dump), "owner": self.owner(design_id)}
+                    item = dict(store_summary(self.get(design_id)), id=design_id, owner=self.owner(design_id))
                 except DesignError as exc:
                     item = {"id": design_id, "error": str(exc)}
                 cached = self._summaries[design_id] = (stamp, item)
@@ -134,37 +167,61 @@ class DesignStore:
                 raise DesignError("a design bundle needs exactly one .design.json file (got %d)" % len(jsons))
             # the slow part, outside the lock: other requests of the store go on meanwhile; who
             # may store it is decided as soon as its name is read, before its solids are built
-            design_id, body_file = self._check_bundle(
+            design_id, body_file = self._read_bundle(
                 os.path.join(tmp, jsons[0]), lambda name, body: self._may_store(name, body, owner, overwrite, admin))
-            with open(os.path.join(tmp, OWNER_FILE), "w", encoding="utf-8") as handle:
-                json.dump({"owner": owner}, handle)
-            with self._lock:
-                target = os.path.join(self.folder, design_id)
-                self._may_store(design_id, body_file, owner, overwrite, admin)  # again: others stored meanwhile
-                old = None
-                if os.path.isdir(target):
-                    old = tempfile.mkdtemp(prefix=".old-", dir=self.folder)
-                    os.replace(target, os.path.join(old, "design"))
-                os.replace(tmp, target)
-                self._summaries.pop(design_id, None)
-            if old:
-                shutil.rmtree(old, ignore_errors=True)
+            self._install(tmp, design_id, body_file, owner, overwrite, admin)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         return design_id
 
-    def add_folder(self, path, owner=None, overwrite=False, admin=False):
-        """Store the bundle whose .design.json is `path` (files beside it)."""
-        design = load_design(path)
-        files = {name: os.path.join(design.folder, name)
-                 for name in (os.path.basename(path), design.body_file, design.cells_file)}
-        return self.add_bundle(files, owner=owner, overwrite=overwrite, admin=admin)
+    def add_proved(self, design_json, stored, owner=None, overwrite=False, admin=False):
+        """Store a bundle this plugin's own child wrote and proved (the editor's generation): its
+        files copied in, no second reading. `stored`: what the child says of it ({"name",
+        "body_file", "cells_file", "summary"}). Ownership as for add_bundle."""
+        design_id, body_file = stored["name"], stored["body_file"]
+        self._may_store(design_id, body_file, owner, overwrite, admin)
+        tmp = tempfile.mkdtemp(prefix=".upload-", dir=self.folder)
+        try:
+            budget = [MAX_BUNDLE]
+            folder = os.path.dirname(design_json)
+            for name in (os.path.basename(design_json), body_file, stored["cells_file"]):
+                _store_file(tmp, name, os.path.join(folder, name), budget)
+            self._install(tmp, design_id, body_file, owner, overwrite, admin, summary=stored.get("summary"))
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return design_id
+
+    def _install(self, tmp, design_id, body_file, owner, overwrite, admin, summary=None):
+        """Move the checked bundle in folder `tmp` in as `design_id` (a design it replaces stays
+        whole until the new one is in place); `summary`: its store_summary, if known already."""
+        with open(os.path.join(tmp, OWNER_FILE), "w", encoding="utf-8") as handle:
+            json.dump({"owner": owner}, handle)
+        with self._lock:
+            target = os.path.join(self.folder, design_id)
+            self._may_store(design_id, body_file, owner, overwrite, admin)  # again: others stored meanwhile
+            old = None
+            if os.path.isdir(target):
+                old = tempfile.mkdtemp(prefix=".old-", dir=self.folder)
+                os.replace(target, os.path.join(old, "design"))
+            os.replace(tmp, target)
+            self._summaries.pop(design_id, None)
+            path = self._json(design_id)
+            if summary is not None and path:
+                self._summaries[design_id] = (os.stat(path).st_mtime_ns,
+                                              dict(summary, id=design_id, owner=owner))
+        if old:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def folder_of(self, design_id):
+        """The folder of a stored design's files."""
+        return os.path.dirname(self.json_path(design_id))
 
     def owner(self, design_id):
         """The user who stored the design, or None (stored before owners were kept, or by the CLI)."""
         try:
-            with open(os.path.join(self.folder, self._check(design_id), OWNER_FILE), "r", encoding="utf-8") as f:
+            with open(os.path.join(self.folder, self._valid_id(design_id), OWNER_FILE), "r", encoding="utf-8") as f:
                 value = json.load(f).get("owner")
             return value if isinstance(value, str) else None
         except (OSError, ValueError, AttributeError):
@@ -196,7 +253,7 @@ class DesignStore:
         """Delete a design (NotOwner unless `user` may change it; the default is the store's own
         caller, who may)."""
         with self._lock:
-            target = os.path.join(self.folder, self._check(design_id))
+            target = os.path.join(self.folder, self._valid_id(design_id))
             if not os.path.isdir(target):
                 raise DesignError("there is no design %r" % design_id)
             self.may_change(design_id, user, admin)
@@ -217,15 +274,16 @@ class DesignStore:
                 assoc[gcode_path] = design_id
             self._save_associations(assoc)
 
-    def match(self, storage_path, disk_path):
-        """(design id, how) for a G-code file: by hand-made association, else by object name.
+    def match(self, storage_path, disk_path, head=None):
+        """(design id, how) for a G-code file: by hand-made association, else by object name
+        (`head`: the file's first HEAD bytes, if read already).
 
         Where designs share a body file name (stored before that was refused) nothing is
         guessed: (None, "ambiguous")."""
         assoc = self._associations()
         if storage_path in assoc and assoc[storage_path] in self.ids():
             return assoc[storage_path], "association"
-        names = mesh_names(disk_path)
+        names = mesh_names(disk_path, head)
         if not names:
             return None, None
         found = [i["id"] for i in self.summary() if i.get("body_file") in names]
@@ -235,13 +293,13 @@ class DesignStore:
 
     def json_path(self, design_id):
         """The .design.json file of a stored design, or DesignError."""
-        path = self._json(self._check(design_id))
+        path = self._json(self._valid_id(design_id))
         if path is None:
             raise DesignError("there is no design %r" % design_id)
         return path
 
     # -- internals
-    def _check(self, design_id):
+    def _valid_id(self, design_id):
         if not isinstance(design_id, str) or not _ID.match(design_id):
             raise DesignError("%r is not a design id" % (design_id,))
         return design_id
@@ -262,10 +320,7 @@ class DesignStore:
             return {}
 
     def _save_associations(self, assoc):
-        tmp = self._assoc_path + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as handle:
-            json.dump(assoc, handle, indent=1)
-        os.replace(tmp, self._assoc_path)
+        write_json(self._assoc_path, assoc)
 
 
 #: What a file of a bundle may be called (a zip's member or an upload's part, without folders).

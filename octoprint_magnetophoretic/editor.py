@@ -12,7 +12,7 @@ import tempfile
 import threading
 import time
 
-from . import children
+from .jobs import children
 #: Longest a preview request may take (the first one loads and repairs the model).
 PREVIEW_TIMEOUT = 120.0
 

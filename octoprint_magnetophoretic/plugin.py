@@ -2,12 +2,14 @@
 
 - `config`: the plugin's settings and the engine's, read in one place; the printer profile's volume.
 - `processing`: uploads and slicing results (the preprocessor hook: the engine runs in a worker
-  child while the upload waits, so "print after upload" starts the processed file), stored files.
+  child while the upload waits, so "print after upload" starts the processed file), stored files,
+  the editor's generated designs; `drawing`: drawings onto stored prints; both in the engine's
+  slots (`jobs.runner`).
 - `control`: the injector's locked state, the manual commands, the serial hooks and print events.
-- `api` / `editor_api`: the HTTP routes (permissions, the one refusal-to-status table).
-- `slicing`: CuraEngine and PrusaSlicer as OctoPrint's slicers (PrusaSlicer's through the second plugin
-  `prusa_plugin`); `designs`: the design store; `editor`: the editor's
-  children.
+- `routes`: the HTTP routes (permissions, the one refusal-to-status table).
+- `slicers`: CuraEngine and PrusaSlicer as OctoPrint's slicers (PrusaSlicer's through the second
+  plugin `slicers.prusa_plugin`); `designs`: the design store; `editor`: the editor's children;
+  `jobs`: the child processes themselves.
 """
 
 
@@ -20,16 +22,18 @@ from octoprint.events import Events
 from geometry.needle import GAUGES
 
 from . import __version__
-from .api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
+from .routes.api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
 from .config import PLUGIN_TABLE, Config, defaults
 from .control import InjectorControl
-from .designs import DesignStore
+from .designs import BundleReader, DesignStore
+from .drawing import Drawing
 from .editor import Editor
-from .editor_api import MODEL_TYPES, EditorApi, public
+from .routes.editor import MODEL_TYPES, EditorApi, public
 from .engine import settings as engine_settings
 from .engine.settings import TABLE, flatten
+from .jobs.runner import Runner
 from .processing import Processor
-from .slicing import CuraSlicer
+from .slicers.plugins import CuraSlicer
 
 
 class MagnetophoreticPlugin(
@@ -44,7 +48,7 @@ class MagnetophoreticPlugin(
     octoprint.plugin.ShutdownPlugin,
 ):
     def __init__(self):
-        self._config = self._store = self._processor = self._control = self._editor = None
+        self._config = self._store = self._processor = self._drawing = self._control = self._editor = None
 
     ##~~ StartupPlugin
 
@@ -53,16 +57,17 @@ class MagnetophoreticPlugin(
         # the moment the server answers is processed, not met by a missing store
         folder = self.get_plugin_data_folder()
         self._config = Config(self._settings, self._printer_profile_manager)
-        # the store reads bundles in a worker child with the processing limits
-        self._store = DesignStore(folder, check=lambda path, named=None: self._processor.check_bundle(path, named))
-        self._processor = Processor(self._config, self._file_manager, self._printer, self._store, folder,
-                                    IDENTIFIER, self._notify, self._message, upload_asked, self._logger,
-                                    in_request=flask.has_request_context)
+        # the engine's slots: processing, reading bundles and drawing, each in a worker child
+        runner = Runner(self._config, folder, in_request=flask.has_request_context)
+        self._store = DesignStore(folder, read=BundleReader(runner))
+        self._processor = Processor(self._config, self._file_manager, self._printer, self._store, runner, folder,
+                                    IDENTIFIER, self._notify, self._message, upload_asked, self._logger)
+        self._drawing = Drawing(self._config, self._file_manager, self._store, runner, self._processor, folder)
         self._control = InjectorControl(self._config, self._printer, folder, "plugin:" + IDENTIFIER,
                                         lambda state: self._message({"type": "state", "state": state}),
                                         self._notify, self._processor.is_processed, self._processor.design_for)
         self._editor = Editor(folder, on_update=lambda job: self._message({"type": "editor_job", "job": public(job)}),
-                              on_finished=self.editor_finished, logger=self._logger,
+                              on_finished=self._processor.store_generated, logger=self._logger,
                               memory=lambda: self._config.memory("editor"))
 
     def on_after_startup(self):
@@ -101,7 +106,10 @@ class MagnetophoreticPlugin(
         if refused:
             self._notify("error", refused)
             return {}
-        return octoprint.plugin.SettingsPlugin.on_settings_save(self, Config.typed(data))
+        try:
+            return octoprint.plugin.SettingsPlugin.on_settings_save(self, Config.typed(data))
+        finally:
+            self._config.changed()
 
     ##~~ TemplatePlugin, AssetPlugin
 

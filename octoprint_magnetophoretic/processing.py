@@ -1,30 +1,30 @@
 """Processing of G-code files in OctoPrint's file storage: uploads and slicing results on their way
 in (the preprocessor hook), stored files on request, and the metadata a processed file carries.
 
-The engine runs in a worker child (`worker`, through `children.run`); at most `ENGINE_SLOTS` run at
-once. No Flask here: refusals are `errors.Refused`.
+The engine runs in a worker child in one of the engine's slots (`jobs.runner`). An upload is read
+once here, as it is copied in (its head kept for the processed mark and the object names); the
+child reads it to scan and to splice. No Flask here: refusals are `errors.Refused`.
 """
 
 import concurrent.futures
 import os
 import re
 import tempfile
-import threading
 import time
 
 from flask_babel import gettext
 from octoprint.filemanager import valid_file_type
 from octoprint.filemanager.util import DiskFileWrapper
 
-from geometry.bundle import DesignError
-
-from . import __version__, children
+from . import __version__
+from .designs import HEAD
 from .engine import mark
-from .errors import BadRequest, Busy, NotFound, Printing, worker_failure
+from .errors import BadRequest, NotFound, Printing, worker_failure
+from .jobs.runner import SLOTS
 
-ENGINE_SLOTS = 2
-#: What a process that died mid-way (power cut, OOM killer) leaves in the data folder.
-LEFTOVER = re.compile(r"^((upload|process)-.*\.gcode(\.mag)?|(engine|check)-\d+\.log)$")
+#: What a process that died mid-way (power cut, OOM killer) leaves in the data folder, removed at
+#: start-up ("check" logs: an older version's name for the "read" job's).
+LEFTOVER = re.compile(r"^((upload|process|draw)-.*\.gcode(\.mag)?|(engine|read|check|draw)-\d+\.log)$")
 TOTALS = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
 
 
@@ -33,25 +33,23 @@ class Processor:
     the browsers; `asked(flag)` says whether the current upload asked to "select" or "print";
     `in_request()` whether this thread is serving an HTTP request (it never waits for a slot)."""
 
-    def __init__(self, config, files, printer, store, folder, identifier, notify, message, asked, logger,
-                 in_request=lambda: False):
+    def __init__(self, config, files, printer, store, runner, folder, identifier, notify, message, asked, logger):
         self._config = config
         self._files = files
         self._printer = printer
         self._store = store
+        self._runner = runner
         self._folder = folder
         self._id = identifier
         self._notify = notify
         self._message = message
         self._asked = asked
-        self._in_request = in_request
         self._logger = logger
-        self._slots = threading.BoundedSemaphore(ENGINE_SLOTS)
         self._own_adds = set()  # paths this plugin is adding itself: never processed again
         self._pending_meta = {}
         self._select_after = {}
         self._deferred = {}  # upload path -> (design, print?, select?): processed once stored
-        self._later = concurrent.futures.ThreadPoolExecutor(ENGINE_SLOTS, thread_name_prefix="magnetophoretic-later")
+        self._later = concurrent.futures.ThreadPoolExecutor(SLOTS, thread_name_prefix="magnetophoretic-later")
         for name in os.listdir(folder):
             if LEFTOVER.match(name):
                 _unlink(os.path.join(folder, name))
@@ -72,21 +70,11 @@ class Processor:
             return file_object
 
     def _preprocess(self, path, file_object, links):
-        fd, original = tempfile.mkstemp(prefix="upload-", suffix=".gcode", dir=self._folder)
-        with os.fdopen(fd, "wb") as out:
-            stream = file_object.stream()
-            try:
-                while True:
-                    chunk = stream.read(1 << 20)
-                    if not chunk:
-                        break
-                    out.write(chunk)
-            finally:
-                stream.close()
+        original, head = self._copy_in(file_object)
         keep = DiskFileWrapper(file_object.filename, original, move=True)
-        if mark.sealed(original):
+        if mark.sealed(original, head[:mark.HEAD]):
             return keep  # already processed: never twice
-        design_id, how = self._store.match(path, original)
+        design_id, how = self._store.match(path, original, head=head)
         if how == "ambiguous":
             self._notify("warning", gettext("%(file)s was stored unprocessed: several designs have its body; "
                                             "associate one and process it", file=path))
@@ -129,6 +117,22 @@ class Processor:
         self._after_processing(target, report, design_id, print_it=self._asked("print"), original=path)
         return keep
 
+    def _copy_in(self, file_object):
+        """Copy an upload's stream to a file of ours: (its path, its first HEAD bytes), so what the
+        preprocessor must know of it (the mark, the object names) needs no second read."""
+        fd, original = tempfile.mkstemp(prefix="upload-", suffix=".gcode", dir=self._folder)
+        head = bytearray()
+        with os.fdopen(fd, "wb") as out:
+            stream = file_object.stream()
+            try:
+                for chunk in iter(lambda: stream.read(1 << 20), b""):
+                    if len(head) < HEAD:
+                        head += chunk[:HEAD - len(head)]
+                    out.write(chunk)
+            finally:
+                stream.close()
+        return original, bytes(head)
+
     # -- stored files
     def process_stored(self, path, design_id=None):
         """Process a stored G-code file with its design (or `design_id`): {"ok", "path", "totals"};
@@ -158,13 +162,19 @@ class Processor:
         self._after_processing(target, result["report"], design_id, print_it=False)
         return {"ok": True, "path": target, "totals": result["report"]["totals"]}
 
-    def add_design_body(self, design):
-        """Put a stored design's body file into the file list (the editor's result)."""
-        target = design.body_file
+    def store_generated(self, job, result):
+        """The editor's generated design (its child wrote and proved it, `result["stored"]`): into
+        the design store without a second reading, and its body into the file list."""
+        stored = result["stored"]
+        design_id = self._store.add_proved(result["design"], stored, owner=job.get("owner"), overwrite=True)
+        target = stored["body_file"]
         if self.is_being_printed(target):
             raise Printing("%s is being printed; it cannot be replaced now" % target)
-        self.add_own(target, DiskFileWrapper(target, os.path.join(design.folder, target), move=False))
-        return target
+        body = os.path.join(self._store.folder_of(design_id), target)
+        self.add_own(target, DiskFileWrapper(target, body, move=False))
+        self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
+                                        name=design_id, cells=stored["summary"]["cells"], file=target))
+        return {"design_id": design_id, "body_path": target, "design": None}
 
     def add_own(self, target, wrapper):
         self._own_adds.add(target)
@@ -274,108 +284,20 @@ class Processor:
             self._printer.select_file(self._files.path_on_disk("local", target), False, False)
 
     # -- the engine in a worker child
-    def _run_engine(self, src, design_json, out, label, wait=False):
-        """Inject `src` into `out` in a worker child: the worker's result message; kind "busy" when
-        every slot is taken (`_take_slot`; `wait`: for as long as it takes, in this plugin's own
-        thread)."""
-        timeout = self._config.get("processing.timeout")
-        if not (self._slots.acquire() if wait else self._take_slot()):
-            return {"ok": False, "kind": "busy", "error": "%d files are being processed; try again shortly" % ENGINE_SLOTS}
-        try:
-            job = {"src": src, "design": design_json, "out": out, "settings": self._config.engine().as_nested()}
+    def _run_engine(self, src, design_json, out, label, wait=None):
+        """Inject `src` into `out` in a worker child in an engine slot: the worker's result message
+        (kind "busy" when no slot was free; `wait`: for as long as it takes, in the plugin's own
+        threads)."""
+        job = {"src": src, "design": design_json, "out": out, "settings": self._config.engine().as_nested()}
 
-            def progress(msg):
-                if "progress" in msg:
-                    self._message({"type": "progress", "path": label, "progress": msg["progress"]})
+        def progress(msg):
+            if "progress" in msg:
+                self._message({"type": "progress", "path": label, "progress": msg["progress"]})
 
-            result = self._child("inject", job, timeout, "engine", progress)
-        finally:
-            self._slots.release()
+        result = self._runner.run("inject", job, "engine", progress, wait=wait)
         if result.get("kind") == "internal" and not result.get("ok"):
             result["error"] = "the engine failed: " + result["error"]
         return result
-
-    def draw(self, path, design_id, picture=None, test_picture=None, text=None, fit=None, append=False,
-             preview=False, cells=False):
-        """A drawing of a picture (one of: a file on disk, a test picture's name, a text) onto the
-        design printed by the stored G-code `path`, stored beside it as <name>.draw.gcode (or, with
-        `append`, the print followed by the drawing, <name>.drawn.gcode): {"ok", "path", "report"}. `preview`:
-        nothing is stored, {"ok", "design", "report"} (+ the cells' "triangles" and "counts" with
-        `cells`)."""
-        if not self._files.file_exists("local", path) or not valid_file_type(path, type="gcode"):
-            raise NotFound("no such G-code file")
-        if design_id is None:
-            design_id, _ = self._store.match(path, self._files.path_on_disk("local", path))
-        if design_id is None or design_id not in self._store.ids():
-            raise BadRequest("no design belongs to %s; name one" % path)
-        folder, name = os.path.split(path)
-        target = os.path.splitext(name)[0] + (".drawn.gcode" if append else ".draw.gcode")
-        target = self._files.join_path("local", folder, target) if folder else target
-        if not preview and self.is_being_printed(target):
-            raise Printing("%s is being printed; it cannot be replaced now" % target)
-        tmp = None
-        if not preview:
-            fd, tmp = tempfile.mkstemp(prefix="draw-", suffix=".gcode", dir=self._folder)
-            os.close(fd)
-        if not self._slots.acquire(timeout=0):
-            _unlink(tmp)
-            raise Busy("%d files are being processed; try again shortly" % ENGINE_SLOTS)
-        try:
-            job = {"design": self._store.json_path(design_id), "gcode": self._files.path_on_disk("local", path),
-                   "out": tmp, "settings": self._config.engine().as_nested(), "picture": picture,
-                   "test_picture": test_picture, "text": text, "fit": fit or {}, "append": bool(append),
-                   "preview": bool(preview), "cells": bool(cells)}
-            result = self._child("draw", job, self._config.get("processing.timeout"), "draw")
-        finally:
-            self._slots.release()
-        if not result.get("ok"):
-            _unlink(tmp)
-            raise worker_failure(result, "the drawing")
-        if preview:
-            return dict(result, design=design_id, path=path)
-        self.add_own(target, DiskFileWrapper(os.path.basename(target), tmp, move=True))
-        return {"ok": True, "path": target, "design": design_id, "report": result["report"]}
-
-    def check_bundle(self, design_json, named=None):
-        """Read a design bundle whole in a worker child with the memory and time limits (the
-        store's check): (name, body file), or DesignError with the reason. `named(name, body
-        file)` is called as soon as the child has read the record, and may raise to refuse the
-        design before its solids are built. Busy when every engine slot is taken (a request
-        never waits for one)."""
-        if not self._take_slot():
-            raise Busy("%d files are being processed; try again shortly" % ENGINE_SLOTS)
-
-        def progress(msg):
-            if msg.get("stage") == "named" and named is not None:
-                named(str(msg.get("name")), str(msg.get("body_file")))
-
-        try:
-            result = self._child("check", {"check": design_json}, self._config.get("processing.timeout"), "check",
-                                 progress)
-        finally:
-            self._slots.release()
-        if not result.get("ok"):
-            reason = result.get("error") or "it could not be read"
-            if result.get("kind") == "internal":
-                reason = "the bundle could not be read: " + reason
-            raise DesignError(reason)
-        return result["name"], result["body_file"]
-
-    def _take_slot(self):
-        """An engine slot: at once or not at all in a request thread (OctoPrint serves requests from
-        a handful of threads: one that waits holds up the job API, pause and cancel); elsewhere
-        (slicing results, the editor's jobs) waiting up to processing.timeout."""
-        if self._in_request():
-            return self._slots.acquire(timeout=0)
-        return self._slots.acquire(timeout=self._config.get("processing.timeout"))
-
-    def _child(self, job_name, job, timeout, what, progress=None):
-        log = os.path.join(self._folder, "%s-%d.log" % (what, threading.get_ident()))
-        try:
-            return children.run(job_name, job, timeout, log,
-                                memory=self._config.memory("processing"), on_progress=progress or (lambda msg: None))
-        finally:
-            _unlink(log)
 
     # -- what a stored file is
     def storage_path(self, path):

@@ -77,7 +77,7 @@ def bunny(tmp_path_factory):
         model = str(folder / "stanford-bunny.obj")
         with gzip.open(os.path.join(ROOT, "samples", "stanford-bunny.obj.gz"), "rb") as src, open(model, "wb") as dst:
             shutil.copyfileobj(src, dst)
-        params = job.check({"model_size": 60, "up": "y"})
+        params = job.check_parameters({"model_size": 60, "up": "y"})
         mesh, repairs = job.load(model, params)
         return job.run(mesh, params, str(folder / "design"), "stanford-bunny", repairs=repairs)[0]
 

@@ -38,7 +38,7 @@ def slice_models(models, out, groups=None, cache=True, **settings):
     values = dict(BASE)
     values.update({k: str(v).lower() if isinstance(v, bool) else str(v) for k, v in settings.items()})
     # the start/end G-code's {tokens} filled in as Cura's front end (and the plugin's slicer) does
-    from octoprint_magnetophoretic.slicer import expand, machine_settings
+    from octoprint_magnetophoretic.slicers.cura import expand, machine_settings
 
     known = dict(machine_settings(defs, "creality_ender3pro"), **values)
     for key in ("machine_start_gcode", "machine_end_gcode"):

@@ -1,10 +1,10 @@
 """The bundled Stanford bunny end to end: designed with the defaults, sliced by the real PrusaSlicer
 (a curved body: cells open at many layers), processed with both planning strategies and replayed by
-the simulator with every invariant of check.check_processed."""
+the simulator with every invariant of verify.verify_processed."""
 
 import pytest
 
-from check import body_path, process
+from verify import body_path, process
 from octoprint_magnetophoretic.engine.settings import Settings
 
 

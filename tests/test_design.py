@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from check import check_processed
+from verify import verify_processed
 from geometry.bundle import load_design, write_design
 from geometry.design import make_design
 from geometry.meshes import to_manifold
@@ -55,7 +55,7 @@ def test_design_to_injected_gcode(curaengine, cup, tmp_path):
     settings = Settings()
     report = inject_file(src, d, settings, out)
     assert report["totals"]["cells_injected"] >= 0.9 * len(cells)
-    check_processed(src, out, path, settings, report)
+    verify_processed(src, out, path, settings, report)
 
 
 def test_out_of_bounds_parameters_are_refused():
@@ -157,17 +157,17 @@ def test_design_parameters_are_checked_with_the_parameter_named():
     from geometry import job
     from geometry.cells import CellBoundsError
 
-    assert job.check({})["cell_size"] == 4.0
+    assert job.check_parameters({})["cell_size"] == 4.0
     for raw, words in (({"cell_size": 8.0}, "6.5"), ({"depth": 6}, "depth"), ({"screen": 0.3}, "screen"),
                        ({"shape": "star"}, "shape"), ({"gap": "wide"}, "gap"), ({"colour": 1}, "colour"),
                        ({"fine_size": 3.0}, "fine region"), ({"fine_region": "+z"}, "fine_size"),
                        ({"region_box": [[0, 0, 0], [-1, 1, 1]]}, "region_box"), ({"cell_size": float("nan")}, "finite")):
         with pytest.raises(CellBoundsError, match=words):
-            job.check(raw)
+            job.check_parameters(raw)
     lo, hi = job.size_bounds("hexagon", 14)
-    job.check({"shape": "hexagon", "cell_size": lo})
-    job.check({"shape": "hexagon", "cell_size": hi})
+    job.check_parameters({"shape": "hexagon", "cell_size": lo})
+    job.check_parameters({"shape": "hexagon", "cell_size": hi})
     with pytest.raises(CellBoundsError):
-        job.check({"shape": "hexagon", "cell_size": lo - 0.02})
-    region, fine = job.selections(job.check({"region": "-y", "fine_size": 3.0, "fine_region": "+z"}))
+        job.check_parameters({"shape": "hexagon", "cell_size": lo - 0.02})
+    region, fine = job.selections(job.check_parameters({"region": "-y", "fine_size": 3.0, "fine_region": "+z"}))
     assert region["direction"] == (0, -1, 0) and fine["size"] == 3.0 and fine["direction"] == (0, 0, 1)

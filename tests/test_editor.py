@@ -168,7 +168,7 @@ def test_generate_stores_the_design_and_the_body_and_offers_downloads(server, sp
     assert len(result["counts"]) == s["cells"]
     # both planning strategies, for the user to choose: fewer or as many stops, each cell over min_fill
     paper, fewest = s["strategies"]["highest"], s["strategies"]["fewest_stops"]
-    assert 1 <= fewest["blocks"] <= paper["blocks"] and fewest["added_s"] <= paper["added_s"]
+    assert 1 <= fewest["blocks"] <= paper["blocks"] and fewest["added_time_s"] <= paper["added_time_s"]
     assert fewest["fill_min"] >= 0.8 - 1e-3 and paper["fill_mean"] >= fewest["fill_mean"]
     assert result["body_path"] == "ball.body.stl" and "ball.body.stl" in _files(server)
     assert "ball" in [d["id"] for d in server.get("/plugin/magnetophoretic/designs").json()["designs"]]

@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from check import process
+from verify import process
 from geometry.bundle import load_design
 from octoprint_magnetophoretic.engine import inject_file
 from octoprint_magnetophoretic.engine.registration import RegistrationError

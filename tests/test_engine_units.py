@@ -227,7 +227,7 @@ def test_the_writer_refuses_what_it_cannot_write_safely():
 # -- one set of parts for blocks, the panel and the estimate --------------------------------------
 
 def test_the_panel_injects_with_the_lines_a_block_uses():
-    from octoprint_magnetophoretic import injector
+    from octoprint_magnetophoretic.engine import panel as injector
 
     s = Settings()
     lines, _ = render_block(_block([_target(3, 100.0, 100.0, 45.5, z=5.8)]), STATES["absolute E"], _plan(), s)

@@ -214,10 +214,10 @@ def test_hostile_gcode_text_is_quoted_on_one_line_in_messages(tmp_path):
 
 
 def test_a_cells_file_that_unpacks_to_gigabytes_is_refused(tmp_path, monkeypatch):
-    from geometry import bundle
+    from geometry import threemf
 
     folder = _sample_copy(tmp_path)
-    monkeypatch.setattr(bundle, "MAX_3MF_MODEL", 1 << 20)  # the same check, at a size a test can afford
+    monkeypatch.setattr(threemf, "MAX_3MF_MODEL", 1 << 20)  # the same check, at a size a test can afford
     with zipfile.ZipFile(folder / "panel.cells.3mf", "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("3D/3dmodel.model", b"<model>" + b" " * (8 << 20) + b"</model>")
     with pytest.raises(DesignError, match="unpacks to more than"):
@@ -250,7 +250,7 @@ def test_a_cells_file_reads_the_same_however_it_is_written(tmp_path):
     name) is read by the XML parser into the same cells, and the comment's vertex is not one."""
     from xml.dom import minidom
 
-    from geometry.bundle import _parse_canonical, read_3mf
+    from geometry.threemf import _parse_canonical, read_3mf
 
     folder = _sample_copy(tmp_path)
     path = folder / "panel.cells.3mf"

@@ -1,6 +1,6 @@
 """The injector's G-code outside blocks: injector mode, manual moves, safe stop."""
 
-from octoprint_magnetophoretic import injector
+from octoprint_magnetophoretic.engine import panel as injector
 from octoprint_magnetophoretic.engine.settings import Settings
 
 

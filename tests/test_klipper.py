@@ -9,9 +9,9 @@ import os
 
 import pytest
 
-from check import body_path, check_processed
+from verify import body_path, verify_processed
 from geometry.bundle import load_design
-from octoprint_magnetophoretic import injector
+from octoprint_magnetophoretic.engine import panel as injector
 from octoprint_magnetophoretic.engine import inject_file
 from octoprint_magnetophoretic.engine.settings import Settings, SettingsError
 from test_engine_e2e import VARIANTS
@@ -29,7 +29,7 @@ def _both(src, design_path, folder, klippy, name):
         out = outs[flavor] = os.path.join(str(folder), "%s.%s.gcode" % (name, flavor))
         r = inject_file(src, load_design(design_path), settings, out)
         if flavor == "klipper":
-            check_processed(src, out, design_path, settings, r)
+            verify_processed(src, out, design_path, settings, r)
             report = r
     return report, dict(zip(outs, klippy.problems_of(list(outs.values()))))
 
@@ -68,7 +68,7 @@ def test_prusaslicer_panel_with_refills_runs_on_klipper(prusaslicer, klippy, pan
     settings = Settings({"firmware.flavor": "klipper", "syringe.capacity_ml": 3.0, "syringe.initial_ml": 1.0})
     out = str(tmp_path / "refill.gcode")
     report = inject_file(src, load_design(design), settings, out)
-    result = check_processed(src, out, design, settings, report)
+    result = verify_processed(src, out, design, settings, report)
     assert report["totals"]["refills"] >= 1 and result.refills == report["totals"]["refills"]
     assert klippy.problems(out) == {}
 

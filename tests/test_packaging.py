@@ -27,7 +27,7 @@ def test_wheel_holds_the_plugin_and_its_assets(tmp_path):
         assert path in names, path
     assert "magnetophoretic = octoprint_magnetophoretic" in entry_points
     # PrusaSlicer's SlicerPlugin is a second plugin (OctoPrint takes one slicer per plugin)
-    assert "magnetophoretic_prusaslicer = octoprint_magnetophoretic.prusa_plugin" in entry_points
+    assert "magnetophoretic_prusaslicer = octoprint_magnetophoretic.slicers.prusa_plugin" in entry_points
     assert "magnetophoretic = octoprint_magnetophoretic.cli:main" in entry_points
 
 

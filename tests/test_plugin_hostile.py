@@ -311,7 +311,7 @@ def _kill_preview(server):
                 ppid = int([line.split()[1] for line in f if line.startswith("PPid:")][0])
         except (OSError, IndexError, ValueError):
             continue
-        if ppid == server.proc.pid and b"octoprint_magnetophoretic.worker" in cmd and b"serve" in cmd:
+        if ppid == server.proc.pid and b"octoprint_magnetophoretic.jobs.worker" in cmd and b"serve" in cmd:
             os.kill(int(pid), signal.SIGKILL)
             time.sleep(0.3)
 

@@ -212,7 +212,7 @@ def _slice_in_octoprint(ready, small_design, slicer_name, gcode):
 def test_slicing_in_octoprint_processes_the_result(ready, small_design):
     text = _slice_in_octoprint(ready, small_design, "magnetophoretic_cura", "sliced.gcode")
     # the paper's adjustment: infill at 55 % of the machine's default print speed
-    from octoprint_magnetophoretic import slicer
+    from octoprint_magnetophoretic.slicers import cura as slicer
 
     speed = slicer.machine_speed(slicer.find_definitions(), "creality_ender3pro") * 0.55 * 60  # 50 mm/s * 55 %
     feeds = {float(f) for f in re.findall(r"^G1 F([\d.]+) X[-\d.]+ Y[-\d.]+ E", text, re.M)}

@@ -7,7 +7,7 @@ import re
 import pytest
 import trimesh
 
-from check import body_path, process
+from verify import body_path, process
 from geometry.bundle import load_design
 from octoprint_magnetophoretic.engine import inject_file, scan, sections
 from octoprint_magnetophoretic.engine.registration import RegistrationError

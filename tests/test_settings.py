@@ -69,13 +69,13 @@ def test_one_coercion_for_settings_and_design_parameters():
 
     assert all(isinstance(row, Field) for row in TABLE + PLUGIN_TABLE + job.PARAMETERS)
     with pytest.raises(CellBoundsError, match="dump_tray must be true or false"):
-        job.check({"dump_tray": "flase"})
+        job.check_parameters({"dump_tray": "flase"})
     with pytest.raises(SettingsError, match="injector.no_move_tool_change must be true or false"):
         Settings({"injector.no_move_tool_change": "flase"})
-    assert job.check({"dump_tray": "no"})["dump_tray"] is False
+    assert job.check_parameters({"dump_tray": "no"})["dump_tray"] is False
     assert Settings({"injector.no_move_tool_change": "no"})["injector.no_move_tool_change"] is False
     for bad in ("nan", float("inf"), True):
         with pytest.raises(CellBoundsError):
-            job.check({"gap": bad})
+            job.check_parameters({"gap": bad})
         with pytest.raises(SettingsError):
             Settings({"brush.x": bad})

@@ -91,8 +91,8 @@ def test_showcase_bundles_are_closed_and_injectable(built):
 @pytest.mark.parametrize("slicer", ["cura", "prusaslicer"])
 def test_showcase_designs_print_from_both_slicers(built, request, tmp_path, slicer):
     """Each showcase body sliced for real (CuraEngine; PrusaSlicer with its objects labelled),
-    processed, and replayed by the simulator with every invariant of check.check_processed."""
-    from check import check_processed
+    processed, and replayed by the simulator with every invariant of verify.verify_processed."""
+    from verify import verify_processed
     from octoprint_magnetophoretic.engine import inject_file
     from octoprint_magnetophoretic.engine.settings import Settings
 
@@ -102,5 +102,5 @@ def test_showcase_designs_print_from_both_slicers(built, request, tmp_path, slic
         out = str(tmp_path / ("%s.mag.gcode" % name))
         design_path = os.path.join(d.folder, d.name + ".design.json")
         report = inject_file(src, load_design(design_path), Settings(), out)
-        check_processed(src, out, design_path, Settings(), report)
+        verify_processed(src, out, design_path, Settings(), report)
         assert report["totals"]["cells_injected"] >= 0.95 * len(d.cells), (name, report["totals"])

@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from check import check_processed
+from verify import verify_processed
 from geometry.bundle import load_design
 from marlin_sim import SimError
 from octoprint_magnetophoretic.engine import inject_file
@@ -58,9 +58,9 @@ def test_sabotage_is_caught(processed, tmp_path, case):
     pattern, repl = CASES[case]
     broken = _broken(tmp_path, text, pattern, repl)
     with pytest.raises((SimError, AssertionError)):
-        check_processed(src, broken, design, Settings(), report)
+        verify_processed(src, broken, design, Settings(), report)
 
 
 def test_good_output_passes(processed):
     design, src, out, report, _ = processed
-    check_processed(src, out, design, Settings(), report)
+    verify_processed(src, out, design, Settings(), report)

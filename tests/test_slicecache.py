@@ -4,7 +4,7 @@ fresh slice byte for byte, and any change of model, name or setting is a slice o
 import shutil
 
 import slicecache
-from check import body_path
+from verify import body_path
 
 
 def test_a_cached_cura_slice_is_the_fresh_slice(curaengine, panel_factory, tmp_path):

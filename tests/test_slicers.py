@@ -7,8 +7,9 @@ import re
 
 import pytest
 
-from check import body_path, process
-from octoprint_magnetophoretic import prusaslicer, slicer
+from verify import body_path, process
+from octoprint_magnetophoretic.slicers import cura as slicer
+from octoprint_magnetophoretic.slicers import prusaslicer
 
 ENDER = {"volume": {"width": 235, "depth": 235, "height": 250, "origin": "lowerleft"},
          "extruder": {"nozzleDiameter": 0.4}}

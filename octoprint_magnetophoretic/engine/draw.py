@@ -1,6 +1,8 @@
 """The printer draws a picture: a magnet on the print head visits every cell that turns dark.
 
-Planning (`plan_drawing`) and writing (`render_drawing`) are apart, as for injections. The part is
+Planning (`plan_drawing`, here) and writing (`render_drawing`, the magnet's part `parts.magnet`)
+are apart, as for injections; the print's extent and the cells' surface points come from
+`geometry.reach`. The part is
 still on the bed where it was printed (the registration of its G-code gives where); the magnet's
 face is at `magnet.offset_*` from the nozzle tip and faces `magnet.direction`. A dark cell is
 drawn by bringing the face to `working_distance` from the cell's outer surface along the
@@ -11,18 +13,18 @@ a side magnet its extent along the direction) by `clearance`.
 Units: mm, mm/s, ms; positions in printer coordinates.
 """
 
-import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
 
 from geometry import picture
+from geometry.atomic import replacing
 from geometry.picture import PictureError  # noqa: F401 (this module's API)
+from geometry.reach import cell_axes, extent_field, surface_points
 from geometry.schema import N_, Field, coerce_rows
 
 from . import mark
-from .writer import MARK, RenderError, num
+from .parts.magnet import NOZZLE_RADIUS, render_drawing  # noqa: F401 (render_drawing: this module's API)
 
 #: How a picture is fit onto the cells (the CLI's options and the plugin's /draw fields).
 FIT = (
@@ -39,8 +41,6 @@ FIT = (
     Field("shift_v", 0.0, "float", -1000.0, 1000.0, "mm", help="the picture moved up", step=1.0,
           label=N_("Move up"), hint=N_("As seen from the magnet")),
 )
-GRID = 0.5            # the print's height fields, mm per cell
-NOZZLE_RADIUS = 1.0   # the part of the head around the nozzle tip that must clear the print, mm
 
 
 class DrawError(ValueError):
@@ -53,128 +53,6 @@ def check_fit(values, error=ValueError):
     got = coerce_rows(FIT, values, error)
     return {"threshold": got["threshold"], "dither": got["dither"], "scale": got["scale"], "rotate": got["rotate"],
             "shift": (got["shift_u"], got["shift_v"])}
-
-
-@dataclass
-class Field2D:
-    """The print's extent along one direction: for each (u, v) grid cell the largest `value` of the
-    print's surface there (for "down": its height), -inf where there is none. Conservative: each
-    (small) triangle's highest value over every grid cell its footprint touches."""
-
-    lo: np.ndarray      # (2,) u, v of grid cell (0, 0)'s corner
-    values: np.ndarray  # (nu, nv) float
-
-    def max_near(self, uv, radius):
-        """The largest value within `radius` of (u, v) (a square window), -inf for none."""
-        i0, j0 = np.floor((np.asarray(uv) - radius - self.lo) / GRID).astype(int)
-        i1, j1 = np.floor((np.asarray(uv) + radius - self.lo) / GRID).astype(int)
-        nu, nv = self.values.shape
-        i0, j0, i1, j1 = max(i0, 0), max(j0, 0), min(i1, nu - 1), min(j1, nv - 1)
-        if i0 > i1 or j0 > j1:
-            return -math.inf
-        return float(self.values[i0:i1 + 1, j0:j1 + 1].max())
-
-
-def extent_field(triangles, direction):
-    """Field2D of (m, 3, 3) print-frame triangles seen along `direction` (value: -p·d, how far the
-    print comes towards a viewer looking that way; for "down" its height). Each triangle is
-    sampled at the grid points inside it and along its edges (walls seen edge-on), then every
-    grid cell takes the largest value of its neighbours too, so the field errs on the high side."""
-    from scipy.ndimage import maximum_filter
-
-    d, u, v = picture.view_axes(direction)
-    tri = np.asarray(triangles, dtype=float).reshape(-1, 3, 3)
-    uv = np.stack([tri @ u, tri @ v], axis=-1)                # (m, 3, 2)
-    w = tri @ -d                                              # (m, 3)
-    lo = uv.reshape(-1, 2).min(axis=0) - 2 * GRID
-    hi = uv.reshape(-1, 2).max(axis=0) + 2 * GRID
-    shape = tuple(np.ceil((hi - lo) / GRID).astype(int) + 1)
-    grid = np.full(shape, -np.inf)
-    # edges: points every half grid cell, each the value interpolated along the edge
-    for a, b in ((0, 1), (1, 2), (2, 0)):
-        length = np.linalg.norm(uv[:, b] - uv[:, a], axis=1)
-        n = np.maximum(1, np.ceil(length / (GRID / 2)).astype(int))
-        idx = np.repeat(np.arange(len(tri)), n + 1)
-        t = (np.arange(len(idx)) - np.repeat(np.cumsum(n + 1) - (n + 1), n + 1)) / np.repeat(n, n + 1)
-        p = uv[idx, a] + (uv[idx, b] - uv[idx, a]) * t[:, None]
-        val = w[idx, a] + (w[idx, b] - w[idx, a]) * t
-        ij = np.floor((p - lo) / GRID).astype(int)
-        np.maximum.at(grid, (ij[:, 0], ij[:, 1]), val)
-    # insides: the grid points in each triangle's box, barycentric
-    i0 = np.floor((uv.min(axis=1) - lo) / GRID).astype(int)
-    i1 = np.floor((uv.max(axis=1) - lo) / GRID).astype(int)
-    counts = (i1[:, 0] - i0[:, 0] + 1) * (i1[:, 1] - i0[:, 1] + 1)
-    for chunk in np.array_split(np.arange(len(tri)), max(1, int(counts.sum() // 2_000_000) + 1)):
-        c = counts[chunk]
-        idx = np.repeat(chunk, c)
-        k = np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
-        width = (i1[idx, 1] - i0[idx, 1] + 1)
-        gi, gj = i0[idx, 0] + k // width, i0[idx, 1] + k % width
-        pu, pv = lo[0] + (gi + 0.5) * GRID, lo[1] + (gj + 0.5) * GRID
-        (x0, y0), (x1, y1), (x2, y2) = (uv[idx, 0].T, uv[idx, 1].T, uv[idx, 2].T)
-        den = (y1 - y2) * (x0 - x2) + (x2 - x1) * (y0 - y2)
-        safe = np.where(np.abs(den) > 1e-12, den, 1.0)
-        l0 = ((y1 - y2) * (pu - x2) + (x2 - x1) * (pv - y2)) / safe
-        l1 = ((y2 - y0) * (pu - x2) + (x0 - x2) * (pv - y2)) / safe
-        l2 = 1.0 - l0 - l1
-        inside = (np.abs(den) > 1e-12) & (l0 >= -1e-9) & (l1 >= -1e-9) & (l2 >= -1e-9)
-        val = l0 * w[idx, 0] + l1 * w[idx, 1] + l2 * w[idx, 2]
-        np.maximum.at(grid, (gi[inside], gj[inside]), val[inside])
-    return Field2D(lo, maximum_filter(grid, size=3, mode="constant", cval=-np.inf))
-
-
-def ray_distances(origin, direction, triangles):
-    """(k,) sorted distances t > 0 at which the ray origin + t * direction crosses `triangles`
-    ((m, 3, 3); Möller–Trumbore over all of them)."""
-    v0, e1, e2 = triangles[:, 0], triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]
-    p = np.cross(direction, e2)
-    det = np.einsum("ij,ij->i", e1, p)
-    ok = np.abs(det) > 1e-12
-    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
-    tv = origin - v0
-    a = np.einsum("ij,ij->i", tv, p) * inv
-    q = np.cross(tv, e1)
-    b = (q @ direction) * inv
-    t = np.einsum("ij,ij->i", e2, q) * inv
-    hit = ok & (a >= -1e-9) & (b >= -1e-9) & (a + b <= 1 + 1e-9) & (t > 1e-6)
-    t = np.sort(t[hit])
-    # a ray through an edge or a vertex meets each triangle there: one crossing
-    return t[np.concatenate([[True], np.diff(t) > 1e-6])] if len(t) else t
-
-
-def cell_axes(design):
-    """(n, 3) unit outward axis of each cell (design.cells order); +Z for a cell without one."""
-    axes = np.array([c["axis"] if c.get("axis") is not None else (0.0, 0.0, 1.0) for c in design.cells], dtype=float)
-    return axes / np.maximum(np.linalg.norm(axes, axis=1), 1e-12)[:, None]
-
-
-def surface_points(design, offset):
-    """(n, 3) the outer surface point of each cell (design.cells order) in the print frame: where a
-    ray from the cell's centre along its axis leaves the body (its second crossing: the cavity's
-    ceiling, then the screen's outside); the centre pushed out by depth/2 + screen if it misses."""
-    from scipy.spatial import cKDTree
-
-    tri = np.asarray(design.body_triangles(), dtype=float).reshape(-1, 3, 3)
-    centres = np.array([c["centre"] for c in design.cells], dtype=float)
-    axes = cell_axes(design)
-    p = design.parameters or {}
-    depth, screen = float(p.get("depth", 3.0)), float(p.get("screen", 0.6))
-    out = centres + axes * (depth / 2.0 + screen)
-    reach = depth + 2 * screen + 2.0
-    centroid = tri.mean(axis=1)
-    size = np.linalg.norm(tri - centroid[:, None, :], axis=2).max(axis=1) if len(tri) else np.zeros(0)
-    # small triangles found near each cell by their centres; the few large ones always tried
-    small = size <= 2.0
-    big = tri[~small]
-    tri_small = tri[small]
-    tree = cKDTree(centroid[small]) if small.any() else None
-    for i in range(len(centres)):
-        near = tri_small[tree.query_ball_point(centres[i], reach + 2.0)] if tree is not None else tri_small
-        t = ray_distances(centres[i], axes[i], np.concatenate([near, big]) if len(big) else near)
-        t = t[t < reach]
-        if len(t) >= 2:
-            out[i] = centres[i] + axes[i] * t[1]
-    return out + np.asarray(offset, dtype=float)
 
 
 @dataclass
@@ -202,7 +80,7 @@ class Drawing:
     direction: str
     offset: np.ndarray
     top: float                   # the print's highest point, mm
-    height: object = None        # Field2D of the print's height
+    height: object = None        # reach.Field2D of the print's height
     path: np.ndarray = None      # (n, 3) the magnet face's positions, printer frame, as rendered
 
     def summary(self):
@@ -301,144 +179,6 @@ def _order(dark, surfaces, u, v):
     return [p.id for p in order_cells(pts, start)]
 
 
-class _Path:
-    """G0 lines of the nozzle, each checked: the nozzle and the face inside the volume, the face
-    farther than `reach` from every light cell, except the cell being drawn."""
-
-    def __init__(self, s, drawing, volume):
-        from scipy.spatial import cKDTree
-
-        self.s = s
-        self.lines = []
-        self.seconds = 0.0
-        self.pos = None
-        self.o = np.array([s["magnet.offset_x"], s["magnet.offset_y"], s["magnet.offset_z"]])
-        self.volume = volume
-        self.points = []  # the nozzle at each move's end
-        light = [p.surface for p in drawing.pixels if not p.on]
-        self.light = cKDTree(np.array(light)) if light else None
-
-    def move(self, nozzle, speed):
-        nozzle = np.asarray(nozzle, dtype=float)
-        lo, hi = self.volume
-        if not all(a - 1e-6 <= x <= b + 1e-6 for x, a, b in zip(nozzle, lo, hi)):
-            raise RenderError("the drawing would move the nozzle to X%s Y%s Z%s, outside the printer's volume"
-                              % tuple(num(c, 1) for c in nozzle))
-        if self.pos is not None and self.light is not None:
-            length = float(np.linalg.norm(nozzle - self.pos))
-            for t in np.linspace(0.0, 1.0, max(2, int(length / 0.25) + 2)):
-                face = self.pos + (nozzle - self.pos) * t + self.o
-                near = self.light.query_ball_point(face, self.s["magnet.reach"])
-                if near:
-                    raise RenderError("the drawing would pass the magnet within reach of a light cell")
-        words = ["G0"] + ["%s%s" % (a, num(c)) for a, c, old in zip("XYZ", nozzle, self.pos if self.pos is not None
-                                                                   else (None,) * 3)
-                          if old is None or abs(c - old) > 1e-9]
-        if len(words) > 1:
-            dist = float(np.linalg.norm(nozzle - self.pos)) if self.pos is not None else 0.0
-            self.lines.append(" ".join(words) + " F%s" % num(speed * 60.0, 1))
-            self.seconds += dist / speed
-            self.points.append(nozzle)
-        self.pos = nozzle
-
-
-def _clear(path, drawing, s, a, b, level):
-    """Whether the nozzle may go from above `a` to above `b` at height `level` without the
-    nozzle or the magnet coming closer to the print than the clearance plus the reach."""
-    if drawing.direction != "down" or drawing.height is None:
-        return False
-    a = np.array([a[0], a[1], level])
-    b = np.array([b[0], b[1], level])
-    gap = s["magnet.clearance"] + s["magnet.reach"]
-    r = s["magnet.diameter"] / 2.0
-    for t in np.linspace(0.0, 1.0, max(2, int(np.linalg.norm(b - a) / GRID) + 2)):
-        p = a + (b - a) * t
-        face = p + path.o
-        if drawing.height.max_near(p[:2], NOZZLE_RADIUS) > p[2] - s["magnet.clearance"]:
-            return False
-        if drawing.height.max_near(face[:2], r) > face[2] - gap + 1e-9:
-            return False
-    return True
-
-
-def render_drawing(drawing, settings, standalone=True, design_name="design"):
-    """G-code lines (str) of the drawing and its duration, s; `drawing.path` gets the face's path.
-    Standalone: hotend off and cooled, homing per `magnet.home`, then the cells; otherwise only
-    the part that goes before a print's end G-code (the caller keeps the print's state around it)."""
-    s = settings
-    volume = settings.volume
-    d = picture.view_axes(drawing.direction)[0]
-    path = _Path(s, drawing, volume)
-    w = path.lines
-    reach, clear = s["magnet.reach"], s["magnet.clearance"]
-    fast, slow = s["magnet.travel_speed"], s["magnet.approach_speed"]
-    summary = drawing.summary()
-    w.append("%s DRAW design=%s direction=%s dark=%d drawn=%d unreachable_dark=%d"
-             % (MARK, design_name, drawing.direction, summary["dark"], summary["drawn"], summary["dark_unreachable"]))
-    # the magnet loses strength for good when hot: the hotend off and cooled first
-    w.append("M104 S0")
-    w.append("M140 S%s" % num(s["magnet.bed_temp"], 0))
-    hot = num(s["magnet.max_hotend_temp"], 0)
-    if s.klipper:
-        w.append("TEMPERATURE_WAIT SENSOR=extruder MAXIMUM=%s" % hot)
-    else:
-        w.append("M109 R%s ; wait until the hotend has cooled" % hot)
-    w.append("G90")
-    # above everything: the highest point of the print, the magnet hanging below the nozzle, reach
-    safe = drawing.top + clear + reach + max(0.0, -s["magnet.offset_z"]) + s["magnet.diameter"]
-    lo, hi = volume
-    if safe > hi[2]:
-        raise RenderError("the print is too tall for the magnet to pass above it (Z %s mm)" % num(safe, 1))
-    if standalone:
-        w.append("G91")
-        w.append("G0 Z%s F600 ; clear of the print before homing" % num(clear + reach, 1))
-        w.append("G90")
-        if s["magnet.home"] == "xy":
-            w.append("G28 X Y")
-        elif s["magnet.home"] == "xyz":
-            w.append("G28")
-    w.append("G0 Z%s F600" % num(safe))
-    path.pos = None
-    for line in s["magnet.on_gcode"].splitlines():
-        if line.strip():
-            w.append(line.strip())
-    by_id = {p.id: p for p in drawing.pixels}
-    for cid in drawing.order:
-        p = by_id[cid]
-        face = p.surface - d * p.standoff
-        nozzle = face - path.o
-        away = nozzle - d * (reach + clear)
-        high = np.array([away[0], away[1], max(safe, away[2])])
-        if path.pos is None:
-            w.append("G0 X%s Y%s F%s" % (num(high[0]), num(high[1]), num(fast * 60.0, 1)))
-            path.pos = high
-            path.points.append(high)
-        else:
-            level = max(path.pos[2], away[2])
-            if _clear(path, drawing, s, path.pos, away, level):
-                # the next cell is near and nothing stands between: across at the higher of the two
-                path.move([path.pos[0], path.pos[1], level], slow)
-                path.move([away[0], away[1], level], fast)
-            else:
-                path.move([path.pos[0], path.pos[1], max(safe, path.pos[2])], slow)
-                path.move(high, fast)
-        w.append("%s PIXEL cell=%d x=%s y=%s z=%s standoff=%s" % (MARK, cid, num(p.surface[0]), num(p.surface[1]),
-                                                                  num(p.surface[2]), num(p.standoff)))
-        path.move(away, slow)
-        path.move(nozzle, slow)
-        w.append("G4 P%d" % s["magnet.dwell_ms"])
-        path.seconds += s["magnet.dwell_ms"] / 1000.0
-        path.move(away, slow)
-    if path.pos is not None:
-        path.move([path.pos[0], path.pos[1], safe], slow)
-    for line in s["magnet.off_gcode"].splitlines():
-        if line.strip():
-            w.append(line.strip())
-    w.append("%s DRAW_END" % MARK)
-    drawing.path = np.array(path.points).reshape(-1, 3) + path.o
-    return w, path.seconds
-
-
 def registration_offset(gcode_path, design, settings):
     """Where the design stands in the printer frame (print = design + offset) from the G-code it was
     printed from (as sliced or as processed)."""
@@ -487,23 +227,21 @@ def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **
     import shutil
 
     drawing, lines, seconds = _drawing_of(design, darkness, settings, gcode_path, fit)
-    tmp = out_path + ".part"
-    try:
+    text = ("\n".join(lines) + "\n").encode("ascii")
+    with replacing(out_path, binary=True) as out:
         if append:
-            was_sealed = mark.sealed(gcode_path)
-            shutil.copyfile(gcode_path, tmp)
-            with open(tmp, "rb") as f:
-                f.seek(max(0, os.path.getsize(tmp) - 2))
-                ending = b"" if f.read().endswith(b"\n") else b"\n"
-            with open(tmp, "ab") as f:
-                f.write(ending + ("\n".join(lines) + "\n").encode("ascii"))
-            if was_sealed:  # the engine's print with the engine's drawing: sealed anew, never a file it did not seal
-                mark.seal(tmp)
+            with open(gcode_path, "rb") as src:
+                head = src.read(mark.HEAD)
+                src.seek(0)
+                shutil.copyfileobj(src, out)
+            out.seek(max(0, out.tell() - 1))
+            if out.read(1) != b"\n":
+                out.write(b"\n")
+            out.write(text)
+            where = mark.span(head)
+            if where is not None and mark.sealed(gcode_path):
+                # the engine's print with the engine's drawing: sealed anew, never a file it did not seal
+                mark.reseal(out, where)
         else:
-            with open(tmp, "w", encoding="ascii", newline="\n") as f:
-                f.write("\n".join(lines) + "\n")
-        os.replace(tmp, out_path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+            out.write(text)
     return drawing_report(drawing, seconds)

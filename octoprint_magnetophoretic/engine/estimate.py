@@ -75,4 +75,14 @@ def figures(tops, volumes_ul, layer_height, settings, xy=None):
     purge_ml = blocks * settings["syringe.purge_ul"] / 1000.0
     return {"blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
             "mixture_g": {k: round(v, 1) for k, v in mixture.grams(cell_ml + purge_ml).items()},
-            "added_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy))}
+            "added_time_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy), 1)}
+
+
+def strategy(blocks, seconds, fills, settings):
+    """One planning strategy's figures, as the report of a processed file and the editor both give
+    them: its `blocks` (count), the time they add (`seconds`), the liquid purged before them (ml)
+    and the cells' fill (`fills`: fractions of each cell's volume below its injection)."""
+    return {"blocks": blocks, "added_time_s": round(seconds, 1),
+            "purge_ml": round(blocks * settings["syringe.purge_ul"] / 1000.0, 3),
+            "fill_min": round(min(fills), 4) if fills else None, "fill_max": round(max(fills), 4) if fills else None,
+            "fill_mean": round(sum(fills) / len(fills), 4) if fills else None}

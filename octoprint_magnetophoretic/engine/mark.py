@@ -37,16 +37,21 @@ def span(head):
 
 def digest(path, where):
     """The SHA-256 (hex) of the file at `path` with the bytes [start, end) of `where` as zeros."""
+    with open(path, "rb") as handle:
+        return _digest(handle, where)
+
+
+def _digest(handle, where):
     start, end = where
     h = hashlib.sha256()
-    with open(path, "rb") as handle:
-        pos = 0
-        for chunk in iter(lambda: handle.read(_CHUNK), b""):
-            lo, hi = max(start - pos, 0), min(end - pos, len(chunk))
-            if lo < hi:
-                chunk = chunk[:lo] + b"0" * (hi - lo) + chunk[hi:]
-            h.update(chunk)
-            pos += len(chunk)
+    handle.seek(0)
+    pos = 0
+    for chunk in iter(lambda: handle.read(_CHUNK), b""):
+        lo, hi = max(start - pos, 0), min(end - pos, len(chunk))
+        if lo < hi:
+            chunk = chunk[:lo] + b"0" * (hi - lo) + chunk[hi:]
+        h.update(chunk)
+        pos += len(chunk)
     return h.hexdigest()
 
 
@@ -71,6 +76,15 @@ def seal(path):
         handle.seek(where[0])
         handle.write(value)
     return True
+
+
+def reseal(handle, where):
+    """Put the digest of the open, readable and writable file `handle` into its mark line at
+    `where` (`span`) once everything is written (a drawing appended to a sealed print)."""
+    handle.flush()
+    value = _digest(handle, where).encode("ascii")
+    handle.seek(where[0])
+    handle.write(value)
 
 
 def seal_at(handle, offset, hasher):

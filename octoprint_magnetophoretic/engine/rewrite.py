@@ -7,10 +7,11 @@ an error never leaves a partial file and never touches the input.
 
 import hashlib
 import os
-import tempfile
+from geometry.atomic import replacing
 
 from .. import __version__
 from . import mark, mixture
+from .estimate import strategy
 from .plan import make_plan
 from .render import RenderError, render_block, render_header
 from .scan import scan_file
@@ -79,11 +80,7 @@ def _strategies(plan, added, settings):
 
 
 def _summary(blocks, seconds, settings):
-    fills = [c.fill for b in blocks for c in b.cells]
-    return {"blocks": len(blocks), "added_time_s": round(seconds, 1),
-            "purge_ml": round(len(blocks) * settings["syringe.purge_ul"] / 1000.0, 3),
-            "fill_min": round(min(fills), 4) if fills else None, "fill_max": round(max(fills), 4) if fills else None,
-            "fill_mean": round(sum(fills) / len(fills), 4) if fills else None}
+    return strategy(len(blocks), seconds, [c.fill for b in blocks for c in b.cells], settings)
 
 
 def _encode(lines, ending):
@@ -94,37 +91,24 @@ def _splice(src, dst, inserts, progress, seal=None):
     """Copy `src` to `dst`, adding bytes at the given offsets [(offset, bytes)] (sorted). `seal`:
     the output's offset of the processed mark's digest (mark.py), filled in from what was written."""
     inserts = sorted(inserts, key=lambda item: item[0])
-    folder = os.path.dirname(os.path.abspath(dst))
-    fd, tmp = tempfile.mkstemp(prefix=".magnetophoretic-", suffix=".part", dir=folder)
     hasher = hashlib.sha256() if seal is not None else None
-    try:
-        size = os.path.getsize(src)
-        with open(src, "rb") as inp, os.fdopen(fd, "w+b") as out:
-            write = out.write if hasher is None else (lambda data: (hasher.update(data), out.write(data)))
-            pos = 0
-            for offset, data in inserts + [(size, b"")]:
-                remaining = offset - pos
-                while remaining > 0:
-                    chunk = inp.read(min(COPY_CHUNK, remaining))
-                    if not chunk:
-                        raise IOError("the input file changed while it was processed")
-                    write(chunk)
-                    remaining -= len(chunk)
-                pos = offset
-                write(data)
-                progress(pos / max(size, 1))
-            if hasher is not None:
-                mark.seal_at(out, seal, hasher)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; the output is an ordinary file
-        os.replace(tmp, dst)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    size = os.path.getsize(src)
+    with open(src, "rb") as inp, replacing(dst, binary=True) as out:
+        write = out.write if hasher is None else (lambda data: (hasher.update(data), out.write(data)))
+        pos = 0
+        for offset, data in inserts + [(size, b"")]:
+            remaining = offset - pos
+            while remaining > 0:
+                chunk = inp.read(min(COPY_CHUNK, remaining))
+                if not chunk:
+                    raise IOError("the input file changed while it was processed")
+                write(chunk)
+                remaining -= len(chunk)
+            pos = offset
+            write(data)
+            progress(pos / max(size, 1))
+        if hasher is not None:
+            mark.seal_at(out, seal, hasher)
 
 
 def _report(gcode_path, design, settings, scan, plan, blocks, added, grams):

@@ -12,6 +12,7 @@ import re
 
 from geometry.schema import N_, Field
 from geometry.schema import coerce as coerce_field
+from geometry.schema import flatten, nest  # noqa: F401 (this module's API: settings are dotted keys)
 
 from .text import shown
 
@@ -251,7 +252,7 @@ class Settings:
     def __init__(self, values=None):
         merged = {s.key: s.default for s in TABLE}
         for key, value in (values or {}).items():
-            merged[key] = _coerce(key, value)
+            merged[key] = coerce(key, value)
         _cross_check(merged)
         self._values = merged
 
@@ -327,29 +328,6 @@ class Settings:
         return 1000.0 * self["syringe.firmware_steps_per_unit"] / self["syringe.steps_per_ml"]
 
 
-def flatten(mapping, prefix=""):
-    """Nested dict -> flat dict with dotted keys. Keys already dotted pass through."""
-    flat = {}
-    for key, value in mapping.items():
-        full = prefix + str(key)
-        if isinstance(value, dict):
-            flat.update(flatten(value, full + "."))
-        else:
-            flat[full] = value
-    return flat
-
-
-def nest(flat):
-    nested = {}
-    for key, value in flat.items():
-        node = nested
-        parts = key.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-        node[parts[-1]] = value
-    return nested
-
-
 def load_file(path):
     """Settings from a YAML or JSON file (same keys as the plugin's settings)."""
     with open(path, "r", encoding="utf-8") as handle:
@@ -372,10 +350,6 @@ def load_file(path):
 
 def coerce(key, value):
     """`value` as the type of setting `key`, within its bounds, or SettingsError."""
-    return _coerce(key, value)
-
-
-def _coerce(key, value):
     spec = BY_KEY.get(key)
     if spec is None:
         close = [k for k in BY_KEY if k.split(".")[-1] == key.split(".")[-1]]

@@ -130,8 +130,8 @@ $(function () {
             var h = s.strategies && s.strategies.highest, f = s.strategies && s.strategies.fewest_stops;
             if (h && f) {  // the two planning strategies, for the setting Planning > Injection layers
                 text += " " + format(self.msg("strategies"), {
-                    hblocks: h.blocks, hmin: Math.round(h.added_s / 60), hml: h.purge_ml.toFixed(2),
-                    hfill: Math.round(100 * (h.fill_mean || 0)), fblocks: f.blocks, fmin: Math.round(f.added_s / 60),
+                    hblocks: h.blocks, hmin: Math.round(h.added_time_s / 60), hml: h.purge_ml.toFixed(2),
+                    hfill: Math.round(100 * (h.fill_mean || 0)), fblocks: f.blocks, fmin: Math.round(f.added_time_s / 60),
                     fml: f.purge_ml.toFixed(2), ffill: Math.round(100 * (f.fill_mean || 0))});
             }
             return text;

@@ -13,7 +13,7 @@ import subprocess
 
 from geometry.schema import Field, coerce, plain_value
 
-from . import children
+from ..jobs import children
 
 #: Where Cura's printer definitions are looked for (Debian's cura package, or ./dev's copy).
 DEFINITION_DIRS = (

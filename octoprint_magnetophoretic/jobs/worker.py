@@ -1,15 +1,16 @@
 """The plugin's worker child: every piece of heavy or native work (manifold3d, shapely, trimesh)
 runs here, so a crash or running out of memory ends this process, never the OctoPrint server.
 
-    python -m octoprint_magnetophoretic.worker inject | check | generate   # one job, then exit
-    python -m octoprint_magnetophoretic.worker serve                       # editor previews, kept alive
+    python -m octoprint_magnetophoretic.jobs.worker inject | read | draw | generate   # one job, then exit
+    python -m octoprint_magnetophoretic.jobs.worker serve                       # editor previews, kept alive
 
 A one-shot job reads one JSON object on stdin and writes JSON lines on stdout: progress
 ({"progress": 0..1} and/or {"stage"}), then one result with "ok". `serve` answers one JSON line per
 request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one table of kinds.
 
 - inject {"src", "design", "out", "settings"} -> {"ok", "report"}
-- check {"check": DESIGN_JSON} -> {"ok", "name", "body_file"}: a bundle read whole before it is stored
+- read {"read": DESIGN_JSON} -> {"ok", "name", "body_file"}: a bundle read whole before it is stored
+  (its name said first, {"stage": "named", ...}, so the store can refuse it before the slow part)
 - draw {"design", "gcode", "out", "settings", "picture" | "test_picture" | "text", "fit", "append"} -> {"ok",
   "report"}: the magnet's drawing of a picture onto a printed design (engine.draw); with "preview"
   nothing is written (no "out") and, with "cells", the cells' triangles come along for the view
@@ -33,10 +34,10 @@ def _kinds():
 
     from geometry.picture import PictureError
 
-    from .engine import ForeignGcode, GcodeError
-    from .engine.draw import DrawError
-    from .engine.render import RenderError
-    from .engine.settings import SettingsError
+    from ..engine import ForeignGcode, GcodeError
+    from ..engine.draw import DrawError
+    from ..engine.render import RenderError
+    from ..engine.settings import SettingsError
 
     return ((ForeignGcode, "foreign"), (GcodeError, "gcode"), (RenderError, "gcode"), (CellBoundsError, "bounds"),
             (ModelError, "model"), (DesignError, "design"), (SettingsError, "settings"), (PictureError, "picture"),
@@ -65,8 +66,8 @@ def reply(exc, req=None):
 def inject(job, say):
     from geometry.bundle import load_design
 
-    from .engine import inject_file
-    from .engine.settings import Settings
+    from ..engine import inject_file
+    from ..engine.settings import Settings
 
     last = [0.0]
 
@@ -80,10 +81,10 @@ def inject(job, say):
     return {"ok": True, "report": inject_file(job["src"], design, settings, job["out"], progress=progress)}
 
 
-def check(job, say):
+def read(job, say):
     from geometry.bundle import load_design
 
-    design = load_design(job["check"])
+    design = load_design(job["read"])
     # the name first: the store refuses a design the user may not store before the slow part
     say({"stage": "named", "name": design.name, "body_file": design.body_file})
     design.cell_solids()  # proves the cells file is complete and closed
@@ -95,21 +96,21 @@ def draw(job, say):
     from geometry import picture
     from geometry.bundle import load_design
 
-    from .engine.draw import draw_file
-    from .engine.settings import Settings
+    from ..engine.draw import draw_file
+    from ..engine.settings import Settings
 
     settings = Settings.from_mapping(job.get("settings") or {})
     design = load_design(job["design"])
     say({"stage": "picture"})
     darkness = picture.darkness_of(image=job.get("picture"), test_picture=job.get("test_picture"), text=job.get("text"))
-    from .engine.draw import check_fit
+    from ..engine.draw import check_fit
 
     fit = job.get("fit") or {}
     shift = fit.get("shift") or (0.0, 0.0)
     fit = check_fit(dict(fit, shift_u=shift[0], shift_v=shift[1]))  # the job's numbers checked again
     if job.get("preview"):
-        from .editor_worker import b64, cell_triangles
-        from .engine.draw import preview_file
+        from .editor import b64, cell_triangles
+        from ..engine.draw import preview_file
 
         answer = {"ok": True, "report": preview_file(design, darkness, settings, job["gcode"], **fit)}
         if job.get("cells"):  # the cells' shapes, for a view that does not have this design
@@ -125,9 +126,9 @@ def one_shot(name):
     try:
         job = json.loads(sys.stdin.read())
         if name == "generate":
-            from .editor_worker import generate as run
+            from .editor import generate as run
         else:
-            run = {"inject": inject, "check": check, "draw": draw}[name]
+            run = {"inject": inject, "read": read, "draw": draw}[name]
         emit(run(job, emit))
         return 0
     except Exception as exc:  # every failure is reported, never raised into OctoPrint
@@ -139,12 +140,12 @@ def one_shot(name):
 def main(argv):
     name = argv[1] if len(argv) > 1 else ""
     if name == "serve":
-        from .editor_worker import serve
+        from .editor import serve
 
         return serve()
-    if name in ("inject", "check", "generate", "draw"):
+    if name in ("inject", "read", "generate", "draw"):
         return one_shot(name)
-    sys.stderr.write("usage: python -m octoprint_magnetophoretic.worker inject|check|generate|draw|serve\n")
+    sys.stderr.write("usage: python -m octoprint_magnetophoretic.jobs.worker inject|read|generate|draw|serve\n")
     return 2
 
 

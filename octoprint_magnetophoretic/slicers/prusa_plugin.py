@@ -5,7 +5,7 @@ implementation is `slicing.PrusaSlicer`; the main plugin keeps its settings and 
 result like any upload).
 """
 
-from . import __version__
+from .. import __version__
 
 __plugin_name__ = "Magnetophoretic PrusaSlicer"
 __plugin_version__ = __version__
@@ -14,6 +14,6 @@ __plugin_pythoncompat__ = ">=3.9,<4"
 
 
 def __plugin_load__():
-    from .slicing import PrusaSlicer
+    from .plugins import PrusaSlicer
 
     globals()["__plugin_implementation__"] = PrusaSlicer()

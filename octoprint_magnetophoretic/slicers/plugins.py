@@ -13,7 +13,8 @@ import tempfile
 
 import octoprint.plugin
 
-from . import prusaslicer, slicer
+from . import cura as slicer
+from . import prusaslicer
 
 SLICER = "magnetophoretic_cura"
 PRUSA_SLICER = "magnetophoretic_prusaslicer"

@@ -3,7 +3,7 @@
 first; nothing a request names is used before `Processor.storage_path` or the store checked it.
 
 `Api` is a mixin of the plugin class (OctoPrint finds routes on the plugin object); it reaches
-the plugin's parts as `self._config`, `_store`, `_processor` and `_control`.
+the plugin's parts as `self._config`, `_store`, `_processor`, `_drawing` and `_control`.
 """
 
 import functools
@@ -23,10 +23,10 @@ from geometry.picture import MAX_BYTES as MAX_PICTURE
 from geometry.picture import TEST_PICTURES, PictureError, check_text
 from geometry.schema import Field, coerce_rows
 
-from . import __version__
-from .designs import DesignExists, NotOwner
-from .editor import EditorBusy, EditorError
-from .errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TimedOut, TooLarge, Unavailable
+from .. import __version__
+from ..designs import DesignExists, NotOwner
+from ..editor import EditorBusy, EditorError
+from ..errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TimedOut, TooLarge, Unavailable
 
 IDENTIFIER = "magnetophoretic"
 MAX_UPLOAD = 200 << 20
@@ -283,7 +283,7 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
             test = None
         elif picture is None and test not in TEST_PICTURES:
             raise BadRequest("send a picture, a text, or test_picture one of %s" % ", ".join(TEST_PICTURES))
-        from .engine.draw import check_fit
+        from ..engine.draw import check_fit
 
         fit = check_fit({k: values.get(k) for k in ("threshold", "dither", "scale", "rotate", "shift_u", "shift_v")},
                         BadRequest)
@@ -292,7 +292,7 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
             raise NotFound("no such design")
         switches = coerce_rows(DRAW_SWITCHES, values, BadRequest)
         path = self._processor.storage_path(values.get("path"))
-        return flask.jsonify(self._processor.draw(path, design, picture=picture, test_picture=None if picture else test,
+        return flask.jsonify(self._drawing.draw(path, design, picture=picture, test_picture=None if picture else test,
                                                   text=None if picture else text, fit=fit, **switches))
 
     @octoprint.plugin.BlueprintPlugin.route("/designs", methods=["GET"])

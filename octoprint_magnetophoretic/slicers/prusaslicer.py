@@ -13,7 +13,7 @@ import subprocess
 
 from geometry.schema import Field, coerce, plain_value
 
-from . import children
+from ..jobs import children
 
 #: A profile's own keys, one row each (the rest of PrusaSlicer's settings go in "extra").
 ROWS = (

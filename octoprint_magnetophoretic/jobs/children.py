@@ -11,7 +11,7 @@ import subprocess
 import sys
 import threading
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 #: Children run at a lower priority: their numpy and KD searches use every core, and a print's
@@ -20,7 +20,7 @@ NICE = 10
 
 
 #: The one child entry point (`worker`): every job of the plugin runs as `python -m WORKER <job>`.
-WORKER = "octoprint_magnetophoretic.worker"
+WORKER = "octoprint_magnetophoretic.jobs.worker"
 
 #: The variables that set the BLAS libraries' thread counts (OpenBLAS, OpenMP, MKL).
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")

@@ -4,8 +4,8 @@ written by the same parts as the blocks (`engine.parts`) with the head's positio
 lifts are relative and no ;MAGNETOPHORETIC marks are written).
 """
 
-from .engine.parts import fork, syringe
-from .engine.writer import Writer
+from .parts import fork, syringe
+from .writer import Writer
 
 
 def _run(settings, *phases):

@@ -26,7 +26,7 @@ def hardware(settings):
 
 
 def process(src, design_path, folder, settings=None):
-    """Inject `src` for the design into `folder`/out.mag.gcode and check it all (check_processed):
+    """Inject `src` for the design into `folder`/out.mag.gcode and check it all (verify_processed):
     (report, output path)."""
     import os
 
@@ -36,7 +36,7 @@ def process(src, design_path, folder, settings=None):
     settings = settings or Settings()
     out = os.path.join(str(folder), "out.mag.gcode")
     report = inject_file(src, load_design(design_path), settings, out)
-    check_processed(src, out, design_path, settings, report)
+    verify_processed(src, out, design_path, settings, report)
     return report, out
 
 
@@ -48,7 +48,7 @@ def body_path(design_path):
     return os.path.join(design.folder, design.body_file)
 
 
-def check_processed(src, out, design_path, settings, report):
+def verify_processed(src, out, design_path, settings, report):
     """Assert everything a user relies on for one processed file; return the simulator result."""
     with open(src, "rb") as f:
         original = f.read().decode("utf-8")

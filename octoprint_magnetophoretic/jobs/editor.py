@@ -19,6 +19,7 @@ import sys
 import numpy as np
 
 from .children import emit
+from ..designs import store_summary
 
 #: Share of the generation time each stage takes on the bunny (for the progress bar).
 STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
@@ -62,7 +63,7 @@ class Session:
     def model(self, req):
         from geometry import job, load
 
-        params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
+        params = job.check_parameters(req.get("params"), needle_gauge=req.get("gauge", 14))
         path = req["path"]
         max_faces = int(req.get("max_faces") or load.MAX_FACES)
         _check_file(path, max_faces)
@@ -102,8 +103,8 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     from geometry.preview import STATUSES
     from geometry.preview import preview as outlines
 
-    from .engine.estimate import figures as estimate
-    from .engine.settings import Settings
+    from ..engine.estimate import figures as estimate
+    from ..engine.settings import Settings
 
     region, fine = job.selections(params)
     od = needle.outer_diameter(params["needle_gauge"])
@@ -122,15 +123,13 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
 
 
 def _strategy(chosen, layer_height, settings):
-    """Blocks, added time, purge and fill of one choice of layers ({cell id: Injection})."""
-    from .engine.estimate import figures
+    """The figures of one choice of layers ({cell id: Injection}), as a processed file's report has them."""
+    from ..engine.estimate import added_seconds, groups, strategy
 
     picks = list(chosen.values())
-    out = figures([i.z for i in picks], [i.volume for i in picks], layer_height, settings, xy=[(i.x, i.y) for i in picks])
-    fills = [i.fill for i in picks]
-    out.update(fill_min=round(min(fills), 3) if fills else None, fill_mean=round(sum(fills) / len(fills), 3) if fills
-               else None)
-    return out
+    tops = [i.z for i in picks]
+    seconds = added_seconds(tops, [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks])
+    return strategy(len(groups(tops, layer_height)), seconds, [i.fill for i in picks], settings)
 
 
 def serve():
@@ -152,7 +151,7 @@ def serve():
     return 0
 
 
-def check(design, summary, layer_height, gauge, settings):
+def outlook(design, summary, layer_height, gauge, settings):
     """What each cell of a generated `design` will be, injectable with the needle at the slicer's
     layers or not, and what both planning strategies would give there: ([cell record], (n, 3)
     triangle corners of the cells in the model's frame, where the editor draws it, [corners per
@@ -160,7 +159,7 @@ def check(design, summary, layer_height, gauge, settings):
     from geometry import needle
     from geometry.injection import injection_windows, printed_layers
 
-    from .engine.plan import fewest_stops
+    from ..engine.plan import fewest_stops
 
     solids = design.cell_solids()
     layers = printed_layers(0.0, float(design.body_bounds[1][2]), layer_height)
@@ -201,14 +200,14 @@ def generate(req, say):
     from geometry import job, load
     from geometry.bundle import load_design
 
-    from .engine.settings import Settings
+    from ..engine.settings import Settings
 
     shares = dict(STAGES)
 
     def stage(name):
         say({"stage": name, "progress": shares.get(name.split()[0], None)})
 
-    params = job.check(req.get("params"), needle_gauge=req.get("gauge", 14))
+    params = job.check_parameters(req.get("params"), needle_gauge=req.get("gauge", 14))
     max_faces = int(req.get("max_faces") or load.MAX_FACES)
     _check_file(req["path"], max_faces)
     stage("load")
@@ -216,8 +215,13 @@ def generate(req, say):
     path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=stage,
                             model_name=req.get("model_name"))
     stage("check")
+    # the bundle read back as any reader of it will, and proved here, once: the body and every
+    # cell read as closed solids (what the design store asks of an uploaded bundle)
     design = load_design(path)
-    cells, flat, counts = check(design, summary, float(req.get("layer_height") or 0.2), params["needle_gauge"],
-                                Settings.from_mapping(req.get("settings") or {}))
+    design.body_solid()
+    cells, flat, counts = outlook(design, summary, float(req.get("layer_height") or 0.2), params["needle_gauge"],
+                                  Settings.from_mapping(req.get("settings") or {}))
     return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": b64(flat, "<f4"),
-            "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist()}
+            "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist(),
+            "stored": {"name": design.name, "body_file": design.body_file, "cells_file": design.cells_file,
+                       "summary": store_summary(design)}}

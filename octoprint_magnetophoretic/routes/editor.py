@@ -9,7 +9,6 @@ import zipfile
 
 import flask
 import octoprint.plugin
-from flask_babel import gettext
 from octoprint.access.permissions import Permissions
 
 from geometry import cells as cellgeom
@@ -18,12 +17,12 @@ from geometry import needle
 from geometry.bundle import DesignError, safe_name
 from geometry.picture import TEST_PICTURES
 
-from . import slicer
+from ..slicers import cura as slicer
 from .api import json_object, replies, user_name
-from .engine.draw import FIT
-from .errors import BadRequest, NotFound
-from .processing import TOTALS
-from .slicing import SLICER
+from ..engine.draw import FIT
+from ..errors import BadRequest, NotFound
+from ..processing import TOTALS
+from ..slicers.plugins import SLICER
 
 #: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).
 MODEL_TYPES = ("stl", "obj", "3mf", "ply")
@@ -169,15 +168,6 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             raise BadRequest("%s is not a model file (%s)" % (storage, ", ".join(MODEL_TYPES)))
         return storage, self._file_manager.path_on_disk("local", storage)
 
-    def editor_finished(self, job, result):
-        """Store a generated design: the bundle in the design store, the body in the file list."""
-        design_id = self._store.add_folder(result["design"], owner=job.get("owner"), overwrite=True)
-        design = self._store.get(design_id)
-        target = self._processor.add_design_body(design)
-        self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
-                                        name=design_id, cells=len(design.cells), file=target))
-        return {"design_id": design_id, "body_path": target, "design": None}
-
 
 def _row(p):
     """A schema row as the editor's fields read it (editor_fields.js)."""
@@ -190,7 +180,7 @@ def _params(raw, gauge):
     if raw is not None and not isinstance(raw, dict):
         raise BadRequest("params must be an object")
     try:
-        return design_job.check(raw or {}, needle_gauge=gauge)
+        return design_job.check_parameters(raw or {}, needle_gauge=gauge)
     except ValueError as exc:
         if isinstance(exc, cellgeom.CellBoundsError):
             raise
