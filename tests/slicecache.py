@@ -123,15 +123,15 @@ def cached(key, out, run):
 
 
 def prusaslicer_facts(path):
-    """What two PrusaSlicer 2.5 slices of the same model and options share: the configuration
-    block, the layers' heights, the object labels, the filament used; and the time estimate (s),
-    which varies with the loops' order."""
+    """What two PrusaSlicer 2.5 slices of the same model and options share exactly: the
+    configuration block, the layers' heights, the object labels; and what varies a little with the
+    loops' order: {"seconds": the time estimate, "filament_mm": the filament used}."""
     with open(path, "rb") as f:
         data = f.read()
     config = data[data.rindex(b"; prusaslicer_config = begin"):]
     heights = re.findall(rb"^;Z:([\d.]+)$", data, re.M)
     labels = sorted(set(re.findall(rb"^; printing object ([^\n]*)$", data, re.M)))
-    filament = re.search(rb"^; filament used \[mm\] = ([\d.]+)$", data, re.M).group(1)
+    filament = float(re.search(rb"^; filament used \[mm\] = ([\d.]+)$", data, re.M).group(1))
     t = re.search(rb"^; estimated printing time \(normal mode\) = (?:(\d+)h )?(?:(\d+)m )?(\d+)s$", data, re.M)
     seconds = sum(int(v or 0) * k for v, k in zip(t.groups(), (3600, 60, 1)))
-    return {"config": config, "heights": heights, "labels": labels, "filament": filament}, seconds
+    return {"config": config, "heights": heights, "labels": labels}, {"seconds": seconds, "filament_mm": filament}

@@ -32,9 +32,11 @@ def test_a_cached_prusaslicer_slice_is_a_fresh_slice(prusaslicer, panel_factory,
     body = body_path(panel_factory(shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6))
     cached = prusaslicer.slice_models([body], str(tmp_path / "cached.gcode"))
     fresh = prusaslicer.slice_models([body], str(tmp_path / "fresh.gcode"), cache=False)
-    (facts, seconds), (fresh_facts, fresh_seconds) = map(slicecache.prusaslicer_facts, (cached, fresh))
+    (facts, varies), (fresh_facts, fresh_varies) = map(slicecache.prusaslicer_facts, (cached, fresh))
     assert facts == fresh_facts and facts["labels"] == [b"panel.body.stl id:0 copy 0"]
-    assert abs(seconds - fresh_seconds) <= 0.02 * fresh_seconds
+    # (seen here: 2442.52 and 2442.53 mm of filament for the same slice)
+    assert abs(varies["seconds"] - fresh_varies["seconds"]) <= 0.02 * fresh_varies["seconds"]
+    assert abs(varies["filament_mm"] - fresh_varies["filament_mm"]) <= 0.001 * fresh_varies["filament_mm"]
     # the object is named after its file: a renamed copy of the same bytes is a slice of its own
     renamed = str(tmp_path / "renamed.body.stl")
     shutil.copyfile(body, renamed)
