@@ -30,6 +30,8 @@ PLUGIN_TABLE = (
     Setting("editor.max_faces", 3000000, "int", 1000, 20000000, "triangles"),
     Setting("editor.timeout", 1800, "float", 30, 14400, "s"),
     Setting("editor.memory_mb", 2048, "int", 0, 65536, "MB"),
+    # the calibration wizard was finished (OctoPrint shows it on first run until then)
+    Setting("calibration.done", False, "bool"),
 )
 PLUGIN_BY_KEY = {s.key: s for s in PLUGIN_TABLE}
 #: Settings of the injector hardware: only users with the HARDWARE permission change them.

@@ -15,7 +15,7 @@ from flask_babel import gettext
 from geometry.atomic import write_json
 from geometry.schema import Field, coerce
 
-from .engine import panel
+from .engine import panel, plan
 from .engine.settings import SettingsError
 from .engine.text import shown
 from .errors import BadRequest, Conflict
@@ -122,6 +122,11 @@ class InjectorControl:
                         raise Conflict(gettext("Lower the needle first."))
                     self._send(panel.test_inject(s, volume))
             return dict(self._state)
+
+    def needle_moved(self, down):
+        """The needle was lowered or raised by lines another part of the plugin sent (the
+        calibration's fork moves, at heights it knows)."""
+        self._set(needle_down=bool(down))
 
     # -- print events and serial hooks
     def on_print_started(self, payload):
@@ -248,7 +253,7 @@ class InjectorControl:
             settings = self._config.engine()
         except SettingsError as exc:
             return str(exc)
-        outside = settings.outside_volume()
+        outside = plan.outside_volume(settings)
         if not outside:
             return None
         (x0, y0, _), (x1, y1, _) = settings.volume

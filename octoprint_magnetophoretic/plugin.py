@@ -9,9 +9,10 @@
 - `routes`: the HTTP routes (permissions, the one refusal-to-status table).
 - `slicers`: CuraEngine and PrusaSlicer as OctoPrint's slicers (PrusaSlicer's through the second
   plugin `slicers.prusa_plugin`); `designs`: the design store; `editor`: the editor's children;
-  `jobs`: the child processes themselves.
+  `jobs`: the child processes themselves; `calibration`: the calibration wizard's steps.
 """
 
+import os
 
 import flask
 import octoprint.plugin
@@ -23,11 +24,13 @@ from geometry.needle import GAUGES
 
 from . import __version__
 from .routes.api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
+from .calibration import Calibration
 from .config import PLUGIN_TABLE, Config, defaults
 from .control import InjectorControl
 from .designs import BundleReader, DesignStore
 from .drawing import Drawing
 from .editor import Editor
+from .routes.calibration import CalibrationApi
 from .routes.editor import MODEL_TYPES, EditorApi, public
 from .engine import settings as engine_settings
 from .engine.settings import TABLE, flatten
@@ -43,12 +46,15 @@ class MagnetophoreticPlugin(
     octoprint.plugin.AssetPlugin,
     Api,
     EditorApi,
+    CalibrationApi,
+    octoprint.plugin.WizardPlugin,
     octoprint.plugin.EventHandlerPlugin,
     CuraSlicer,
     octoprint.plugin.ShutdownPlugin,
 ):
     def __init__(self):
         self._config = self._store = self._processor = self._drawing = self._control = self._editor = None
+        self._calibration = None
 
     ##~~ StartupPlugin
 
@@ -66,6 +72,8 @@ class MagnetophoreticPlugin(
         self._control = InjectorControl(self._config, self._printer, folder, "plugin:" + IDENTIFIER,
                                         lambda state: self._message({"type": "state", "state": state}),
                                         self._notify, self._processor.is_processed, self._processor.design_for)
+        self._calibration = Calibration(self._config, self._printer, self._control, self._save_calibrated,
+                                        "plugin:" + IDENTIFIER, self._print_lines)
         self._editor = Editor(folder, on_update=lambda job: self._message({"type": "editor_job", "job": public(job)}),
                               on_finished=self._processor.store_generated, logger=self._logger,
                               memory=lambda: self._config.memory("editor"))
@@ -118,6 +126,8 @@ class MagnetophoreticPlugin(
             {"type": "tab", "name": gettext("Magnetophoretic"), "custom_bindings": True},
             {"type": "settings", "custom_bindings": True},
             {"type": "sidebar", "name": gettext("Injector"), "icon": "tint", "custom_bindings": True},
+            {"type": "wizard", "name": gettext("Injector calibration"), "custom_bindings": True},
+            {"type": "generic", "template": "magnetophoretic_calibration.jinja2", "custom_bindings": True},
         ]
 
     def is_template_autoescaped(self):
@@ -135,7 +145,7 @@ class MagnetophoreticPlugin(
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
-        js = ["magnetophoretic", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
+        js = ["magnetophoretic", "calibration", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
         return {"js": ["js/%s.js" % name for name in js], "css": ["css/magnetophoretic.css"]}
 
     ##~~ EventHandlerPlugin
@@ -180,6 +190,8 @@ class MagnetophoreticPlugin(
     def hook_received(self, comm, line, *args, **kwargs):
         if self._control is not None:
             self._control.received(line)
+        if self._calibration is not None:
+            self._calibration.received(line)
         return line
 
     def hook_extension_tree(self, *args, **kwargs):
@@ -199,6 +211,37 @@ class MagnetophoreticPlugin(
                 "Change syringe, needle, offsets and fork settings"), "roles": ["settings"],
              "dangerous": True, "default_groups": [ADMIN_GROUP]},
         ]
+
+    ##~~ WizardPlugin: the calibration, on first run and from the settings tab and the injector panel
+
+    def is_wizard_required(self):
+        return not self._settings.get_boolean(["calibration", "done"])
+
+    def get_wizard_version(self):
+        return 1
+
+    def on_wizard_finish(self, handled):
+        if handled:
+            self._settings.set_boolean(["calibration", "done"], True)
+            self._settings.save()
+
+    def _save_calibrated(self, flat):
+        """Store the values a calibration step measured (validated by the step)."""
+        for key, value in flat.items():
+            self._settings.set(key.split("."), value)
+        self._settings.save(trigger_event=True)
+
+    def _print_lines(self, name, lines):
+        """Store `lines` as the G-code file `name` (the plugin's own: not processed) and print it."""
+        import tempfile
+
+        from octoprint.filemanager.util import DiskFileWrapper
+
+        fd, tmp = tempfile.mkstemp(prefix="calibration-", suffix=".gcode", dir=self.get_plugin_data_folder())
+        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as out:
+            out.write("\n".join(lines) + "\n")
+        self._processor.add_own(name, DiskFileWrapper(name, tmp, move=True))
+        self._printer.select_file(self._file_manager.path_on_disk("local", name), False, printAfterSelect=True)
 
     ##~~ messages to the browsers
 

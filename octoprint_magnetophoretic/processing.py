@@ -24,7 +24,7 @@ from .jobs.runner import SLOTS
 
 #: What a process that died mid-way (power cut, OOM killer) leaves in the data folder, removed at
 #: start-up ("check" logs: an older version's name for the "read" job's).
-LEFTOVER = re.compile(r"^((upload|process|draw)-.*\.gcode(\.mag)?|(engine|read|check|draw)-\d+\.log)$")
+LEFTOVER = re.compile(r"^((upload|process|draw|calibration)-.*\.gcode(\.mag)?|(engine|read|check|draw)-\d+\.log)$")
 TOTALS = ("cells_injected", "cells_not_injectable", "blocks", "liquid_ml", "added_time_s", "refills")
 
 

@@ -24,9 +24,11 @@ def free_port():
 
 class Server:
     """`password` and `api_key` are the admin's (the tests' fixed ones by default); a second
-    user, "maker" (group users), is made for the tests' permission checks unless `maker` is False."""
+    user, "maker" (group users), is made for the tests' permission checks unless `maker` is False;
+    the calibration wizard counts as seen unless `calibration_seen` is False (a first run)."""
 
-    def __init__(self, basedir, extruders=2, port=None, password="test", api_key=API_KEY, maker=True):
+    def __init__(self, basedir, extruders=2, port=None, password="test", api_key=API_KEY, maker=True,
+                 calibration_seen=True):
         self.basedir = str(basedir)
         self.port = port or free_port()
         self.url = "http://127.0.0.1:%d" % self.port
@@ -35,13 +37,17 @@ class Server:
         self.password = password
         self.api_key = api_key
         self.maker = maker
+        self.calibration_seen = calibration_seen
 
     # -- lifecycle
     def write_config(self):
         os.makedirs(self.basedir, exist_ok=True)
         config = {
             "server": {"firstRun": False, "onlineCheck": {"enabled": False}, "pluginBlacklist": {"enabled": False},
-                       "seenWizards": {"corewizard": 4, "backup": None, "tracking": None, "file_check": 1}},
+                       "seenWizards": {"corewizard": 4, "backup": None, "tracking": None, "file_check": 1,
+                                       # the calibration wizard opens from the settings tab in
+                                       # the tests; a first-run dialog would cover every page
+                                       "magnetophoretic": 1}},
             "devel": {"enableRateLimiter": False},
             "plugins": {
                 "_disabled": ["discovery", "announcements", "softwareupdate", "tracking", "pluginmanager",
@@ -57,6 +63,8 @@ class Server:
                                 "defaultProfile": {"volume": {"width": 235.0, "depth": 235.0, "height": 250.0}}},
             "api": {"allowCrossOrigin": False},
         }
+        if not self.calibration_seen:  # the first run of the plugin: its calibration wizard shows
+            del config["server"]["seenWizards"]["magnetophoretic"]
         with open(os.path.join(self.basedir, "config.yaml"), "w") as f:
             yaml.safe_dump(config, f)
         users = {

@@ -5,6 +5,7 @@ import re
 import time
 
 import pytest
+import requests
 
 from octoserver import USER_KEY
 
@@ -403,3 +404,112 @@ def test_a_drawing_is_made_beside_the_print(ready, sliced, tmp_path):
     assert r.status_code in (400, 401, 403)  # no session: OctoPrint's CSRF check or the permission
     assert os.path.getmtime(ready.uploads("todraw.draw.gcode")) == before
     assert not os.path.exists(ready.uploads("todraw.draw.gcode.part"))
+
+
+def _calibrate(server, key=None, **body):
+    from octoserver import ADMIN
+
+    return server.post("/plugin/magnetophoretic/calibration", json=body, key=ADMIN if key is None else key)
+
+
+def _m114(server):
+    """The Virtual Printer's own position (M114's answer in the serial log): (x, y, z)."""
+    before = server.serial_log().count("X:")
+    assert server.post("/api/printer/command", json={"commands": ["M400", "M114"]}).status_code == 204
+    server.wait(lambda: server.serial_log().count("X:") > before, 30)
+    last = re.findall(r"X:(-?[\d.]+) Y:(-?[\d.]+) Z:(-?[\d.]+)", server.serial_log())[-1]
+    return tuple(float(v) for v in last)
+
+
+def test_the_calibration_steps_move_the_printer_and_save_only_when_asked(ready):
+    """The wizard's steps on the Virtual Printer: the firmware check reads its answers; the drop
+    test homes, lowers the needle and puts the nozzle where the state says (M114 agrees after
+    jogs); the values found are shown old → new and stored only by Save, by a user who may; bad
+    numbers, unknown actions and other users are refused; ending a step stores nothing."""
+    from octoserver import USER_KEY
+
+    settings = lambda: ready.get("/api/settings").json()["plugins"]["magnetophoretic"]  # noqa: E731
+    before = settings()
+    assert ready.get("/plugin/magnetophoretic/calibration", key=None).status_code in (401, 403)
+    assert _calibrate(ready, key=USER_KEY, action="start_drop").status_code == 403
+    for bad in ({"action": "__class__"}, {"action": "../save"}, {"action": 3}, {"action": "jog", "dx": 1.0}):
+        assert _calibrate(ready, **bad).status_code in (400, 409), bad
+
+    r = _calibrate(ready, action="firmware")
+    assert r.status_code == 200 and r.json()["firmware"]["state"] == "asking"
+    ready.wait(lambda: ready.get("/plugin/magnetophoretic/calibration").json()["firmware"]["state"] == "done", 30)
+    fw = ready.get("/plugin/magnetophoretic/calibration").json()["firmware"]
+    found = {f["what"]: f for f in fw["findings"]}
+    assert found["firmware"]["ok"] and "Marlin" in found["firmware"]["text"] and found["profile"]["ok"]
+    assert all(f["text"] for f in fw["findings"]) and "M115" in ready.serial_log()
+
+    r = _calibrate(ready, action="start_drop")
+    assert r.status_code == 200, r.text
+    state = r.json()
+    x, y, z = state["position"]
+    assert state["step"] == "drop" and z == pytest.approx(3.0 + 1.0 + 0.1)
+    assert ready.get("/api/plugin/magnetophoretic").json()["needle_down"] is True
+    for step in ({"dz": -0.5}, {"dz": -0.1}, {"dx": 0.02}, {"dz": "nan"}, {"dz": -50.0}, {"dx": 1e9}):
+        r = _calibrate(ready, action="jog", **step)
+        assert r.status_code == (200 if all(isinstance(v, float) and abs(v) < 1 for v in step.values()) else 400), step
+    position = ready.get("/plugin/magnetophoretic/calibration").json()["position"]
+    assert position == pytest.approx([x + 0.02, y, z - 0.6])
+    assert _m114(ready) == pytest.approx(tuple(position), abs=0.011)
+
+    r = _calibrate(ready, action="found")
+    proposal = r.json()["proposal"]
+    assert [(p["key"], p["old"]) for p in proposal] == [("injector.tip_drop", 3.0)]
+    assert proposal[0]["new"] == pytest.approx(z - 0.6 - 0.1) and proposal[0]["label"] == "Needle drop"
+    assert _calibrate(ready, key=USER_KEY, action="save").status_code == 403
+    assert settings()["injector"]["tip_drop"] == 3.0
+    try:
+        r = _calibrate(ready, action="save")
+        assert r.status_code == 200 and r.json()["saved"][0]["new"] == pytest.approx(3.4)
+        assert settings()["injector"]["tip_drop"] == pytest.approx(3.4)
+        # weighing: 2 ml asked, 1.9 g of water: steps up by 2/1.9; a weight that cannot be is refused
+        assert _calibrate(ready, action="weigh", ml=2, grams="nan").status_code == 400
+        assert _calibrate(ready, action="weigh", ml=2, grams=0.2).status_code == 400
+        proposal = _calibrate(ready, action="weigh", ml=2, grams=1.9).json()["proposal"]
+        assert proposal[0]["new"] == pytest.approx(1081.6 * 2 / 1.9, abs=0.01)
+        # the XY step: the needle over the target at the current offset, a jog, found, then ended unsaved
+        state = _calibrate(ready, action="start_xy").json()
+        assert state["position"][:2] == pytest.approx([80.0 - 32.0, 40.0])
+        _calibrate(ready, action="jog", dx=0.5, dy=-0.1)
+        proposal = _calibrate(ready, action="found").json()["proposal"]
+        assert {p["key"]: p["new"] for p in proposal} == pytest.approx(
+            {"injector.tip_offset_x": 31.5, "injector.tip_offset_y": 0.1})
+        state = _calibrate(ready, action="finish").json()
+        assert state["proposal"] is None and state["position"] is None
+        assert ready.get("/api/plugin/magnetophoretic").json()["needle_down"] is False
+        now = settings()
+        assert now["injector"]["tip_offset_x"] == before["injector"]["tip_offset_x"]
+        assert now["syringe"]["steps_per_ml"] == before["syringe"]["steps_per_ml"]
+        # dispensing: the syringe's volume in the serial log, at the steps set
+        n = ready.serial_log().count("M92 T1 E1081.6")
+        assert _calibrate(ready, action="dispense", ml=1).status_code == 200
+        ready.wait(lambda: ready.serial_log().count("M92 T1 E1081.6") > n, 20)
+        for raw in ('{"action": "dispense", "ml": 1e999}', '{"action": "dispense", "ml": NaN}', '[1, 2]'):
+            r = requests.post(ready.url + "/plugin/magnetophoretic/calibration", data=raw, timeout=60,
+                              headers=dict(ready.headers(), **{"Content-Type": "application/json"}))
+            assert r.status_code == 400, raw
+    finally:
+        ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"injector": {"tip_drop": 3.0}}}})
+        _calibrate(ready, action="finish")
+    assert settings()["injector"]["tip_drop"] == 3.0
+
+
+def test_calibration_waits_for_a_print_and_prints_its_target(ready):
+    """The target is printed as a file of its own (not processed); while it prints, every step that
+    moves the head is refused with the reason, and the state says why."""
+    r = _calibrate(ready, action="print_target")
+    assert r.status_code == 200, r.text
+    try:
+        ready.wait(lambda: ready.get("/api/job").json()["state"].startswith(("Printing", "Starting")), 30)
+        assert ready.get("/api/job").json()["job"]["file"]["name"] == "magnetophoretic-target.gcode"
+        r = _calibrate(ready, action="start_drop")
+        assert r.status_code == 409 and "print has finished" in r.json()["error"]
+        assert _calibrate(ready, action="jog", dx=0.1).status_code == 409
+        assert not os.path.exists(ready.uploads("magnetophoretic-target.mag.gcode"))
+    finally:
+        ready.post("/api/job", json={"command": "cancel"})
+        ready.wait(lambda: not ready.get("/api/job").json()["state"].startswith(("Printing", "Cancelling")), 60)

@@ -111,3 +111,97 @@ def test_markup_from_files_and_the_printer_stays_text(page, server, tmp_path):
     page.screenshot(path=os.path.join(ARTIFACTS, "markup-as-text.png"), full_page=False)
     assert page.evaluate("() => window.__evil === undefined")
     assert page.evaluate("() => !document.getElementById('evil1') && !document.getElementById('evil2')")
+
+
+def test_the_calibration_wizard_finds_a_hidden_needle_offset(page, server):
+    """A simulated user walks the calibration from the injector panel: the firmware check, then the
+    XY step, jogging the needle (whose true offset the page does not know) over the target's cross
+    with the wizard's 0.5 / 0.1 / 0.02 mm buttons, judging by eye as a user would (here: the true
+    tip position); the value found is shown old → new and saved. It ends within 0.05 mm of the
+    truth; the saved settings are put back afterwards."""
+    true_offset = (31.37, 0.58)  # the needle as mounted; the settings still say (32, 0)
+    target = (80.0, 40.0)
+    server.connect()
+    page.reload(wait_until="domcontentloaded")
+    page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
+    page.wait_for_selector("#magnetophoretic_injector .magnetophoretic-calibrate", state="visible", timeout=30000)
+    page.click("#magnetophoretic_injector .magnetophoretic-calibrate")
+    modal = "#magnetophoretic_calibration_modal "
+    page.wait_for_selector(modal + ".mag-cal", state="visible", timeout=30000)
+    page.wait_for_function("() => !document.querySelector('%s.mag-cal-firmware').disabled" % modal, timeout=30000)
+    page.click(modal + ".mag-cal-firmware")
+    page.wait_for_selector(modal + ".mag-cal-findings tr", state="visible", timeout=30000)
+    assert "Marlin" in page.inner_text(modal + ".mag-cal-findings")
+    page.screenshot(path=os.path.join(ARTIFACTS, "calibration-firmware.png"), full_page=False)
+
+    page.click(modal + "a[data-step='xy']")
+    page.click(modal + ".mag-cal-start-xy")
+    page.wait_for_selector(modal + ".mag-cal-position", state="visible", timeout=30000)
+
+    def nozzle():
+        text = page.inner_text(modal + ".mag-cal-position")
+        x, y, _ = (float(w[1:]) for w in text.split())
+        return x, y
+
+    def settle(before):
+        page.wait_for_function("([sel, t]) => document.querySelector(sel).innerText !== t",
+                               arg=[modal + ".mag-cal-position", before], timeout=30000)
+
+    clicks = 0
+    for _ in range(200):
+        x, y = nozzle()
+        off = (target[0] - (x + true_offset[0]), target[1] - (y + true_offset[1]))  # what the user sees
+        axis = 0 if abs(off[0]) >= abs(off[1]) else 1
+        if max(abs(off[0]), abs(off[1])) < 0.011:
+            break
+        step = next(s for s in (0.5, 0.1, 0.02) if s <= abs(off[axis]) + 0.011)
+        page.click(modal + "[data-jog-step='%s']" % step)
+        before = page.inner_text(modal + ".mag-cal-position")
+        page.click(modal + ".mag-cal-jog-%s-%s" % ("xy"[axis], "plus" if off[axis] > 0 else "minus"))
+        settle(before)
+        clicks += 1
+    page.click(modal + ".mag-cal-found")
+    page.wait_for_selector(modal + ".mag-cal-proposal", state="visible", timeout=30000)
+    new = {el.get_attribute("data-key"): float(el.inner_text().split()[0])
+           for el in page.query_selector_all(modal + ".mag-cal-new")}
+    assert abs(new["injector.tip_offset_x"] - true_offset[0]) <= 0.05, (new, clicks)
+    assert abs(new["injector.tip_offset_y"] - true_offset[1]) <= 0.05, (new, clicks)
+    assert page.inner_text(modal + ".mag-cal-old").startswith("32")
+    page.screenshot(path=os.path.join(ARTIFACTS, "calibration-xy.png"), full_page=False)
+    try:
+        page.click(modal + ".mag-cal-save")
+        page.wait_for_selector(modal + ".mag-cal-saved", state="visible", timeout=30000)
+        assert "→" in page.inner_text(modal + ".mag-cal-saved")
+        saved = server.get("/api/settings").json()["plugins"]["magnetophoretic"]["injector"]
+        assert abs(saved["tip_offset_x"] - true_offset[0]) <= 0.05 and abs(saved["tip_offset_y"] - true_offset[1]) <= 0.05
+        page.click(modal + ".mag-cal-finish")
+        page.wait_for_selector(modal + ".mag-cal-position", state="hidden", timeout=30000)
+    finally:
+        server.post("/api/settings", json={"plugins": {"magnetophoretic": {"injector": {"tip_offset_x": 32.0,
+                                                                                      "tip_offset_y": 0.0}}}})
+    print("calibration: %d jog clicks, offset error %.3f / %.3f mm" % (
+        clicks, new["injector.tip_offset_x"] - true_offset[0], new["injector.tip_offset_y"] - true_offset[1]))
+    assert not page.errors, page.errors
+
+
+def test_the_calibration_wizard_shows_on_first_run_once(browser, tmp_path):
+    """On the plugin's first run OctoPrint's wizard dialog holds the calibration (the same steps as
+    the modal); finishing it marks it done, and the next visit goes straight to the page."""
+    from octoserver import Server
+
+    srv = Server(tmp_path / "first-run", calibration_seen=False)
+    srv.start()
+    try:
+        assert srv.get("/api/setup/wizard").json()["magnetophoretic"]["required"] is True
+        with logged_in_page(browser, srv) as first:
+            first.wait_for_selector("#wizard_dialog", state="visible", timeout=60000)
+            first.wait_for_selector("#wizard_plugin_magnetophoretic .mag-cal-steps", state="visible", timeout=30000)
+            assert "1 Firmware" in first.inner_text("#wizard_plugin_magnetophoretic")
+            first.screenshot(path=os.path.join(ARTIFACTS, "calibration-first-run.png"), full_page=False)
+            first.click("#wizard_dialog .button-finish")
+            first.wait_for_selector("#wizard_dialog", state="hidden", timeout=30000)
+            assert not first.errors, first.errors
+        srv.wait(lambda: srv.get("/api/settings").json()["plugins"]["magnetophoretic"]["calibration"]["done"], 30)
+        assert srv.get("/api/setup/wizard").json()["magnetophoretic"]["required"] is False
+    finally:
+        srv.stop()

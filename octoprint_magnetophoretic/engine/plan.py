@@ -3,11 +3,11 @@ which order, and when the syringe needs a refill. Only `render` turns a plan int
 """
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from geometry import needle
 from geometry.injection import Injection, find_injections, injection_windows
 
 from .clearance import MARGIN, _inside
@@ -66,7 +66,7 @@ def make_plan(scan, design, settings):
     """Plan `design` (geometry.bundle.Design) in the scanned G-code with `settings`."""
     reg = register(scan, design, settings["planning.registration_tolerance"])
     warnings = list(reg.warnings)
-    od = needle.outer_diameter(settings["injector.needle_gauge"])
+    od = settings.needle_width  # the needle and the XY tolerance on both sides
     layers = np.array([(top, thick) for _, top, thick in reg.layers], dtype=np.float64).reshape(-1, 2)
     solids = design.cell_solids()
     min_fill = settings["planning.min_fill"]
@@ -245,3 +245,31 @@ def order_cells(cells, start):
                     order[i:j + 1] = order[i:j + 1][::-1]
                     improved = True
     return [cells[route[k - 1]] for k in order]
+
+
+def outside_volume(settings):
+    """[(what, x, y)] of the positions every block (or refill) sends the nozzle to that lie
+    outside the printer's volume: the brush and its wipes, the refill park, the fork moves'
+    X/Y, a fixed dump container. Empty when they all fit."""
+    (x0, y0, _), (x1, y1, _) = settings.volume
+    half = settings["brush.wipe_length"] / 2.0
+    places = [("brush.x/y", settings["brush.x"], settings["brush.y"] + d) for d in (-half, 0.0, half)]
+    places.append(("syringe.park_x/y", settings["syringe.park_x"], settings["syringe.park_y"]))
+    if settings["dump.source"] == "fixed":
+        places.append(("dump.x/y", settings["dump.x"] - settings["injector.tip_offset_x"],
+                       settings["dump.y"] - settings["injector.tip_offset_y"]))
+    for key in ("injector.fork_down", "injector.fork_up"):
+        x = y = None
+        for line in settings[key].splitlines():
+            for axis, value in re.findall(r"(?i)\b([XY])(-?\d+(?:\.\d*)?)", line.split(";")[0]):
+                if axis.upper() == "X":
+                    x = float(value)
+                else:
+                    y = float(value)
+            if x is not None and y is not None:
+                places.append((key, x, y))
+    out = []
+    for what, x, y in places:
+        if not (x0 - 1e-6 <= x <= x1 + 1e-6 and y0 - 1e-6 <= y <= y1 + 1e-6) and (what, x, y) not in out:
+            out.append((what, x, y))
+    return out

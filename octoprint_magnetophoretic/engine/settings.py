@@ -8,7 +8,6 @@ same keys from a YAML or JSON file. Positions are printer coordinates in mm; vol
 import dataclasses
 import hashlib
 import json
-import re
 
 from geometry.schema import N_, Field
 from geometry.schema import coerce as coerce_field
@@ -36,6 +35,11 @@ _ROWS = (
             N_("Y of the lowered needle tip relative to the nozzle.")),
     Setting("injector.tip_drop", 3.0, "float", 0.2, 40, "mm",
             N_("How far the lowered needle tip reaches below the nozzle tip.")),
+    # 0 until measured: 0.2 mm would leave 7 % of the bunny's and 18 % of the strap's default cells too
+    # narrow to inject; the calibration's wells measure what this machine needs
+    Setting("injector.xy_tolerance", 0.0, "float", 0.0, 1.0, "mm", N_(
+        "How far the lowered needle tip may be off in X/Y (the calibration's wells measure it): an opening must "
+        "be wider than the needle by this much on each side.")),
     Setting("injector.clearance", 0.5, "float", 0.0, 5, "mm",
             N_("Height of the needle tip above the cell opening while injecting.")),
     Setting("injector.travel_clearance", 2.0, "float", 0.5, 50, "mm",
@@ -158,6 +162,12 @@ _ROWS = (
         "with the steps per ml it gives the rotation distance the blocks set.")),
     Setting("firmware.klipper_max_extrude_only", 50.0, "float", 0.01, 100000, "E units", N_(
         "Klipper: the smallest max_extrude_only_distance of the two extruders; longer E moves are split.")),
+    # -- calibration: the small prints of the calibration wizard
+    Setting("calibration.target_x", 80.0, "float", -1000, 5000, "mm", N_("Nozzle X of the calibration target's centre.")),
+    Setting("calibration.target_y", 40.0, "float", -1000, 5000, "mm", N_("Nozzle Y of the calibration target's centre.")),
+    Setting("calibration.hotend_temp", 200.0, "float", 150, 300, "°C", N_("Hotend temperature for the calibration prints.")),
+    Setting("calibration.bed_temp", 60.0, "float", 0, 120, "°C", N_("Bed temperature for the calibration prints.")),
+    Setting("calibration.filament_diameter", 1.75, "float", 1.0, 3.5, "mm", N_("Diameter of the filament loaded.")),
 )
 
 LABELS = {
@@ -166,6 +176,7 @@ LABELS = {
     "injector.tip_offset_x": N_("Needle tip offset X"),
     "injector.tip_offset_y": N_("Needle tip offset Y"),
     "injector.tip_drop": N_("Needle drop"),
+    "injector.xy_tolerance": N_("Needle XY tolerance"),
     "injector.clearance": N_("Injection clearance"),
     "injector.travel_clearance": N_("Travel clearance"),
     "injector.travel_speed": N_("Travel speed"),
@@ -232,6 +243,11 @@ LABELS = {
     "machine.depth": N_("Printer depth"),
     "machine.height": N_("Printer height"),
     "machine.origin": N_("Origin"),
+    "calibration.target_x": N_("Target X"),
+    "calibration.target_y": N_("Target Y"),
+    "calibration.hotend_temp": N_("Calibration hotend"),
+    "calibration.bed_temp": N_("Calibration bed"),
+    "calibration.filament_diameter": N_("Filament diameter"),
 }
 
 TABLE = tuple(dataclasses.replace(s, label=LABELS.get(s.key, s.key)) for s in _ROWS)
@@ -282,32 +298,13 @@ class Settings:
             return (-w / 2.0, -d / 2.0, 0.0), (w / 2.0, d / 2.0, h)
         return (0.0, 0.0, 0.0), (w, d, h)
 
-    def outside_volume(self):
-        """[(what, x, y)] of the positions every block (or refill) sends the nozzle to that lie
-        outside the printer's volume: the brush and its wipes, the refill park, the fork moves'
-        X/Y, a fixed dump container. Empty when they all fit."""
-        (x0, y0, _), (x1, y1, _) = self.volume
-        half = self["brush.wipe_length"] / 2.0
-        places = [("brush.x/y", self["brush.x"], self["brush.y"] + d) for d in (-half, 0.0, half)]
-        places.append(("syringe.park_x/y", self["syringe.park_x"], self["syringe.park_y"]))
-        if self["dump.source"] == "fixed":
-            places.append(("dump.x/y", self["dump.x"] - self["injector.tip_offset_x"],
-                           self["dump.y"] - self["injector.tip_offset_y"]))
-        for key in ("injector.fork_down", "injector.fork_up"):
-            x = y = None
-            for line in self[key].splitlines():
-                for axis, value in re.findall(r"(?i)\b([XY])(-?\d+(?:\.\d*)?)", line.split(";")[0]):
-                    if axis.upper() == "X":
-                        x = float(value)
-                    else:
-                        y = float(value)
-                if x is not None and y is not None:
-                    places.append((key, x, y))
-        out = []
-        for what, x, y in places:
-            if not (x0 - 1e-6 <= x <= x1 + 1e-6 and y0 - 1e-6 <= y <= y1 + 1e-6) and (what, x, y) not in out:
-                out.append((what, x, y))
-        return out
+    @property
+    def needle_width(self):
+        """The width an opening must exceed, mm: the needle's outer diameter and the XY tolerance
+        on each side."""
+        from geometry.needle import outer_diameter
+
+        return outer_diameter(self["injector.needle_gauge"]) + 2.0 * self["injector.xy_tolerance"]
 
     @property
     def klipper(self):

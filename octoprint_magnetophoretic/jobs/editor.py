@@ -107,13 +107,13 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     from ..engine.settings import Settings
 
     region, fine = job.selections(params)
-    od = needle.outer_diameter(params["needle_gauge"])
+    s = Settings.from_mapping(settings or {})
+    od = needle.outer_diameter(params["needle_gauge"]) + 2.0 * s["injector.xy_tolerance"]  # as the planner asks
     p = outlines(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"], region=region,
                  fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface)
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
-    s = Settings.from_mapping(settings or {})
     figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2), s,
                        xy=p["centres"][injected, :2])
     figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
@@ -163,7 +163,7 @@ def outlook(design, summary, layer_height, gauge, settings):
 
     solids = design.cell_solids()
     layers = printed_layers(0.0, float(design.body_bounds[1][2]), layer_height)
-    od = needle.outer_diameter(gauge)
+    od = needle.outer_diameter(gauge) + 2.0 * settings["injector.xy_tolerance"]  # as the planner asks
     adjusted = set(design.parameters.get("adjusted") or [])
     shift = np.asarray(summary["shift"], dtype=float)
     cells, windows = [], {}
