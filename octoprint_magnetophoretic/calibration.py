@@ -40,13 +40,14 @@ class Calibration:
     needle's state); `store_settings(flat)`: saves dotted settings and returns nothing; `tag`:
     the tag of the lines sent; `add_print(name, lines)`: stores lines as a G-code file and prints it."""
 
-    def __init__(self, config, printer, control, store_settings, tag, add_print):
+    def __init__(self, config, printer, control, store_settings, tag, add_print, first_print=None):
         self._config = config
         self._printer = printer
         self._control = control
         self._store_settings = store_settings
         self._tag = tag
         self._add_print = add_print
+        self._first_print = first_print  # FirstPrint: the test panel designed, sliced, processed, printed
         self._lock = threading.RLock()
         self._state = {"step": None, "position": None, "firmware": None, "proposal": None, "wells": None}
         self._heard = None  # lines received while the firmware check listens
@@ -305,6 +306,20 @@ class Calibration:
         self._store_settings(values)
         self._config.changed()
         self._state.update(proposal=None, saved=proposal)
+
+    def _do_first_print(self, data):
+        """The last step: a 20 x 20 mm panel of four cells designed, sliced with this printer's
+        profile, processed and printed, pausing before its first block (planning.confirm_first_block)."""
+        self._ready()
+        if self._first_print is None:
+            raise Conflict(gettext("The first print needs the plugin's slicer."))
+        self._raise()
+        self._first_print.start(data.get("_user"), lambda **state: self._set_first(state))
+        self._state.update(step="first_print", position=None, first_print={"state": "designing"})
+
+    def _set_first(self, state):
+        with self._lock:
+            self._state["first_print"] = dict(self._state.get("first_print") or {}, **state)
 
     def _do_finish(self, data):
         """End the step: the needle raised (at a safe height) if it is down, nothing saved."""

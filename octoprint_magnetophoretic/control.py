@@ -190,7 +190,12 @@ class InjectorControl:
         if not (self.printing_processed and tags and "source:file" in tags):
             return
         word = (parameters or "").strip()
-        if word == "needle_down":
+        if word == "confirm_block":
+            if self._printer.is_printing():
+                self._printer.pause_print()
+                self._notify("info", gettext("Paused before the first injection: resume and watch the needle "
+                                             "enter the first cell (Settings → Planning turns this pause off)."))
+        elif word == "needle_down":
             self._set(needle_down=True)
         elif word == "needle_up":
             self._set(needle_down=False)

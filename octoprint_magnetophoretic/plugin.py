@@ -26,6 +26,7 @@ from . import __version__
 from .routes.api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
 from .calibration import Calibration
 from .config import PLUGIN_TABLE, Config, defaults
+from .first_print import FirstPrint
 from .control import InjectorControl
 from .designs import BundleReader, DesignStore
 from .drawing import Drawing
@@ -54,7 +55,7 @@ class MagnetophoreticPlugin(
 ):
     def __init__(self):
         self._config = self._store = self._processor = self._drawing = self._control = self._editor = None
-        self._calibration = None
+        self._calibration = self._first_print = None
 
     ##~~ StartupPlugin
 
@@ -72,8 +73,10 @@ class MagnetophoreticPlugin(
         self._control = InjectorControl(self._config, self._printer, folder, "plugin:" + IDENTIFIER,
                                         lambda state: self._message({"type": "state", "state": state}),
                                         self._notify, self._processor.is_processed, self._processor.design_for)
+        self._first_print = FirstPrint(self._config, self._printer, self._file_manager, self._slicing_manager, runner,
+                                       self._store, self._processor, folder, self._logger)
         self._calibration = Calibration(self._config, self._printer, self._control, self._save_calibrated,
-                                        "plugin:" + IDENTIFIER, self._print_lines)
+                                        "plugin:" + IDENTIFIER, self._print_lines, self._first_print)
         self._editor = Editor(folder, on_update=lambda job: self._message({"type": "editor_job", "job": public(job)}),
                               on_finished=self._processor.store_generated, logger=self._logger,
                               memory=lambda: self._config.memory("editor"))
@@ -155,7 +158,11 @@ class MagnetophoreticPlugin(
         if event == Events.PRINT_STARTED:
             self._control.on_print_started(payload)
         elif event in (Events.PRINT_DONE, Events.PRINT_FAILED, Events.PRINT_CANCELLED):
+            if event == Events.PRINT_DONE and self._control.printing_processed:
+                self._first_block_confirmed()
             self._control.on_print_ended()
+        elif event in (Events.SLICING_FAILED, Events.SLICING_CANCELLED) and self._first_print is not None:
+            self._first_print.slicing_failed(payload)
         elif event == Events.FILE_ADDED:
             self._processor.on_file_added(payload)
         elif event == Events.FILE_SELECTED:
@@ -224,6 +231,14 @@ class MagnetophoreticPlugin(
         if handled:
             self._settings.set_boolean(["calibration", "done"], True)
             self._settings.save()
+
+    def _first_block_confirmed(self):
+        """A processed print has finished: the pause before the first block has done its work."""
+        if self._config.engine()["planning.confirm_first_block"]:
+            self._save_calibrated({"planning.confirm_first_block": False})
+            self._config.changed()
+            self._notify("info", gettext("A processed print has finished: prints no longer pause before their first "
+                                         "injection (Settings → Planning)."))
 
     def _save_calibrated(self, flat):
         """Store the values a calibration step measured (validated by the step)."""

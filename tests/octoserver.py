@@ -53,6 +53,8 @@ class Server:
                 "_disabled": ["discovery", "announcements", "softwareupdate", "tracking", "pluginmanager",
                               "achievements", "firmware_check", "health_check"],
                 "tracking": {"enabled": False},
+                # processed prints in the tests run through (one test turns the pause on)
+                "magnetophoretic": {"planning": {"confirm_first_block": False}},
                 "virtual_printer": {"enabled": True, "numExtruders": self.extruders, "sharedNozzle": True,
                                     "okAfterResend": False, "simulateReset": False},
             },

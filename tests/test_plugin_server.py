@@ -163,12 +163,25 @@ def test_injector_mode_reaches_the_printer(ready):
 
 
 def test_print_after_upload_prints_the_processed_file_and_cancel_is_safe(ready, sliced):
-    r = ready.upload(sliced, name="run.gcode", print_=True)
+    """Print after upload starts the processed file; with planning.confirm_first_block (a new
+    machine's setting) it pauses before the first block until resumed, the needle still up; a
+    cancel with the needle down in the block raises it, restores the FDM tool and parks."""
+    r = ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"planning": {"confirm_first_block": True}}}})
+    assert r.status_code == 200
+    try:
+        r = ready.upload(sliced, name="run.gcode", print_=True)
+    finally:
+        ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"planning": {"confirm_first_block": False}}}})
     assert r.status_code == 201, r.text
     ready.wait(lambda: _job(ready)["job"]["file"]["name"] == "run.mag.gcode", 30)
     assert _job(ready)["state"] in ("Printing", "Starting", "Finishing", "Operational")
+    assert open(ready.uploads("run.mag.gcode")).read().count("@magnetophoretic confirm_block") == 1
     # the injector setup went out before the file's first line
     ready.wait(lambda: "M92 T1 E" in ready.serial_log(), 30)
+    # paused at the first block, the needle not yet down; resumed
+    ready.wait(lambda: _job(ready)["state"].startswith("Paused"), 240)
+    assert ready.get("/api/plugin/magnetophoretic").json()["needle_down"] is False
+    assert ready.post("/api/job", json={"command": "pause", "action": "resume"}).status_code == 204
     # wait for the needle to go down inside the first block, then cancel
     ready.wait(lambda: ready.get("/api/plugin/magnetophoretic").json()["needle_down"], 240, 0.05)
     before = len(ready.serial_log())
@@ -513,3 +526,35 @@ def test_calibration_waits_for_a_print_and_prints_its_target(ready):
     finally:
         ready.post("/api/job", json={"command": "cancel"})
         ready.wait(lambda: not ready.get("/api/job").json()["state"].startswith(("Printing", "Cancelling")), 60)
+
+
+def test_the_first_print_is_designed_sliced_processed_and_pauses_before_its_first_block(ready):
+    """The calibration's last step on the Virtual Printer: the 4-cell test panel designed in a
+    worker, stored as the user's design, sliced by the plugin's CuraEngine with this printer's
+    profile, processed (its first block asks the plugin to pause: planning.confirm_first_block, on
+    for a new machine) and started. A user without upload rights may not start it."""
+    from octoserver import USER_KEY
+
+    r = ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"planning": {"confirm_first_block": True}}}})
+    assert r.status_code == 200
+    try:
+        assert _calibrate(ready, key=USER_KEY, action="first_print").status_code == 403
+        started = time.time()
+        r = _calibrate(ready, action="first_print", _user="someone-else")
+        assert r.status_code == 200 and r.json()["first_print"]["state"] == "designing", r.text
+        state = lambda: ready.get("/plugin/magnetophoretic/calibration").json()["first_print"]  # noqa: E731
+        ready.wait(lambda: state()["state"] in ("printing", "failed"), 240)
+        assert state()["state"] == "printing", state()
+        seconds = time.time() - started
+        assert ready.get("/api/job").json()["job"]["file"]["name"] == "calibration-panel.gcode"
+        text = open(ready.uploads("calibration-panel.gcode")).read()
+        assert text.count(";MAGNETOPHORETIC INJECT") == 4 and text.count("@magnetophoretic confirm_block") == 1
+        assert text.index("@magnetophoretic confirm_block") < text.index(";MAGNETOPHORETIC INJECT")
+        designs = {d["id"]: d for d in ready.get("/plugin/magnetophoretic/designs").json()["designs"]}
+        assert designs["calibration-panel"]["cells"] == 4 and designs["calibration-panel"]["owner"] == "admin"
+        print("first print: %.1f s from the button to printing" % seconds)
+    finally:
+        ready.post("/api/job", json={"command": "cancel"})
+        ready.wait(lambda: not ready.get("/api/job").json()["state"].startswith(("Printing", "Cancelling", "Paus")), 90)
+        ready.post("/api/settings", json={"plugins": {"magnetophoretic": {"planning": {"confirm_first_block": False}}}})
+

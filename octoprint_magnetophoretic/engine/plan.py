@@ -41,6 +41,7 @@ class Block:
     liquid: float       # µl leaving the syringe: purge + cells
     refill: bool        # stop for a refill before this block
     syringe_before: float  # µl in the syringe when the block starts (after any refill)
+    confirm: bool = False  # the print pauses before it (planning.confirm_first_block), the user watching
 
 
 @dataclass
@@ -110,6 +111,8 @@ def make_plan(scan, design, settings):
             raise PlanError("the fixed dump position X%.1f Y%.1f lies over the print (X%.0f..%.0f, Y%.0f..%.0f): move "
                             "it off the print area" % (dump_tip + footprint[0::2] + footprint[1::2]))
     blocks = _blocks(scan, targets, dump_tip, settings)
+    if blocks and settings["planning.confirm_first_block"]:
+        blocks[0].confirm = True
     if tray is not None:
         _check_tray(blocks, design.dump, reg.offset, settings["syringe.purge_ul"])
     paper = None

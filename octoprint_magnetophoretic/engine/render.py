@@ -94,6 +94,8 @@ def write_block(w, block, state, plan, settings):
     cells = block.cells
 
     w.mark("BEGIN layer=%d cells=%d liquid_ul=%s" % (block.layer.number, len(cells), num(block.liquid, 1)))
+    if block.confirm:
+        w.host(fork.HOST_CONFIRM)  # the plugin pauses the print here; other hosts pass it by
     if s.klipper:
         # ACTIVATE_EXTRUDER resets the flow factor (M221); RESTORE_GCODE_STATE gives it back, with
         # the speed factor, the modes and the G-code E position

@@ -106,6 +106,9 @@ _ROWS = (
     Setting("planning.strategy", "highest", "choice", choices=("highest", "fewest_stops"), help=N_(
         "'highest': each cell after the highest layer that leaves its opening wide enough (the paper's rule); "
         "'fewest_stops': as few injection stops as possible, each cell still over the minimum fill.")),
+    Setting("planning.confirm_first_block", True, "bool", help=N_(
+        "Pause before a print's first injection block so you can watch the needle enter (turned off once a "
+        "processed print has finished).")),
     Setting("planning.registration_tolerance", 1.0, "float", 0.1, 20, "mm", N_(
         "How far the sliced body may differ from the design before the G-code is refused.")),
     # -- the printer's volume: no move of a block may leave it (the plugin takes it from the
@@ -217,6 +220,7 @@ LABELS = {
     "planning.min_fill": N_("Minimum fill"),
     "planning.strategy": N_("Injection layers"),
     "planning.registration_tolerance": N_("Registration tolerance"),
+    "planning.confirm_first_block": N_("Pause before the first block"),
     "marlin.extrude_maxlength": N_("Longest E move"),
     "magnet.offset_x": N_("Magnet offset X"),
     "magnet.offset_y": N_("Magnet offset Y"),

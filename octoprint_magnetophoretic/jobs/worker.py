@@ -1,7 +1,7 @@
 """The plugin's worker child: every piece of heavy or native work (manifold3d, shapely, trimesh)
 runs here, so a crash or running out of memory ends this process, never the OctoPrint server.
 
-    python -m octoprint_magnetophoretic.jobs.worker inject | read | draw | generate   # one job, then exit
+    python -m octoprint_magnetophoretic.jobs.worker inject | read | draw | panel | generate   # one job, then exit
     python -m octoprint_magnetophoretic.jobs.worker serve                       # editor previews, kept alive
 
 A one-shot job reads one JSON object on stdin and writes JSON lines on stdout: progress
@@ -14,6 +14,8 @@ request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one ta
 - draw {"design", "gcode", "out", "settings", "picture" | "test_picture" | "text", "fit", "append"} -> {"ok",
   "report"}: the magnet's drawing of a picture onto a printed design (engine.draw); with "preview"
   nothing is written (no "out") and, with "cells", the cells' triangles come along for the view
+- panel {"out", "name", "width", "height", "shape", "size", "gap", "gauge"} -> {"ok", "design", "stored"}: a
+  flat test panel's bundle, written and proved (the calibration's first print)
 - generate / serve: the design editor's jobs (`editor_worker`)
 """
 
@@ -121,6 +123,24 @@ def draw(job, say):
     return {"ok": True, "report": report}
 
 
+def panel(job, say):
+    from geometry.bundle import load_design, write_design
+    from geometry.panel import make_panel
+
+    from ..designs import store_summary
+
+    body, cells, info = make_panel(width=float(job["width"]), height=float(job["height"]), shape=job["shape"],
+                                   size=float(job["size"]), gap=float(job.get("gap", 1.0)),
+                                   needle_gauge=int(job["gauge"]))
+    path = write_design(job["out"], job["name"], body, cells, parameters=info["parameters"], dump=info["dump"],
+                        model_bounds=info["model_bounds"])
+    design = load_design(path)
+    design.body_solid()
+    design.cell_solids()
+    return {"ok": True, "design": path, "stored": {"name": design.name, "body_file": design.body_file,
+                                                   "cells_file": design.cells_file, "summary": store_summary(design)}}
+
+
 def one_shot(name):
     job = None
     try:
@@ -128,7 +148,7 @@ def one_shot(name):
         if name == "generate":
             from .editor import generate as run
         else:
-            run = {"inject": inject, "read": read, "draw": draw}[name]
+            run = {"inject": inject, "read": read, "draw": draw, "panel": panel}[name]
         emit(run(job, emit))
         return 0
     except Exception as exc:  # every failure is reported, never raised into OctoPrint
@@ -143,9 +163,9 @@ def main(argv):
         from .editor import serve
 
         return serve()
-    if name in ("inject", "read", "generate", "draw"):
+    if name in ("inject", "read", "generate", "draw", "panel"):
         return one_shot(name)
-    sys.stderr.write("usage: python -m octoprint_magnetophoretic.jobs.worker inject|read|generate|draw|serve\n")
+    sys.stderr.write("usage: python -m octoprint_magnetophoretic.jobs.worker inject|read|generate|draw|panel|serve\n")
     return 2
 
 

@@ -7,7 +7,7 @@ import flask
 import octoprint.plugin
 from octoprint.access.permissions import Permissions
 
-from .api import PERM_HARDWARE, PERM_INJECTOR, json_object, replies, require
+from .api import PERM_HARDWARE, PERM_INJECTOR, json_object, replies, require, user_name
 
 #: Actions that only compute (a proposal from what the user entered): the injector permission.
 #: Printing: also the print permission. Saving: the hardware settings permission.
@@ -31,6 +31,10 @@ class CalibrationApi(octoprint.plugin.BlueprintPlugin):
         require(PERM_HARDWARE if action in SAVING else PERM_INJECTOR)
         if action in PRINTS:
             require(Permissions.PRINT)
+        if action == "first_print":
+            require(Permissions.PRINT)
+            require(Permissions.FILES_UPLOAD)  # it stores a design and a G-code file
+        body["_user"] = user_name()  # who stores the test panel's design: never what the body says
         return flask.jsonify(_with_permissions(self._calibration.run(action, body)))
 
 

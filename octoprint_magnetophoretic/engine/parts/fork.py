@@ -5,6 +5,8 @@ head against it; lowering and raising are marked for the plugin (@-commands) and
 # plugin where the needle is. Other hosts and firmware ignore them.
 HOST_NEEDLE_DOWN = "@magnetophoretic needle_down"
 HOST_NEEDLE_UP = "@magnetophoretic needle_up"
+#: Before a print's first block (planning.confirm_first_block): the plugin pauses so the user can watch.
+HOST_CONFIRM = "@magnetophoretic confirm_block"
 
 
 def lift(s):

@@ -14,7 +14,7 @@ $(function () {
             {key: "firmware", title: gettext("1 Firmware")}, {key: "steps", title: gettext("2 Syringe steps")},
             {key: "drop", title: gettext("3 Needle drop")}, {key: "xy", title: gettext("4 Needle offset")},
             {key: "wells", title: gettext("5 Check wells")}, {key: "places", title: gettext("6 Fork, brush, dump")},
-            {key: "magnet", title: gettext("7 Magnet")}
+            {key: "magnet", title: gettext("7 Magnet")}, {key: "first_print", title: gettext("8 First print")}
         ];
         self.step = ko.observable("firmware");
         self.state = ko.observable({});
@@ -52,6 +52,13 @@ $(function () {
             var f = self.state().firmware;
             return !!f && f.state === "asking";
         });
+        self.firstPrint = ko.pureComputed(function () {
+            var f = self.state().first_print;
+            if (!f) return "";
+            return {designing: gettext("Designing the test panel…"), slicing: gettext("Slicing it with this printer's profile…"),
+                    printing: gettext("Printing: it pauses before the first injection. Resume and watch the needle enter the first cell."),
+                    failed: gettext("It did not work:") + " " + (f.error || "")}[f.state] || "";
+        });
         self.findings = ko.pureComputed(function () {
             var f = self.state().firmware;
             return f && f.findings ? f.findings : [];
@@ -67,7 +74,9 @@ $(function () {
             if (self.wellRows().length !== margins.length) {
                 self.wellRows(margins.map(function (m) { return {margin: m, entered: ko.observable(false)}; }));
             }
-            if (state && state.firmware && state.firmware.state === "asking") {
+            var first = state && state.first_print;
+            if ((state && state.firmware && state.firmware.state === "asking")
+                    || (first && (first.state === "designing" || first.state === "slicing"))) {
                 setTimeout(self.refresh, 1000);
             }
         };
