@@ -11,6 +11,8 @@ from conftest import ROOT
 CHECK = os.environ.get("MAGNETOPHORETIC_KLIPPY_CHECK") or os.path.normpath(
     os.path.join(ROOT, "..", "shared", "tools", "klipper", "klippy-check"))
 _PROBLEM = re.compile(r"^\s*(\d+)\s+(.*\S)\s*$")
+#: klippy killed by a signal (139: SIGSEGV, 134: SIGABRT), not a verdict on the G-code
+CRASH = re.compile(r"klippy exit (139|134)\b")
 
 
 def available():
@@ -27,8 +29,13 @@ def problems_of(paths, timeout=1800):
     """`problems` of each file, the klippy runs side by side (each is one busy process)."""
     procs = [subprocess.Popen([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for path in paths]
     out = []
-    for proc in procs:
+    for path, proc in zip(paths, procs):
         text = proc.communicate(timeout=timeout)[0].decode("utf-8", "replace")
+        if CRASH.search(text):
+            # klippy itself crashed (seen once: a segfault as it exited, after a whole replay, with
+            # two replays side by side): one more run of that file alone, whose answer counts
+            text = subprocess.run([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  timeout=timeout).stdout.decode("utf-8", "replace")
         if "klippy exit 0" not in text and "accepts every command" not in text:
             raise RuntimeError("klippy-check failed: %s" % text[-2000:])
         found = {}

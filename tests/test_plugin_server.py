@@ -284,18 +284,29 @@ def test_cura_profile_values_are_checked_before_curaengine_runs(ready, small_des
     with open(os.path.join(d.folder, d.body_file), "rb") as f:
         assert requests.post(ready.url + "/api/files/local", files={"file": (d.body_file, f)},
                              headers=ready.headers(), timeout=60).status_code == 201
-    for name, data, words in (("nan", {"speed_factor": "nan"}, "speed_factor must be a finite number"),
-                              ("negative", {"speed_factor": -5}, "speed_factor = -5  is out of range"),
-                              ("thin", {"layer_height": 0.0005}, "layer_height = 0.0005 mm is out of range")):
-        r = requests.put(ready.url + "/api/slicing/magnetophoretic_cura/profiles/" + name,
-                         json={"displayName": name, "data": data}, headers=ready.headers(), timeout=60)
-        assert r.status_code == 201, r.text
-        t0 = time.time()
-        r = ready.post("/api/files/local/" + d.body_file, json={"command": "slice", "slicer": "magnetophoretic_cura",
-                                                                "gcode": name + ".gcode", "profile": name})
-        assert r.status_code == 202, r.text
-        ready.wait(lambda: words in ready.log_tail(20000), 60)
-        assert time.time() - t0 < 30 and not os.path.exists(ready.uploads(name + ".gcode"))
+    profiles = ready.url + "/api/slicing/magnetophoretic_cura/profiles/"
+    try:
+        for name, data, words in (("nan", {"speed_factor": "nan"}, "speed_factor must be a finite number"),
+                                  ("negative", {"speed_factor": -5}, "speed_factor = -5  is out of range"),
+                                  ("thin", {"layer_height": 0.0005}, "layer_height = 0.0005 mm is out of range")):
+            r = requests.put(profiles + name, json={"displayName": name, "data": data}, headers=ready.headers(),
+                             timeout=60)
+            assert r.status_code == 201, r.text
+            t0 = time.time()
+            r = ready.post("/api/files/local/" + d.body_file,
+                           json={"command": "slice", "slicer": "magnetophoretic_cura", "gcode": name + ".gcode",
+                                 "profile": name})
+            assert r.status_code == 202, r.text
+            ready.wait(lambda: words in ready.log_tail(20000), 60)
+            assert time.time() - t0 < 30 and not os.path.exists(ready.uploads(name + ".gcode"))
+    finally:
+        # OctoPrint slices with one of the stored profiles when none is named: a bad one must not stay
+        requests.put(profiles + "good", json={"displayName": "good", "data": {}}, headers=ready.headers(), timeout=60)
+        requests.patch(profiles + "good", json={"default": True}, headers=ready.headers(), timeout=60)
+        for name in ("nan", "negative", "thin"):
+            requests.delete(profiles + name, headers=ready.headers(), timeout=60)
+    left = requests.get(profiles[:-1], headers=ready.headers(), timeout=60).json()
+    assert not {"nan", "negative", "thin"} & set(left) and left["good"]["default"], left
 
 
 def test_firmware_refusal_pauses_the_print(ready, sliced):

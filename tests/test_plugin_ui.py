@@ -133,6 +133,12 @@ def test_the_calibration_wizard_finds_a_hidden_needle_offset(page, server):
     page.wait_for_selector(modal + ".mag-cal-findings tr", state="visible", timeout=30000)
     assert "Marlin" in page.inner_text(modal + ".mag-cal-findings")
     page.screenshot(path=os.path.join(ARTIFACTS, "calibration-firmware.png"), full_page=False)
+    # every step says what to do and offers its buttons (a picture of each for the README)
+    for key in ("firmware", "steps", "drop", "xy", "wells", "places", "magnet", "first_print"):
+        page.click(modal + "a[data-step='%s']" % key)
+        shown = page.inner_text(modal + ".modal-body")
+        assert len(shown) > 200 and page.locator(modal + ".modal-body button:visible").count() >= 2, key
+        page.locator(modal.strip()).screenshot(path=os.path.join(ARTIFACTS, "calibration-step-%s.png" % key))
 
     page.click(modal + "a[data-step='xy']")
     page.click(modal + ".mag-cal-start-xy")
