@@ -66,6 +66,11 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     cellgeom.check_bounds(shape, size, depth, screen, gap, needle_gauge)
     if fine:
         cellgeom.check_bounds(fine.get("shape", shape), fine["size"], depth, screen, gap, needle_gauge)
+    extent = float(np.max(mesh.extents))
+    if extent < size + 2.0 * gap:
+        # (a scan stored in metres: the offsets would come out empty and say nothing of why)
+        raise cellgeom.CellBoundsError("the model is %.2f mm across, too small for cells of %g mm: scale it up "
+                                       "(model size)" % (extent, size))
     say("shell")
     surface = SignedDistance(mesh)  # one for the placement and the offsets
     # the cells are placed first: M' is refined only where their outer ends will be

@@ -207,6 +207,9 @@ def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
     offsets' sides are known anyway). `outer` and `outer_screen` are (Manifold, measured points).
     """
     (outer, outer_at), (outer_screen, screen_at) = outer, outer_screen
+    if not len(inner_at[0]):
+        raise ValueError("the model is too thin for its screens: nothing of it lies %.2f mm inside its surface"
+                         % screen)
     inner_d = sd.unsigned(inner_at[0])
     wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
     dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),

@@ -171,3 +171,16 @@ def test_design_parameters_are_checked_with_the_parameter_named():
         job.check_parameters({"shape": "hexagon", "cell_size": lo - 0.02})
     region, fine = job.selections(job.check_parameters({"region": "-y", "fine_size": 3.0, "fine_region": "+z"}))
     assert region["direction"] == (0, -1, 0) and fine["size"] == 3.0 and fine["direction"] == (0, 0, 1)
+
+
+def test_a_model_stored_in_metres_is_refused_with_the_reason(tmp_path):
+    """A scan stored in metres (the bunny, 0.16 m across, read as 0.16 mm) is refused in words, not
+    with numpy's 'zero-size array'."""
+    import trimesh
+
+    from geometry.cells import CellBoundsError
+
+    tiny = trimesh.creation.icosphere(subdivisions=2, radius=0.08)
+    tiny.apply_translation([0, 0, 0.08])
+    with pytest.raises(CellBoundsError, match="too small for cells of 4 mm: scale it up"):
+        make_design(tiny, shape="hexagon", size=4.0)
