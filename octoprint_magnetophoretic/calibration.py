@@ -8,12 +8,11 @@ One step at a time; every step is refused while printing or disconnected. The ro
 permissions (injector to move, hardware settings to save, print to print a target).
 """
 
-import math
 import threading
 
 from flask_babel import gettext
 
-from geometry.schema import nest
+from geometry.schema import Field, coerce, nest
 
 from .engine import calibration as cal
 from .engine.parts.fork import lift as fork_lift
@@ -33,11 +32,15 @@ LISTEN_S = 2.5
 #: Where the needle tip waits above the bed or the target while the user jogs, mm.
 HOVER = 1.0
 TARGET_TOP = cal.LAYER * cal.TARGET_LAYERS
+#: The numbers the user types into the steps (the weighing), as rows of the one schema.
+ML = Field("ml", 2.0, "float", 0.05, 10.0, "ml")
+GRAMS = Field("grams", None, "float", 0.001, 1000.0, "g")
 
 
 class Calibration:
     """`config`: the plugin's Config; `printer`: OctoPrint's; `control`: the InjectorControl (the
-    needle's state); `store_settings(flat)`: saves dotted settings and returns nothing; `tag`:
+    needle's state); `store_settings(flat)`: saves dotted settings (and makes the plugin read
+    them anew); `tag`:
     the tag of the lines sent; `add_print(name, lines)`: stores lines as a G-code file and prints it."""
 
     def __init__(self, config, printer, control, store_settings, tag, add_print, first_print=None):
@@ -107,22 +110,20 @@ class Calibration:
         with self._lock:
             lines, self._heard = self._heard or [], None
             fw = cal.read_firmware(lines)
-            profile = self._config.profile() or {}
-            count = int((profile.get("extruder") or {}).get("count", 1))
-            findings = cal.firmware_findings(fw, self._config.engine(), count)
+            findings = cal.firmware_findings(fw, self._config.engine(), self._config.extruders())
             self._state["firmware"] = {"state": "done", "name": fw.name, "lines": lines[-40:],
                                        "findings": [f.__dict__ for f in findings]}
 
     def _do_dispense(self, data):
         self._ready()
-        ml = _number(data, "ml", 0.05, 10.0)
+        ml = coerce(ML, data.get("ml"), BadRequest)
         self._send(cal.dispense_lines(self._config.engine(), ml))
         self._state.update(step="steps", dispensed=ml)
 
     def _do_weigh(self, data):
         s = self._config.engine()
-        nominal = _number(data, "ml", 0.05, 10.0)
-        grams = _number(data, "grams", 0.001, 1000.0)
+        nominal = coerce(ML, data.get("ml"), BadRequest)
+        grams = coerce(GRAMS, data.get("grams"), BadRequest)
         liquid = data.get("liquid", "water")
         new = cal.steps_from_weighing(s, nominal, grams, liquid if isinstance(liquid, str) else "")
         self._propose({"syringe.steps_per_ml": round(new, 2)})
@@ -146,50 +147,48 @@ class Calibration:
         s = self._config.engine()
         return min(s.volume[1][2], cal.LAYER * cal.WELL_LAYERS + s["injector.tip_drop"] + fork_lift(s) + 5.0)
 
-    def _hover(self, step, xy, z, floor):
-        """Home, lower the needle at a safe height and bring the nozzle to (xy, z): the step's start."""
+    def _start(self, step, point, floor, needle_down=True, safe=None):
+        """A step's start: home, up to a safe height (by default the needle's reach and the travel
+        clearance above the point), the needle lowered or raised there, the nozzle to `point`
+        (x, y, z); jogs then stop at `floor` (nozzle Z, mm)."""
         self._ready()
         s = self._config.engine()
-        safe = min(s.volume[1][2], max(z, floor) + s["injector.tip_drop"] + s["injector.travel_clearance"] + 5.0)
-        lines = cal.go_to(s, (xy[0], xy[1], z), safe)  # checked before anything moves
+        if safe is None:
+            safe = max(point[2], floor) + s["injector.tip_drop"] + s["injector.travel_clearance"] + 5.0
+        safe = min(s.volume[1][2], safe)
+        lines = cal.go_to(s, point, safe)  # checked before anything moves
         self._send(["G28"] + lines[:2])
-        self._needle(True, safe)
+        self._needle(needle_down, safe)
         self._send(lines)
-        self._state.update(step=step, position=[xy[0], xy[1], z], floor=floor, proposal=None)
+        self._state.update(step=step, position=list(point), floor=floor, proposal=None)
 
     def _do_start_drop(self, data):
         s = self._config.engine()
         (x0, y0, _), (x1, y1, _) = s.volume
         tip = ((x0 + x1) / 2.0, (y0 + y1) / 2.0)
         nozzle = (tip[0] - s["injector.tip_offset_x"], tip[1] - s["injector.tip_offset_y"])
-        self._hover("drop", nozzle, s["injector.tip_drop"] + HOVER + cal.PAPER, 0.0)
+        self._start("drop", (nozzle[0], nozzle[1], s["injector.tip_drop"] + HOVER + cal.PAPER), 0.0)
 
     def _do_start_xy(self, data):
         s = self._config.engine()
         tx, ty = self._target()
         nozzle = (tx - s["injector.tip_offset_x"], ty - s["injector.tip_offset_y"])
-        self._hover("xy", nozzle, TARGET_TOP + HOVER + s["injector.tip_drop"], TARGET_TOP + s["injector.tip_drop"])
+        self._start("xy", (nozzle[0], nozzle[1], TARGET_TOP + HOVER + s["injector.tip_drop"]),
+                    TARGET_TOP + s["injector.tip_drop"])
 
     def _do_start_magnet(self, data):
         s = self._config.engine()
         tx, ty = self._target()
         nozzle = (tx - s["magnet.offset_x"], ty - s["magnet.offset_y"])
         z = TARGET_TOP + HOVER - s["magnet.offset_z"]
-        self._ready()
-        safe = min(s.volume[1][2], z + 10.0)
-        lines = cal.go_to(s, (nozzle[0], nozzle[1], z), safe)
-        self._send(["G28"] + lines[:2])
-        self._needle(False, safe)
-        self._send(lines)
-        self._state.update(step="magnet", position=[nozzle[0], nozzle[1], z],
-                           floor=TARGET_TOP - s["magnet.offset_z"], proposal=None)
+        self._start("magnet", (nozzle[0], nozzle[1], z), TARGET_TOP - s["magnet.offset_z"], needle_down=False,
+                    safe=z + 10.0)
 
     def _do_place(self, data):
         """The head to one of PLACES as the settings have it, for the user to check and jog."""
         place = data.get("place")
         if place not in PLACES:
             raise BadRequest("place must be one of %s" % ", ".join(PLACES))
-        self._ready()
         s = self._config.engine()
         if place == "brush":
             point, needle_down = (s["brush.x"], s["brush.y"], s["brush.z"]), False
@@ -199,12 +198,7 @@ class Calibration:
             point = (s["dump.x"] - s["injector.tip_offset_x"], s["dump.y"] - s["injector.tip_offset_y"],
                      s["dump.z"] + s["injector.tip_drop"])
             needle_down = True
-        safe = min(s.volume[1][2], point[2] + s["injector.tip_drop"] + s["injector.travel_clearance"] + 5.0)
-        lines = cal.go_to(s, point, safe)
-        self._send(["G28"] + lines[:2])
-        self._needle(needle_down, safe)
-        self._send(lines)
-        self._state.update(step="place:" + place, position=list(point), floor=0.0, proposal=None)
+        self._start("place:" + place, point, 0.0, needle_down=needle_down)
 
     def _do_fork_cycle(self, data):
         """The fork's moves once each way, the user watching whether the mount switches."""
@@ -220,8 +214,7 @@ class Calibration:
         self._ready()
         if self._state.get("position") is None:
             raise Conflict(gettext("Start a step that moves the head first."))
-        steps = [data.get(k, 0.0) for k in ("dx", "dy", "dz")]
-        steps = [float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for v in steps]
+        steps = [data.get(k, 0.0) for k in ("dx", "dy", "dz")]  # cal.jog refuses what is not a finite number
         lines, new = cal.jog(self._config.engine(), tuple(self._state["position"]), *steps,
                              floor=self._state.get("floor", 0.0))
         self._send(lines)
@@ -304,7 +297,6 @@ class Calibration:
         if errors:
             raise BadRequest(errors[0])
         self._store_settings(values)
-        self._config.changed()
         self._state.update(proposal=None, saved=proposal)
 
     def _do_first_print(self, data):
@@ -345,16 +337,3 @@ class Calibration:
             rows.append({"key": key, "label": gettext(BY_KEY[key].label), "unit": BY_KEY[key].unit,
                          "old": s[key], "new": new})
         self._state["proposal"] = rows
-
-
-def _number(data, key, lo, hi):
-    value = data.get(key)
-    if isinstance(value, str):
-        try:
-            value = float(value.strip().replace(",", "."))
-        except ValueError:
-            value = None
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value) \
-            or not lo <= value <= hi:
-        raise BadRequest("%s must be a number from %g to %g" % (key, lo, hi))
-    return float(value)

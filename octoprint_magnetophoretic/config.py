@@ -111,6 +111,11 @@ class Config:
     def profile(self):
         return self._profiles.get_current_or_default()
 
+    def extruders(self):
+        """How many extruders the current printer profile has."""
+        profile = self.profile() or {}
+        return int((profile.get("extruder") or {}).get("count", 1))
+
     def profile_volume(self):
         try:
             return profile_volume(self.profile())

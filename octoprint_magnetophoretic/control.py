@@ -244,7 +244,7 @@ class InjectorControl:
     # -- the printer profile
     def profile_problem(self):
         profile = self._config.profile()
-        count = int(profile.get("extruder", {}).get("count", 1))
+        count = self._config.extruders()
         tool = self._config.engine()["injector.tool"]
         if count <= tool:
             return gettext("The printer profile '%(name)s' has %(count)d extruder(s): OctoPrint drops T%(tool)d, so "

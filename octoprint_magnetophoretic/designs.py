@@ -47,6 +47,17 @@ def store_summary(design):
             "parameters": design.parameters, "dump_tray": bool(design.dump)}
 
 
+def proved(design_json):
+    """A bundle a child of this plugin has just written, read back as any reader of it will and
+    proved (the body and every cell closed solids): (the Design, what `DesignStore.add_proved`
+    needs of it)."""
+    design = load_design(design_json)
+    design.body_solid()
+    design.cell_solids()
+    return design, {"name": design.name, "body_file": design.body_file, "cells_file": design.cells_file,
+                    "summary": store_summary(design)}
+
+
 class DesignExists(DesignError):
     """A design of that name, or with that body file, is stored already."""
 

@@ -5,14 +5,12 @@ block (planning.confirm_first_block) so the user watches the needle enter. All o
 of its own: no request waits for it. No Flask here.
 """
 
-import os
 import shutil
 import tempfile
 import threading
 import time
 
 from flask_babel import gettext
-from octoprint.filemanager.util import DiskFileWrapper
 
 NAME = "calibration-panel"
 #: The slicers the panel is sliced with, the first one OctoPrint has configured.
@@ -21,15 +19,14 @@ SLICERS = ("magnetophoretic_cura", "magnetophoretic_prusaslicer")
 
 class FirstPrint:
     """`slicing`: OctoPrint's slicing manager; `files`: its file manager; `runner`: the engine's
-    slots; `store`: the design store; `processor`: adds the plugin's own files."""
+    slots; `processor`: stores the design and adds the plugin's own files."""
 
-    def __init__(self, config, printer, files, slicing, runner, store, processor, folder, logger):
+    def __init__(self, config, printer, files, slicing, runner, processor, folder, logger):
         self._config = config
         self._printer = printer
         self._files = files
         self._slicing = slicing
         self._runner = runner
-        self._store = store
         self._processor = processor
         self._folder = folder
         self._logger = logger
@@ -66,11 +63,8 @@ class FirstPrint:
                                                 "gauge": s["injector.needle_gauge"]}, "panel", wait=True)
             if not result.get("ok"):
                 raise RuntimeError(result.get("error") or "the panel could not be designed")
-            stored = result["stored"]
-            design_id = self._store.add_proved(result["design"], stored, owner=user, overwrite=True)
-            body = stored["body_file"]
-            self._processor.add_own(body, DiskFileWrapper(body, os.path.join(self._store.folder_of(design_id), body),
-                                                          move=False))
+            stored = self._processor.store_generated({"owner": user}, result)  # as the editor's designs
+            body, design_id = stored["body_path"], stored["design_id"]
             tell(state="slicing", design=design_id, slicer=slicer)
             gcode = NAME + ".gcode"
             self._sliced.clear()

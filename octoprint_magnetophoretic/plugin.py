@@ -12,8 +12,6 @@
   `jobs`: the child processes themselves; `calibration`: the calibration wizard's steps.
 """
 
-import os
-
 import flask
 import octoprint.plugin
 from flask_babel import gettext
@@ -74,9 +72,9 @@ class MagnetophoreticPlugin(
                                         lambda state: self._message({"type": "state", "state": state}),
                                         self._notify, self._processor.is_processed, self._processor.design_for)
         self._first_print = FirstPrint(self._config, self._printer, self._file_manager, self._slicing_manager, runner,
-                                       self._store, self._processor, folder, self._logger)
+                                       self._processor, folder, self._logger)
         self._calibration = Calibration(self._config, self._printer, self._control, self._save_calibrated,
-                                        "plugin:" + IDENTIFIER, self._print_lines, self._first_print)
+                                        "plugin:" + IDENTIFIER, self._processor.print_lines, self._first_print)
         self._editor = Editor(folder, on_update=lambda job: self._message({"type": "editor_job", "job": public(job)}),
                               on_finished=self._processor.store_generated, logger=self._logger,
                               memory=lambda: self._config.memory("editor"))
@@ -236,27 +234,16 @@ class MagnetophoreticPlugin(
         """A processed print has finished: the pause before the first block has done its work."""
         if self._config.engine()["planning.confirm_first_block"]:
             self._save_calibrated({"planning.confirm_first_block": False})
-            self._config.changed()
             self._notify("info", gettext("A processed print has finished: prints no longer pause before their first "
                                          "injection (Settings → Planning)."))
 
     def _save_calibrated(self, flat):
-        """Store the values a calibration step measured (validated by the step)."""
+        """Store values the plugin itself decided (a calibration step's, validated there), so that
+        the engine settings are built anew."""
         for key, value in flat.items():
             self._settings.set(key.split("."), value)
         self._settings.save(trigger_event=True)
-
-    def _print_lines(self, name, lines):
-        """Store `lines` as the G-code file `name` (the plugin's own: not processed) and print it."""
-        import tempfile
-
-        from octoprint.filemanager.util import DiskFileWrapper
-
-        fd, tmp = tempfile.mkstemp(prefix="calibration-", suffix=".gcode", dir=self.get_plugin_data_folder())
-        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as out:
-            out.write("\n".join(lines) + "\n")
-        self._processor.add_own(name, DiskFileWrapper(name, tmp, move=True))
-        self._printer.select_file(self._file_manager.path_on_disk("local", name), False, printAfterSelect=True)
+        self._config.changed()
 
     ##~~ messages to the browsers
 

@@ -163,8 +163,9 @@ class Processor:
         return {"ok": True, "path": target, "totals": result["report"]["totals"]}
 
     def store_generated(self, job, result):
-        """The editor's generated design (its child wrote and proved it, `result["stored"]`): into
-        the design store without a second reading, and its body into the file list."""
+        """A design a child of this plugin wrote and proved (`result["stored"]`: the editor's, the
+        calibration's test panel): into the design store without a second reading, and its body
+        into the file list."""
         stored = result["stored"]
         design_id = self._store.add_proved(result["design"], stored, owner=job.get("owner"), overwrite=True)
         target = stored["body_file"]
@@ -174,7 +175,17 @@ class Processor:
         self.add_own(target, DiskFileWrapper(target, body, move=False))
         self._notify("designs", gettext("Design %(name)s stored: %(cells)d cells; %(file)s is in the file list",
                                         name=design_id, cells=stored["summary"]["cells"], file=target))
+        # ("design" was the child's path in a work folder that is removed now: never shown)
         return {"design_id": design_id, "body_path": target, "design": None}
+
+    def print_lines(self, name, lines):
+        """Store `lines` as the G-code file `name` (the plugin's own: never processed) and print it
+        (the calibration's target and wells)."""
+        fd, tmp = tempfile.mkstemp(prefix="calibration-", suffix=".gcode", dir=self._folder)
+        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as out:
+            out.write("\n".join(lines) + "\n")
+        self.add_own(name, DiskFileWrapper(name, tmp, move=True))
+        self._printer.select_file(self._files.path_on_disk("local", name), False, printAfterSelect=True)
 
     def add_own(self, target, wrapper):
         self._own_adds.add(target)

@@ -172,18 +172,12 @@ def dispense_lines(settings, ml):
     return w.lines
 
 
-def inside(settings, point):
-    """Whether the nozzle at `point` ((x, y, z) mm) is within the printer's volume."""
-    lo, hi = settings.volume
-    return all(a - 1e-6 <= v <= b + 1e-6 for v, a, b in zip(point, lo, hi))
-
-
 def go_to(settings, point, safe):
     """The absolute moves that bring the nozzle to `point` (x, y, z) from anywhere after homing:
     up to `safe` (mm), across, down. Refused outside the volume."""
     x, y, z = point
     for p in (point, (x, y, safe)):
-        if not all(math.isfinite(v) for v in p) or not inside(settings, p):
+        if not all(math.isfinite(v) for v in p) or not settings.contains(p):
             raise CalibrationError("X%s Y%s Z%s lies outside the printer's volume" % tuple(num(v, 2) for v in p))
     z_feed = num(settings["injector.z_speed"] * 60.0, 1)
     return ["G90", "G0 Z%s F%s" % (num(safe), z_feed),
@@ -204,7 +198,7 @@ def jog(settings, position, dx=0.0, dy=0.0, dz=0.0, floor=0.0):
     if position is None:
         raise CalibrationError("the head's position is not known: start the step again")
     new = tuple(round(p + d, 4) for p, d in zip(position, steps))
-    if not inside(settings, new):
+    if not settings.contains(new):
         raise CalibrationError("that jog would leave the printer's volume")
     if new[2] < floor - 1e-9:
         raise CalibrationError("the nozzle would go below Z%s, where this step stops it" % num(floor, 2))
@@ -248,7 +242,7 @@ def _reachable(s, points, what):
     """CalibrationError unless the lowered needle tip can reach every point (x, y): the nozzle,
     at the tip's offset from it, stays inside the volume."""
     for x, y in points:
-        if not inside(s, (x - s["injector.tip_offset_x"], y - s["injector.tip_offset_y"], 0.0)):
+        if not s.contains((x - s["injector.tip_offset_x"], y - s["injector.tip_offset_y"], 0.0)):
             raise CalibrationError("the needle cannot reach %s at X%s Y%s with its offset: move the calibration "
                                    "target (Target X, Target Y)" % (what, num(x, 1), num(y, 1)))
 
@@ -300,7 +294,7 @@ def target_lines(settings, centre):
     of 3 and 7 mm radius, TARGET_LAYERS layers. Refused where it does not fit the volume."""
     s = settings
     cx, cy = centre
-    if not (inside(s, (cx - 10, cy - 10, 0)) and inside(s, (cx + 10, cy + 10, 0))):
+    if not (s.contains((cx - 10, cy - 10, 0)) and s.contains((cx + 10, cy + 10, 0))):
         raise CalibrationError("the target at X%s Y%s does not fit on the bed" % (num(cx, 1), num(cy, 1)))
     _reachable(s, [(cx, cy)], "the target")
     w = _writer(s)
@@ -322,7 +316,7 @@ def wells_lines(settings, centre):
     s = settings
     found = wells(s, centre)
     for x, y, d, _ in found:
-        if not (inside(s, (x - d, y - d, 0)) and inside(s, (x + d, y + d, 0))):
+        if not (s.contains((x - d, y - d, 0)) and s.contains((x + d, y + d, 0))):
             raise CalibrationError("the wells at X%s Y%s do not fit on the bed" % (num(centre[0], 1), num(centre[1], 1)))
     _reachable(s, [(x, y) for x, y, _, _ in found], "the wells")
     w = _writer(s)
@@ -348,7 +342,7 @@ def dip_lines(settings, well, depth=1.0):
     nozzle = (x - s["injector.tip_offset_x"], y - s["injector.tip_offset_y"])
     low = rim - depth + s["injector.tip_drop"]
     for z in (safe, low):
-        if not inside(s, (nozzle[0], nozzle[1], z)):
+        if not s.contains((nozzle[0], nozzle[1], z)):
             raise CalibrationError("the needle over the well at X%s Y%s puts the nozzle outside the printer's volume"
                                    % (num(x, 1), num(y, 1)))
     return ["G90", "G0 Z%s F%s" % (num(safe), num(s["injector.z_speed"] * 60, 1)),

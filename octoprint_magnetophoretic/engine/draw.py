@@ -90,7 +90,7 @@ class Drawing:
                 "drawn": len(self.order), "dark_unreachable": sum(1 for p in on if not p.reachable)}
 
 
-def _blocked(surface, d, s, height, along, direction, volume):
+def _blocked(surface, d, s, height, along, direction):
     """(why the magnet cannot draw at `surface`, empty when it can; the face's distance from the
     surface there, mm). The flat face stops `working_distance` from the cell, or farther where the
     surface around the cell comes closer to the magnet (a curved or tilted face), as long as that
@@ -109,9 +109,8 @@ def _blocked(surface, d, s, height, along, direction, volume):
     face = surface - d * standoff
     nozzle = face - np.array([s["magnet.offset_x"], s["magnet.offset_y"], s["magnet.offset_z"]])
     approach = nozzle - d * (s["magnet.reach"] + clear)
-    lo, hi = volume
     for p in (nozzle, approach):
-        if not all(a - 1e-6 <= x <= b + 1e-6 for x, a, b in zip(p, lo, hi)):
+        if not s.contains(p):
             return "the nozzle would leave the printer's volume", standoff
     # the head around the nozzle, above the print
     if height.max_near(nozzle[:2], NOZZLE_RADIUS) > nozzle[2] - clear:
@@ -132,7 +131,6 @@ def plan_drawing(design, offset, darkness, settings, scale=1.0, rotate=0.0, shif
     `offset` (3,): print = design + offset (the registration's); `darkness` (H, W) in [0, 1]; the
     nozzle stays inside `settings.volume` ((x0, y0, z0), (x1, y1, z1))."""
     s = settings
-    volume = settings.volume
     direction = s["magnet.direction"]
     d, u, v = picture.view_axes(direction)
     offset = np.asarray(offset, dtype=float)
@@ -143,7 +141,7 @@ def plan_drawing(design, offset, darkness, settings, scale=1.0, rotate=0.0, shif
     faces = picture.facing(cell_axes(design), direction, s["magnet.max_angle"])
     why, standoff = [], []
     for i, surface in enumerate(surfaces):
-        w, off = ("faces away", 0.0) if not faces[i] else _blocked(surface, d, s, height, along, direction, volume)
+        w, off = ("faces away", 0.0) if not faces[i] else _blocked(surface, d, s, height, along, direction)
         why.append(w)
         standoff.append(off)
     ok = np.array([w == "" for w in why])

@@ -5,7 +5,7 @@ processed file edited afterwards does not pass for a processed one.
 The line is `;MAGNETOPHORETIC PROCESSED <fields> sha256=<64 hex digits>`; the digest is the
 SHA-256 of the file's bytes with those 64 digits read as zeros. The engine writes the line with
 zeros, hashes what it writes and puts the digest in place at the end (`seal_at`); a file changed
-later (a drawing appended) is sealed again by `seal`.
+later (a drawing appended) is sealed again by `reseal` (`seal` for a file on disk).
 """
 
 import hashlib
@@ -67,14 +67,11 @@ def sealed(path, head=None):
 
 def seal(path):
     """Put the digest of the file at `path` into its mark line (in place). False if it has none."""
-    with open(path, "rb") as handle:
-        where = span(handle.read(HEAD))
-    if where is None:
-        return False
-    value = digest(path, where).encode("ascii")
     with open(path, "r+b") as handle:
-        handle.seek(where[0])
-        handle.write(value)
+        where = span(handle.read(HEAD))
+        if where is None:
+            return False
+        reseal(handle, where)
     return True
 
 

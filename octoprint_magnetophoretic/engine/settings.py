@@ -302,6 +302,12 @@ class Settings:
             return (-w / 2.0, -d / 2.0, 0.0), (w / 2.0, d / 2.0, h)
         return (0.0, 0.0, 0.0), (w, d, h)
 
+    def contains(self, point):
+        """Whether the nozzle at `point` ((x, y, z) mm) is within `volume` (to 1e-6 mm); an axis
+        given as None (not known yet) is not checked."""
+        lo, hi = self.volume
+        return all(v is None or a - 1e-6 <= v <= b + 1e-6 for v, a, b in zip(point, lo, hi))
+
     @property
     def needle_width(self):
         """The width an opening must exceed, mm: the needle's outer diameter and the XY tolerance

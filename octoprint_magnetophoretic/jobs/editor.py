@@ -19,7 +19,7 @@ import sys
 import numpy as np
 
 from .children import emit
-from ..designs import store_summary
+from ..designs import proved
 
 #: Share of the generation time each stage takes on the bunny (for the progress bar).
 STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
@@ -198,7 +198,6 @@ def cell_triangles(design, solids=None, shift=(0.0, 0.0, 0.0)):
 def generate(req, say):
     """One design from `req`, its stages told through `say`; the result message (errors raise)."""
     from geometry import job, load
-    from geometry.bundle import load_design
 
     from ..engine.settings import Settings
 
@@ -215,13 +214,10 @@ def generate(req, say):
     path, summary = job.run(mesh, params, req["out"], req["name"], repairs=repairs, progress=stage,
                             model_name=req.get("model_name"))
     stage("check")
-    # the bundle read back as any reader of it will, and proved here, once: the body and every
-    # cell read as closed solids (what the design store asks of an uploaded bundle)
-    design = load_design(path)
-    design.body_solid()
+    # proved here, once: what the design store asks of an uploaded bundle
+    design, stored = proved(path)
     cells, flat, counts = outlook(design, summary, float(req.get("layer_height") or 0.2), params["needle_gauge"],
                                   Settings.from_mapping(req.get("settings") or {}))
     return {"ok": True, "design": path, "summary": summary, "cells": cells, "triangles": b64(flat, "<f4"),
             "counts": counts, "body_bounds": np.asarray(design.body_bounds).round(3).tolist(),
-            "stored": {"name": design.name, "body_file": design.body_file, "cells_file": design.cells_file,
-                       "summary": store_summary(design)}}
+            "stored": stored}

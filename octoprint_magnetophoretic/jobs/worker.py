@@ -84,14 +84,11 @@ def inject(job, say):
 
 
 def read(job, say):
-    from geometry.bundle import load_design
+    from ..designs import read_here
 
-    design = load_design(job["read"])
     # the name first: the store refuses a design the user may not store before the slow part
-    say({"stage": "named", "name": design.name, "body_file": design.body_file})
-    design.cell_solids()  # proves the cells file is complete and closed
-    design.body_solid()
-    return {"ok": True, "name": design.name, "body_file": design.body_file}
+    name, body_file = read_here(job["read"], lambda n, b: say({"stage": "named", "name": n, "body_file": b}))
+    return {"ok": True, "name": name, "body_file": body_file}
 
 
 def draw(job, say):
@@ -124,21 +121,17 @@ def draw(job, say):
 
 
 def panel(job, say):
-    from geometry.bundle import load_design, write_design
+    from geometry.bundle import write_design
     from geometry.panel import make_panel
 
-    from ..designs import store_summary
+    from ..designs import proved
 
     body, cells, info = make_panel(width=float(job["width"]), height=float(job["height"]), shape=job["shape"],
                                    size=float(job["size"]), gap=float(job.get("gap", 1.0)),
                                    needle_gauge=int(job["gauge"]))
     path = write_design(job["out"], job["name"], body, cells, parameters=info["parameters"], dump=info["dump"],
                         model_bounds=info["model_bounds"])
-    design = load_design(path)
-    design.body_solid()
-    design.cell_solids()
-    return {"ok": True, "design": path, "stored": {"name": design.name, "body_file": design.body_file,
-                                                   "cells_file": design.cells_file, "summary": store_summary(design)}}
+    return {"ok": True, "design": path, "stored": proved(path)[1]}
 
 
 def one_shot(name):

@@ -42,8 +42,7 @@ class MagnetWriter(Writer):
         return None if None in (self.x, self.y, self.z) else np.array([self.x, self.y, self.z], dtype=float)
 
     def check(self, start, end, why):
-        lo, hi = self.s.volume
-        if not all(x is None or a - 1e-6 <= x <= b + 1e-6 for x, a, b in zip(end, lo, hi)):
+        if not self.s.contains(end):
             raise RenderError("the drawing would move the nozzle to X%s Y%s Z%s, outside the printer's volume"
                               % tuple("?" if c is None else num(c, 1) for c in end))
         if None in start or None in end or self.light is None:
