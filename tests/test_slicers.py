@@ -195,3 +195,13 @@ def test_prusaslicer_centres_the_body_where_asked(prusaslicer, panel, tmp_path):
             xs.append(float(m.group(1)))
             ys.append(float(m.group(2)))
     assert abs((min(xs) + max(xs)) / 2 - 60) < 0.5 and abs((min(ys) + max(ys)) / 2 - 150) < 0.5
+
+
+def test_cura_definitions_are_found_where_dev_unpacks_them_without_the_variable():
+    """Without MAGNETOPHORETIC_CURA_DEFINITIONS (the CLI or bench/ run by hand in a checkout), the
+    definitions ./dev unpacked into the checkout's .cache are found (the move into slicers/ had
+    pointed one folder too deep)."""
+    from conftest import ROOT
+    from octoprint_magnetophoretic.slicers import cura
+
+    assert cura.DEFINITION_DIRS[-1] == os.path.join(ROOT, ".cache", "cura", "usr", "share", "cura", "resources")

@@ -19,8 +19,9 @@ from ..jobs import children
 DEFINITION_DIRS = (
     os.environ.get("MAGNETOPHORETIC_CURA_DEFINITIONS", ""),
     "/usr/share/cura/resources",
-    os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "cura", "usr", "share",
-                 "cura", "resources"),
+    # where ./dev unpacks Debian's cura package, in the checkout this package runs from
+    os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), ".cache", "cura",
+                 "usr", "share", "cura", "resources"),
 )
 
 #: A profile's own keys, one row each (any other CuraEngine setting goes in "extra"); every value
