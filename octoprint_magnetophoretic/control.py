@@ -33,9 +33,11 @@ class InjectorControl:
     """`printer`: OctoPrint's printer; `tag`: the tag of lines this plugin sends; `publish(state)`
     tells the browsers; `notify(level, text, **extra)` shows a message; `is_processed(payload)`
     says whether a file was processed by this plugin; `design_for(path)` names the design a
-    stored file belongs to, or None."""
+    stored file belongs to, or None; `pausing(reason)` is told why the plugin pauses a print
+    (confirm, needle, refused) before it does."""
 
-    def __init__(self, config, printer, folder, tag, publish, notify, is_processed, design_for):
+    def __init__(self, config, printer, folder, tag, publish, notify, is_processed, design_for,
+                 pausing=lambda reason: None):
         self._config = config
         self._printer = printer
         self._path = os.path.join(folder, "state.json")
@@ -44,6 +46,7 @@ class InjectorControl:
         self._notify = notify
         self._is_processed = is_processed
         self._design_for = design_for
+        self._pausing = pausing
         self._lock = threading.RLock()
         self._state = {"injector_mode": False, "needle_down": False, "tool": 0, "firmware": None}
         self.printing_processed = False
@@ -137,9 +140,8 @@ class InjectorControl:
         if problem:
             self._notify("error", problem)
         if self.state()["needle_down"]:
-            self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
-                                          "injector panel, then resume."))
-            self._printer.pause_print()
+            # paused once OctoPrint has left "Starting" (which would undo an earlier pause)
+            self._later(1.0, self._hold_needle_down)
 
     def on_print_ended(self):
         self.printing_processed = False
@@ -178,6 +180,18 @@ class InjectorControl:
         elif tries and not self._printer.is_paused():
             self._later(0.5, self._hold_unprocessed, path, tries - 1)
 
+    def _hold_needle_down(self, tries=20):
+        if self._printer.is_printing():
+            self._pause("needle")
+            self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
+                                          "injector panel, then resume."))
+        elif tries and not self._printer.is_paused():
+            self._later(0.5, self._hold_needle_down, tries - 1)
+
+    def _pause(self, reason):
+        self._pausing(reason)
+        self._printer.pause_print()
+
     @staticmethod
     def _later(delay, function, *args):
         timer = threading.Timer(delay, function, args)
@@ -192,7 +206,7 @@ class InjectorControl:
         word = (parameters or "").strip()
         if word == "confirm_block":
             if self._printer.is_printing():
-                self._printer.pause_print()
+                self._pause("confirm")
                 self._notify("info", gettext("Paused before the first injection: resume and watch the needle "
                                              "enter the first cell (Settings → Planning turns this pause off)."))
         elif word == "needle_down":
@@ -236,7 +250,7 @@ class InjectorControl:
         if ("prevented" in lower and any(t in lower for t in FIRMWARE_TROUBLE)) or \
                 (lower.startswith("!!") and any(t in lower for t in KLIPPER_TROUBLE)):
             if self._printer.is_printing():
-                self._printer.pause_print()
+                self._pause("refused")
             self._notify("error", gettext("The printer refused a move (%(line)s): the print was paused. Check "
                                           "M302 / EXTRUDE_MAXLENGTH (Klipper: min_extrude_temp / "
                                           "max_extrude_only_distance) and the settings.", line=shown(line.strip(), 120)))

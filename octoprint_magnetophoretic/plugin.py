@@ -6,6 +6,7 @@
   the editor's generated designs; `drawing`: drawings onto stored prints; both in the engine's
   slots (`jobs.runner`).
 - `control`: the injector's locked state, the manual commands, the serial hooks and print events.
+- `monitor`: the live print view (the processed print's injection state, its events, the refill).
 - `routes`: the HTTP routes (permissions, the one refusal-to-status table).
 - `slicers`: CuraEngine and PrusaSlicer as OctoPrint's slicers (PrusaSlicer's through the second
   plugin `slicers.prusa_plugin`); `designs`: the design store; `editor`: the editor's children;
@@ -29,7 +30,9 @@ from .control import InjectorControl
 from .designs import BundleReader, DesignStore
 from .drawing import Drawing
 from .editor import Editor
+from .monitor import EVENTS, PrintMonitor
 from .routes.calibration import CalibrationApi
+from .routes.print import PrintApi
 from .routes.editor import MODEL_TYPES, EditorApi, public
 from .engine import settings as engine_settings
 from .engine.settings import TABLE, flatten
@@ -46,6 +49,7 @@ class MagnetophoreticPlugin(
     Api,
     EditorApi,
     CalibrationApi,
+    PrintApi,
     octoprint.plugin.WizardPlugin,
     octoprint.plugin.EventHandlerPlugin,
     CuraSlicer,
@@ -53,7 +57,7 @@ class MagnetophoreticPlugin(
 ):
     def __init__(self):
         self._config = self._store = self._processor = self._drawing = self._control = self._editor = None
-        self._calibration = self._first_print = None
+        self._calibration = self._first_print = self._monitor = self._runner = None
 
     ##~~ StartupPlugin
 
@@ -63,14 +67,17 @@ class MagnetophoreticPlugin(
         folder = self.get_plugin_data_folder()
         self._config = Config(self._settings, self._printer_profile_manager)
         # the engine's slots: processing, reading bundles and drawing, each in a worker child
-        runner = Runner(self._config, folder, in_request=flask.has_request_context)
+        runner = self._runner = Runner(self._config, folder, in_request=flask.has_request_context)
         self._store = DesignStore(folder, read=BundleReader(runner))
         self._processor = Processor(self._config, self._file_manager, self._printer, self._store, runner, folder,
                                     IDENTIFIER, self._notify, self._message, upload_asked, self._logger)
         self._drawing = Drawing(self._config, self._file_manager, self._store, runner, self._processor, folder)
+        self._monitor = PrintMonitor(folder, lambda state: self._message({"type": "print", "state": state}),
+                                     self._fire, self._config.engine, self._printer.resume_print, self._logger)
         self._control = InjectorControl(self._config, self._printer, folder, "plugin:" + IDENTIFIER,
                                         lambda state: self._message({"type": "state", "state": state}),
-                                        self._notify, self._processor.is_processed, self._processor.design_for)
+                                        self._notify, self._processor.is_processed, self._processor.design_for,
+                                        pausing=self._monitor.pause_reason)
         self._first_print = FirstPrint(self._config, self._printer, self._file_manager, self._slicing_manager, runner,
                                        self._processor, folder, self._logger)
         self._calibration = Calibration(self._config, self._printer, self._control, self._save_calibrated,
@@ -87,6 +94,8 @@ class MagnetophoreticPlugin(
             self._editor.close()
         if self._processor is not None:
             self._processor.close()
+        if self._monitor is not None:
+            self._monitor.close()
 
     ##~~ SettingsPlugin
 
@@ -129,6 +138,8 @@ class MagnetophoreticPlugin(
             {"type": "sidebar", "name": gettext("Injector"), "icon": "tint", "custom_bindings": True},
             {"type": "wizard", "name": gettext("Injector calibration"), "custom_bindings": True},
             {"type": "generic", "template": "magnetophoretic_calibration.jinja2", "custom_bindings": True},
+            {"type": "generic", "template": "magnetophoretic_refill.jinja2", "custom_bindings": True},
+            {"type": "navbar", "custom_bindings": True},
         ]
 
     def is_template_autoescaped(self):
@@ -146,7 +157,7 @@ class MagnetophoreticPlugin(
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
-        js = ["magnetophoretic", "calibration", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
+        js = ["magnetophoretic", "calibration", "print_view", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
         return {"js": ["js/%s.js" % name for name in js], "css": ["css/magnetophoretic.css"]}
 
     ##~~ EventHandlerPlugin
@@ -155,16 +166,37 @@ class MagnetophoreticPlugin(
         payload = payload or {}
         if event == Events.PRINT_STARTED:
             self._control.on_print_started(payload)
+            if self._control.printing_processed:
+                self._follow(payload)
+            else:
+                self._monitor.forget()
+        elif event == Events.PRINT_PAUSED:
+            self._monitor.paused()
+        elif event == Events.PRINT_RESUMED:
+            self._monitor.resumed()
         elif event in (Events.PRINT_DONE, Events.PRINT_FAILED, Events.PRINT_CANCELLED):
             if event == Events.PRINT_DONE and self._control.printing_processed:
                 self._first_block_confirmed()
             self._control.on_print_ended()
+            self._monitor.ended({Events.PRINT_DONE: "done", Events.PRINT_FAILED: "failed",
+                                 Events.PRINT_CANCELLED: "cancelled"}[event])
         elif event in (Events.SLICING_FAILED, Events.SLICING_CANCELLED) and self._first_print is not None:
             self._first_print.slicing_failed(payload)
         elif event == Events.FILE_ADDED:
             self._processor.on_file_added(payload)
         elif event == Events.FILE_SELECTED:
             self._processor.on_file_selected(payload)
+
+    def _follow(self, payload):
+        """Follow the processed file that started printing in the live print view."""
+        path = payload.get("path")
+        try:
+            disk = self._file_manager.path_on_disk("local", path)
+        except Exception:
+            return
+        meta = self._processor.metadata(path) or {}
+        design = meta.get("design") or self._processor.design_for(path)
+        self._monitor.started(path, disk, design=design, offset=meta.get("registration"))
 
     ##~~ hooks
 
@@ -181,12 +213,16 @@ class MagnetophoreticPlugin(
         return (lines, None) if lines else None
 
     def hook_atcommand(self, comm, phase, command, parameters, tags=None, *args, **kwargs):
+        if self._monitor is not None and tags:
+            self._monitor.position(tags)  # @pause at a refill: the file's position moves past it
         if command == IDENTIFIER and self._control is not None:
             self._control.at_command(parameters, tags)
 
     def hook_sent(self, comm, phase, cmd, cmd_type, gcode, subcode=None, tags=None, *args, **kwargs):
         if self._control is not None:
             self._control.sent(gcode, cmd)
+        if self._monitor is not None and tags:
+            self._monitor.position(tags)
 
     def hook_firmware_info(self, comm, firmware_name, firmware_data, *args, **kwargs):
         if self._control is not None:
@@ -198,6 +234,9 @@ class MagnetophoreticPlugin(
         if self._calibration is not None:
             self._calibration.received(line)
         return line
+
+    def hook_events(self, *args, **kwargs):
+        return list(EVENTS)
 
     def hook_extension_tree(self, *args, **kwargs):
         return {"model": {t: [t] for t in MODEL_TYPES if t != "stl"}}
@@ -250,6 +289,10 @@ class MagnetophoreticPlugin(
     def _message(self, message):
         self._plugin_manager.send_plugin_message(IDENTIFIER, message)
 
+    def _fire(self, name, payload):
+        """One of this plugin's OctoPrint events (`monitor.EVENTS`): plugin_magnetophoretic_<name>."""
+        self._event_bus.fire("plugin_%s_%s" % (IDENTIFIER, name), payload)
+
     def _notify(self, level, text, **extra):
         message = {"type": "notify", "level": level, "text": text}
         message.update(extra)
@@ -270,4 +313,5 @@ def load(namespace):
         "octoprint.access.permissions": plugin.hook_permissions,
         "octoprint.server.http.bodysize": plugin.hook_bodysize,
         "octoprint.filemanager.extension_tree": plugin.hook_extension_tree,
+        "octoprint.events.register_custom_events": plugin.hook_events,
     }

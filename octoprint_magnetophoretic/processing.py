@@ -204,7 +204,9 @@ class Processor:
     def _after_processing(self, target, report, design_id, print_it, original=None, stored_later=False):
         t = report["totals"]
         meta = {"design": design_id, "version": __version__, "strategies": report.get("strategies"),
-                "plan": [[b["layer"], b["cells"]] for b in report["blocks"]]}
+                "plan": [[b["layer"], b["cells"]] for b in report["blocks"]],
+                # print = design + offset: the live print view shows the design's cells where they print
+                "registration": (report.get("registration") or {}).get("offset")}
         meta.update({k: t[k] for k in TOTALS})
         text = gettext("%(file)s: %(cells)d cells in %(blocks)d blocks, %(ml).2f ml of liquid", file=target,
                        cells=t["cells_injected"], blocks=t["blocks"], ml=t["liquid_ml"])

@@ -28,7 +28,7 @@ class Server:
     the calibration wizard counts as seen unless `calibration_seen` is False (a first run)."""
 
     def __init__(self, basedir, extruders=2, port=None, password="test", api_key=API_KEY, maker=True,
-                 calibration_seen=True):
+                 calibration_seen=True, plugins=None, plugin_settings=None):
         self.basedir = str(basedir)
         self.port = port or free_port()
         self.url = "http://127.0.0.1:%d" % self.port
@@ -38,6 +38,8 @@ class Server:
         self.api_key = api_key
         self.maker = maker
         self.calibration_seen = calibration_seen
+        self.plugins = plugins or {}                   # {module name: source} put in basedir/plugins
+        self.plugin_settings = plugin_settings or {}   # {plugin: settings} merged into config.yaml
 
     # -- lifecycle
     def write_config(self):
@@ -65,6 +67,13 @@ class Server:
                                 "defaultProfile": {"volume": {"width": 235.0, "depth": 235.0, "height": 250.0}}},
             "api": {"allowCrossOrigin": False},
         }
+        for name, values in self.plugin_settings.items():
+            config["plugins"].setdefault(name, {}).update(values)
+        if self.plugins:
+            os.makedirs(os.path.join(self.basedir, "plugins"), exist_ok=True)
+            for name, source in self.plugins.items():
+                with open(os.path.join(self.basedir, "plugins", name + ".py"), "w") as f:
+                    f.write(source)
         if not self.calibration_seen:  # the first run of the plugin: its calibration wizard shows
             del config["server"]["seenWizards"]["magnetophoretic"]
         with open(os.path.join(self.basedir, "config.yaml"), "w") as f:
@@ -98,6 +107,15 @@ class Server:
     def start(self, timeout=90):
         self.write_config()
         self.launch()
+        return self.wait_ready(timeout)
+
+    def restart(self, timeout=90):
+        """Stop OctoPrint (as a crash or a reboot would, mid-print) and start it again."""
+        self.stop()
+        self.launch()
+        return self.wait_ready(timeout)
+
+    def wait_ready(self, timeout=90):
         deadline = time.time() + timeout
         while time.time() < deadline:
             if self.proc.poll() is not None:

@@ -9,6 +9,7 @@ from scipy.spatial import cKDTree
 
 from geometry.bundle import load_design
 from geometry.placement import place_cells
+from progress_walk import walk
 
 
 @pytest.fixture(scope="module")
@@ -104,3 +105,7 @@ def test_showcase_designs_print_from_both_slicers(built, request, tmp_path, slic
         report = inject_file(src, load_design(design_path), Settings(), out)
         verify_processed(src, out, design_path, Settings(), report)
         assert report["totals"]["cells_injected"] >= 0.95 * len(d.cells), (name, report["totals"])
+        # the live print view follows it: every block and cell in order, the times counting down
+        index, _ = walk(out, report)
+        assert index.total_s and index.total_s > sum(b["seconds"] for b in report["blocks"])
+        assert all(z is not None for z in index.layers[2])

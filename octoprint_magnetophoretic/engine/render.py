@@ -142,7 +142,8 @@ def write_block(w, block, state, plan, settings):
         w.emit("G1 F%s" % num(state.f, 3))
     if s.klipper:
         w.emit("RESTORE_GCODE_STATE NAME=%s" % KLIPPER_STATE)
-    w.mark("END layer=%d" % block.layer.number)
+    # the block's estimated seconds: what the live print view adds to the slicer's estimate
+    w.mark("END layer=%d seconds=%d" % (block.layer.number, round(w.seconds)))
 
 
 def _comment(text):
@@ -162,6 +163,10 @@ def render_header(plan, design, settings, added_seconds, mixture):
         % (MARK, len(plan.targets), len(plan.skipped), len(plan.blocks), num(plan.liquid_ul / 1000.0, 3),
            round(added_seconds)),
         "%s mixture_g %s" % (MARK, " ".join("%s=%s" % (k, num(v, 2)) for k, v in mixture.items())),
+        # the syringe the plan assumed: the live print view counts down from it
+        "%s syringe initial_ml=%s capacity_ml=%s reserve_ml=%s" % (
+            MARK, num(settings["syringe.initial_ml"]), num(settings["syringe.capacity_ml"]),
+            num(settings["syringe.reserve_ml"])),
     ]
     for cid, reason in plan.skipped:
         lines.append("%s NOT_INJECTABLE cell=%d reason=%s" % (MARK, cid, _comment(reason)))

@@ -1,7 +1,7 @@
 """The plugin's worker child: every piece of heavy or native work (manifold3d, shapely, trimesh)
 runs here, so a crash or running out of memory ends this process, never the OctoPrint server.
 
-    python -m octoprint_magnetophoretic.jobs.worker inject | read | draw | panel | generate   # one job, then exit
+    python -m octoprint_magnetophoretic.jobs.worker inject | read | draw | panel | cells | generate   # one job
     python -m octoprint_magnetophoretic.jobs.worker serve                       # editor previews, kept alive
 
 A one-shot job reads one JSON object on stdin and writes JSON lines on stdout: progress
@@ -16,6 +16,8 @@ request line. A failure is {"ok": false, "error", "kind"}; `KINDS` is the one ta
   nothing is written (no "out") and, with "cells", the cells' triangles come along for the view
 - panel {"out", "name", "width", "height", "shape", "size", "gap", "gauge"} -> {"ok", "design", "stored"}: a
   flat test panel's bundle, written and proved (the calibration's first print)
+- cells {"design", "offset"} -> {"ok", "ids", "triangles", "counts"}: a design's cells as triangles in
+  a print's frame (the design moved by its registration offset), for the live print view
 - generate / serve: the design editor's jobs (`editor_worker`)
 """
 
@@ -134,6 +136,17 @@ def panel(job, say):
     return {"ok": True, "design": path, "stored": proved(path)[1]}
 
 
+def cells(job, say):
+    from geometry.bundle import load_design
+
+    from .editor import b64, cell_triangles
+
+    design = load_design(job["design"])
+    offset = [float(v) for v in job.get("offset") or (0.0, 0.0, 0.0)]
+    flat, counts = cell_triangles(design, shift=[-v for v in offset])  # the print's frame
+    return {"ok": True, "ids": [int(c["id"]) for c in design.cells], "triangles": b64(flat, "<f4"), "counts": counts}
+
+
 def one_shot(name):
     job = None
     try:
@@ -141,7 +154,7 @@ def one_shot(name):
         if name == "generate":
             from .editor import generate as run
         else:
-            run = {"inject": inject, "read": read, "draw": draw, "panel": panel}[name]
+            run = {"inject": inject, "read": read, "draw": draw, "panel": panel, "cells": cells}[name]
         emit(run(job, emit))
         return 0
     except Exception as exc:  # every failure is reported, never raised into OctoPrint
@@ -156,9 +169,9 @@ def main(argv):
         from .editor import serve
 
         return serve()
-    if name in ("inject", "read", "generate", "draw", "panel"):
+    if name in ("inject", "read", "generate", "draw", "panel", "cells"):
         return one_shot(name)
-    sys.stderr.write("usage: python -m octoprint_magnetophoretic.jobs.worker inject|read|generate|draw|panel|serve\n")
+    sys.stderr.write("usage: python -m octoprint_magnetophoretic.jobs.worker inject|read|generate|draw|panel|cells|serve\n")
     return 2
 
 

@@ -132,15 +132,17 @@
             self.group.add(self.outlines);
             self.render();
         };
-        self.setCells = function (triangles, counts, status, highlight) {
-            var T = self.T;
+        /* Cells coloured by `status` (one per cell; `colours` maps a status to a colour, the
+         * editor's own by default), `highlight`ed ones blue. */
+        self.setCells = function (triangles, counts, status, highlight, colours) {
+            var T = self.T, palette = colours || COLOURS;
             self.clear("path");
             self.clear("outlines");
             self.clear("cells");
             var col = new Float32Array(triangles.length), start = 0, c = new T.Color();
             self.cellRanges = [];
             for (var i = 0; i < counts.length; i++) {
-                c.setHex(highlight && highlight[i] ? 0x1f6fd6 : (COLOURS[status[i]] || 0x333333));
+                c.setHex(highlight && highlight[i] ? 0x1f6fd6 : (palette[status[i]] || 0x333333));
                 for (var k = 0; k < counts[i]; k++) col.set([c.r, c.g, c.b], (start + k) * 3);
                 start += counts[i];
             }
@@ -167,6 +169,44 @@
             self.render();
         };
     }
+
+    /* The live print view's extras: boxes outlined round cells, a plane at the layer reached. */
+    View.prototype.setBoxes = function (boxes) {
+        var T = this.T;
+        this.clear("boxes");
+        if (!boxes.length) return this.render();
+        var pos = new Float32Array(boxes.length * 72), w = 0;
+        var edges = [[0, 1], [1, 3], [3, 2], [2, 0], [4, 5], [5, 7], [7, 6], [6, 4], [0, 4], [1, 5], [2, 6], [3, 7]];
+        boxes.forEach(function (b) {
+            var lo = b[0], hi = b[1], m = 0.3;
+            var corner = function (k) {
+                return [(k & 1 ? hi[0] + m : lo[0] - m), (k & 2 ? hi[1] + m : lo[1] - m), (k & 4 ? hi[2] + m : lo[2] - m)];
+            };
+            edges.forEach(function (e) {
+                pos.set(corner(e[0]).concat(corner(e[1])), w);
+                w += 6;
+            });
+        });
+        var geometry = new T.BufferGeometry();
+        geometry.setAttribute("position", new T.BufferAttribute(pos, 3));
+        this.boxes = new T.LineSegments(geometry, new T.LineBasicMaterial({color: 0xe07a00}));
+        this.group.add(this.boxes);
+        this.render();
+    };
+    View.prototype.setPlane = function (z, bounds) {
+        var T = this.T;
+        this.clear("plane");
+        if (z === null || z === undefined || !bounds) return this.render();
+        var lo = bounds[0], hi = bounds[1], m = 4;
+        var geometry = new T.BufferGeometry();
+        geometry.setAttribute("position", new T.BufferAttribute(new Float32Array([
+            lo[0] - m, lo[1] - m, z, hi[0] + m, lo[1] - m, z, hi[0] + m, hi[1] + m, z,
+            lo[0] - m, lo[1] - m, z, hi[0] + m, hi[1] + m, z, lo[0] - m, hi[1] + m, z]), 3));
+        this.plane = new T.Mesh(geometry, new T.MeshBasicMaterial({color: 0x1f6fd6, transparent: true, opacity: 0.18,
+                                                                    side: T.DoubleSide, depthWrite: false}));
+        this.group.add(this.plane);
+        this.render();
+    };
 
     window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {
         View: View, loadThree: loadThree, decode: decode, format: format, COLOURS: COLOURS
