@@ -186,6 +186,10 @@ def test_a_print_is_followed_through_its_refill_to_every_cell_filled(server, liv
     assert payloads["block_finished"]["cells_done"] == 4
     lag = max(lags) if lags else 0
     print("state behind OctoPrint's file position: at most %d bytes over %d samples" % (lag, len(lags)))
+    t = time.perf_counter()
+    for _ in range(20):
+        _state(server)
+    print("GET /print: %.1f ms a request" % ((time.perf_counter() - t) / 20 * 1000))
 
 
 def test_pause_resume_and_a_cancel_mid_block_name_the_cells_left_unfilled(server, live):
@@ -274,6 +278,16 @@ def test_the_state_is_pushed_to_browsers_and_shown(server, live, browser):
         page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
         page.wait_for_selector("#magnetophoretic_refill_modal", state="visible", timeout=30000)
         assert page.inner_text("#mag-print-blocks") == "0 / 1" and page.inner_text("#mag-print-cells") == "0 / 4"
+        # every state the server pushes to this page from now on, as its phases
+        page.evaluate("""() => {
+            window.magPhases = [];
+            OctoPrint.socket.onMessage("plugin", function (message) {
+                var d = message.data || {};
+                if (d.plugin !== "magnetophoretic" || !d.data || d.data.type !== "print" || !d.data.state) return;
+                var phase = d.data.state.phase;
+                if (window.magPhases[window.magPhases.length - 1] !== phase) window.magPhases.push(phase);
+            });
+        }""")
         # the 3D view behind the dialog (the tab shown as the navbar's link shows it): no cell filled yet
         page.evaluate("() => $('a[href=\"#tab_plugin_magnetophoretic\"]').tab('show')")
         page.wait_for_selector('#mag-print-view[data-painted]:not([data-painted="0"])', timeout=120000)
@@ -300,6 +314,9 @@ def test_the_state_is_pushed_to_browsers_and_shown(server, live, browser):
         page.wait_for_function("() => document.querySelector('#mag-print-phase').innerText.indexOf('Done') === 0",
                                timeout=30000)
         assert page.inner_text("#mag-print-cells") == "4 / 4"
+        phases = page.evaluate("() => window.magPhases")
+        phases = phases[1:] if phases[:1] == ["refill"] else phases  # (the refill entered, pushed at once)
+        assert phases == ["to_dump", "purging", "injecting", "wiping", "plastic", "done"], phases
         dark.append(_dark_share(page))
         if s["cells_done"] < 4:  # paused with cells still to fill: the view darkened step by step
             assert dark[0] < dark[1] < dark[2], dark

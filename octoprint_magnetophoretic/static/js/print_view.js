@@ -344,6 +344,9 @@ $(function () {
             setInterval(function () { if (self.active()) self.now(Date.now()); }, 1000);
         };
         self.onUserLoggedIn = self.request;
+        // the push socket came back (the server restarted, the network dropped): what was missed
+        self.onDataUpdaterReconnect = self.request;
+        self.onServerReconnect = self.request;
         self.onAfterTabChange = function (current) {
             if (current === "#tab_plugin_magnetophoretic") self.ensureView();
         };
