@@ -69,6 +69,7 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
     # (trimesh 4.0) that copying the mesh would raise
     loaded = trimesh.Trimesh(loaded.vertices, loaded.faces, process=False)
     mesh, repairs = repair(loaded)
+    mesh.metadata["up_guess"] = guess_up(mesh)  # in the file's frame, whatever `up` asks
     transform = np.eye(4)
     if up == "y":
         transform = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]) @ transform
@@ -93,6 +94,32 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
         lo, hi = mesh.bounds
         mesh.apply_translation([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
     return mesh, repairs
+
+
+#: A face lies flat on a base when its normal is within about 10° of straight down.
+FLAT_COS = 0.985
+
+
+def guess_up(mesh):
+    """Which of the file's axes ('z' or 'y') is most likely up, and why: the one whose lowest
+    faces, lying flat, cover the most area (a scan's cut base, the largest flat face of a box);
+    'z', as the file says, when neither has a flat base or they tie within 10 %.
+
+    mesh : (n, 3) vertices and faces in the file's own frame, mm (any scale)
+    Returns (axis, area_share): the base's area over the whole surface's, 0..1.
+    """
+    normals = np.asarray(mesh.face_normals)
+    areas = np.asarray(mesh.area_faces)
+    centres = np.asarray(mesh.triangles_center)
+    total = float(areas.sum()) or 1.0
+    extent = float(np.max(mesh.extents)) or 1.0
+    scores = {}
+    for axis, k in (("z", 2), ("y", 1)):
+        low = centres[:, k] <= centres[:, k].min() + 0.01 * extent
+        flat = normals[:, k] <= -FLAT_COS
+        scores[axis] = float(areas[low & flat].sum()) / total
+    best = "y" if scores["y"] > 1.1 * scores["z"] and scores["y"] > 0.005 else "z"
+    return best, round(scores[best], 4)
 
 
 def repair(mesh):

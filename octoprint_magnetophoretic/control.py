@@ -301,7 +301,7 @@ def _volume(raw):
     try:
         volume = float(raw)
     except (TypeError, ValueError):
-        raise BadRequest("volume_ul must be a number") from None
+        raise BadRequest(gettext("The volume must be a number of µl.")) from None
     if not 0 < volume <= MAX_MANUAL_UL:  # also refuses NaN
-        raise BadRequest("volume_ul must be between 0 and %d µl" % MAX_MANUAL_UL)
+        raise BadRequest(gettext("The volume must be more than 0 and at most %(most)d µl.", most=MAX_MANUAL_UL))
     return volume

@@ -35,7 +35,7 @@ from .routes.calibration import CalibrationApi
 from .routes.print import PrintApi
 from .routes.editor import MODEL_TYPES, EditorApi, public
 from .engine import settings as engine_settings
-from .engine.settings import TABLE, flatten
+from .engine.settings import CHOICE_TEXT, TABLE, flatten
 from .jobs.runner import Runner
 from .processing import Processor
 from .slicers.plugins import CuraSlicer
@@ -153,7 +153,7 @@ class MagnetophoreticPlugin(
             if not groups or groups[-1]["name"] != spec.group:
                 groups.append({"name": spec.group, "settings": []})
             groups[-1]["settings"].append(spec)
-        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__}
+        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__, "choices": CHOICE_TEXT}
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page

@@ -124,6 +124,20 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-generated.png"))
     # 4. slice with CuraEngine: the G-code comes back processed; print it
     started = time.time()
+    # slicing shows CuraEngine's progress and the time so far, and Cancel stops it
+    page.click("#mag-editor-slice")
+    page.wait_for_selector("#mag-editor-slice-cancel", state="visible", timeout=30000)
+    assert page.is_disabled("#mag-editor-slice") and "under way" in page.get_attribute("#mag-editor-slice", "title")
+    page.wait_for_function("() => / s so far$/.test(document.getElementById('mag-editor-slice-elapsed').innerText)",
+                           timeout=60000)
+    page.wait_for_function("() => parseInt(document.getElementById('mag-editor-slice-elapsed').innerText) > 0",
+                           timeout=300000)
+    page.locator("#mag-editor-result").screenshot(path=os.path.join(ARTIFACTS, "editor-slicing.png"))
+    page.click("#mag-editor-slice-cancel")
+    page.wait_for_function("() => document.getElementById('mag-editor-slice-state').innerText === 'slicing cancelled'",
+                           timeout=60000)
+    assert page.is_enabled("#mag-editor-slice") and not os.path.exists(server.uploads("stanford-bunny.body.gcode"))
+    started = time.time()
     page.click("#mag-editor-slice")
     page.wait_for_selector("#mag-editor-print", state="visible", timeout=900000)
     sliced = time.time() - started
@@ -179,12 +193,94 @@ def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path
     page.select_option("#mag-editor-model", "stanford-bunny.obj")
     _figures_ready(page)
     _set(page, "depth", 7)
-    page.wait_for_selector("#mag-editor-error", state="visible", timeout=30000)
-    assert "Cell depth" in page.inner_text("#mag-editor-error") and "1–5 mm" in page.inner_text("#mag-editor-error")
+    page.wait_for_selector("#mag-param-depth-error", state="visible", timeout=30000)
+    assert page.inner_text("#mag-param-depth-error") == "7 mm is out of range: 1–5 mm."
     assert page.is_disabled("#mag-editor-generate")
+    assert "out of its range" in page.inner_text("#mag-editor-generate-why")
     _set(page, "depth", 4)
-    page.wait_for_selector("#mag-editor-error", state="hidden", timeout=30000)
+    page.wait_for_selector("#mag-param-depth-error", state="hidden", timeout=30000)
     assert _uploads(server) == before + ["broken.stl"] or _uploads(server) == sorted(before + ["broken.stl"])
+
+
+def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, tmp_path):
+    """A picture, a text file or an empty file picked as a model: a sentence beside Upload, nothing
+    sent, Generate still usable for the model picked; a value out of range typed while a preview is
+    on its way keeps its message when that preview answers; Print, off while the printer is not
+    connected, says so. The tab opens from the navbar (it folds into OctoPrint's overflow menu)."""
+    import numpy as np
+    import trimesh
+
+    page.click("#mag-navbar")
+    page.wait_for_selector("#magnetophoretic_editor", state="visible", timeout=30000)
+    # the up axis guessed from each model: a box on its largest face, the same box turned so that
+    # face looks down -Y, the bunny (a Y-up scan); the guess said beside the model
+    box = trimesh.creation.box([40, 30, 10])
+    box.export(str(tmp_path / "flatbox.stl"))
+    box.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    box.export(str(tmp_path / "sidebox.stl"))
+    for name in ("flatbox.stl", "sidebox.stl"):
+        assert server.upload(str(tmp_path / name)).status_code == 201
+    page.click("#mag-editor-model + button")  # refresh the list
+    for name, up in (("flatbox.stl", "z"), ("sidebox.stl", "y"), ("stanford-bunny.obj", "y")):
+        page.wait_for_selector("#mag-editor-model option[value='%s']" % name, state="attached", timeout=30000)
+        page.select_option("#mag-editor-model", name)
+        page.wait_for_function("(up) => { const n = document.getElementById('mag-editor-up-note');"
+                               " return n.offsetParent !== null && n.innerText.indexOf('Up axis: ' + up) === 0; }",
+                               arg=up.upper(), timeout=60000)
+        assert page.input_value("#mag-param-up") == up, name
+        _figures_ready(page)
+        if name == "sidebox.stl":
+            page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-up-guess.png"))
+    before = _uploads(server)
+    page.select_option("#mag-editor-model", "stanford-bunny.obj")
+    _figures_ready(page)
+    shots = []
+    for name, data, words in (("photo.png", b"\x89PNG\r\n\x1a\n" + b"0" * 64, "is not a model"),
+                              ("notes.txt", b"hello\n", "is not a model"),
+                              ("empty.stl", b"", "is empty")):
+        path = tmp_path / name
+        path.write_bytes(data)
+        page.set_input_files("#mag-editor-upload", str(path))
+        page.click("#mag-editor-upload-button")
+        page.wait_for_selector("#mag-editor-upload-error", state="visible", timeout=10000)
+        text = page.inner_text("#mag-editor-upload-error")
+        assert text.startswith(name) and words in text and "undefined" not in text, text
+        shots.append(name)
+    page.locator(".magnetophoretic-upload").screenshot(path=os.path.join(ARTIFACTS, "editor-upload-error.png"))
+    assert _uploads(server) == before
+    assert page.is_enabled("#mag-editor-generate"), page.inner_text("#mag-editor-generate-why")
+    # the server's refusal (a model type OctoPrint does not take) reaches the same place in words
+    page.evaluate("""() => {
+        const vm = ko.dataFor(document.getElementById('magnetophoretic_editor'));
+        const file = new File([new Uint8Array(8)], 'fake.exe');
+        OctoPrint.files.upload('local', file).fail(function (xhr) {
+            vm.uploadError(vm.requestError(xhr));
+        });
+    }""")
+    page.wait_for_function("() => !!document.getElementById('mag-editor-upload-error').innerText", timeout=10000)
+    assert "undefined" not in page.inner_text("#mag-editor-upload-error")
+    # a late preview: a new size typed, then one out of range before the preview's answer comes
+    page.fill("#mag-param-model_size", "55")
+    page.press("#mag-param-model_size", "Tab")
+    page.wait_for_function("() => ko.dataFor(document.getElementById('magnetophoretic_editor')).busy()",
+                           timeout=10000)
+    page.fill("#mag-param-model_size", "1000")
+    page.press("#mag-param-model_size", "Tab")
+    page.wait_for_function("() => !ko.dataFor(document.getElementById('magnetophoretic_editor')).busy()",
+                           timeout=60000)
+    time.sleep(1.0)  # whatever preview was on its way has answered
+    assert page.is_visible("#mag-param-model_size-error") and "1000" in page.inner_text("#mag-param-model_size-error")
+    assert page.is_disabled("#mag-editor-generate")
+    page.locator("#mag-field-model_size").screenshot(path=os.path.join(ARTIFACTS, "editor-range-error.png"))
+    page.fill("#mag-param-model_size", "60")
+    page.press("#mag-param-model_size", "Tab")
+    page.wait_for_selector("#mag-param-model_size-error", state="hidden", timeout=30000)
+    # Print's reason when the printer is not connected
+    r = server.post("/api/connection", json={"command": "disconnect"})
+    assert r.status_code == 204
+    server.wait(lambda: server.get("/api/connection").json()["current"]["state"] in ("Closed", "Offline"), 30)
+    page.wait_for_function("() => ko.dataFor(document.getElementById('magnetophoretic_editor')).printWhy() === "
+                           "'The printer is not connected (Connection, left).'", timeout=30000)
 
 
 def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
@@ -260,6 +356,17 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
     # draw now: the drawing alone, started on the printer
     page.wait_for_function("() => !document.getElementById('mag-draw-now').disabled", timeout=60000)
     page.click("#mag-draw-now")
+    # it asks first: part on the bed, magnet fitted, bed clear; Cancel starts nothing
+    page.wait_for_selector("#mag-draw-confirm", state="visible", timeout=10000)
+    assert "magnet is fitted" in page.inner_text("#mag-draw-confirm")
+    page.screenshot(path=os.path.join(ARTIFACTS, "editor-draw-confirm.png"))
+    page.click("#mag-draw-confirm .modal-footer .btn:not(.btn-success)")
+    page.wait_for_selector("#mag-draw-confirm", state="hidden", timeout=10000)
+    time.sleep(1.0)
+    assert not server.get("/api/job").json()["state"].startswith("Printing")
+    page.click("#mag-draw-now")
+    page.wait_for_selector("#mag-draw-confirm", state="visible", timeout=10000)
+    page.click("#mag-draw-confirm-start")
     server.wait(lambda: server.get("/api/job").json()["state"].startswith("Printing"), 120)
     assert server.get("/api/job").json()["job"]["file"]["path"] == "panel.mag.draw.gcode"
     server.post("/api/job", json={"command": "cancel"})

@@ -69,3 +69,29 @@ def test_bad_files(tmp_path, content, suffix, message):
     path.write_bytes(content)
     with pytest.raises(ModelError, match=message):
         load_model(str(path))
+
+
+@pytest.mark.parametrize("name, up", [("stanford-bunny.obj", "y"), ("teapot.obj", "y"), ("homer.obj", "y")])
+def test_the_up_axis_is_guessed_from_a_flat_base(name, up):
+    """Scans stored Y-up stand on a flat base at their lowest Y: the editor starts them that way up."""
+    mesh, _ = load_model(os.path.join(MODELS, name), up="z")
+    assert mesh.metadata["up_guess"][0] == up
+
+
+def test_the_up_axis_guess_takes_the_largest_flat_face_and_keeps_z_without_one(tmp_path):
+    import numpy as np
+    import trimesh
+
+    flat = trimesh.creation.box([40, 30, 10])  # lying on its largest face: Z up
+    flat.export(str(tmp_path / "flat.stl"))
+    on_side = flat.copy()  # the same box turned so that its largest face looks down -Y
+    on_side.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    on_side.export(str(tmp_path / "side.stl"))
+    trimesh.creation.icosphere(3, 10).export(str(tmp_path / "ball.stl"))
+    guesses = {n: load_model(str(tmp_path / (n + ".stl")))[0].metadata["up_guess"] for n in ("flat", "side", "ball")}
+    assert guesses["flat"][0] == "z" and guesses["flat"][1] > 0.3
+    assert guesses["side"][0] == "y" and guesses["side"][1] > 0.3
+    assert guesses["ball"] == ("z", guesses["ball"][1]) and guesses["ball"][1] < 0.005  # nothing to go by
+    # loading it the guessed way up puts that base on the bed
+    mesh, _ = load_model(str(tmp_path / "side.stl"), up=guesses["side"][0])
+    assert mesh.extents[2] == pytest.approx(10.0)

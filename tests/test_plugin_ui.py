@@ -34,6 +34,10 @@ def test_settings_tab_renders_edits_and_saves(page, server):
     for spec in TABLE:
         shown = page.query_selector("#magnetophoretic-" + spec.key.replace(".", "-"))
         assert bool(shown) == (spec.group != "machine"), spec.key
+    # choices read as words (the value they store beside them), a help text keeps its example
+    options = page.eval_on_selector_all("#magnetophoretic-planning-strategy option", "os => os.map(o => o.innerText)")
+    assert options == ["each cell at its highest layer (the paper's rule) (highest)", "as few stops as possible (fewest_stops)"]
+    assert "name.mag.gcode" in page.inner_text("#magnetophoretic_settings")
     page.fill("#magnetophoretic-syringe-purge_ul", "75")
     # the steps/ml helper: 200 steps x 16 / 8 mm pitch on a 20 mm barrel = 400 / 314.16 µl
     helper = page.locator(".magnetophoretic-helper input")

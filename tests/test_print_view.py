@@ -304,7 +304,7 @@ def test_the_state_is_pushed_to_browsers_and_shown(server, live, browser):
                                timeout=30000)
         s = _state(server)
         assert page.inner_text("#mag-print-cells") == "%d / 4" % s["cells_done"]
-        assert page.inner_text("#mag-navbar").startswith("Block 1/1 · %d/4 cells" % s["cells_done"])
+        assert page.inner_text("#mag-navbar").strip().startswith("Block 1/1 · %d/4 cells" % s["cells_done"])
         dark.append(_dark_share(page))
         page.locator("#sidebar_plugin_magnetophoretic_wrapper").screenshot(path=os.path.join(ARTIFACTS, "print-sidebar.png"))
         page.locator("#mag-print-view").screenshot(path=os.path.join(ARTIFACTS, "print-3d.png"))

@@ -254,6 +254,24 @@ LABELS = {
     "calibration.filament_diameter": N_("Filament diameter"),
 }
 
+#: What each choice reads as in the settings tab (translated there); the value stays in brackets,
+#: as the help texts name it.
+CHOICE_TEXT = {
+    "injector.cold_extrusion": {"block": N_("allowed inside each block"), "none": N_("left to the firmware")},
+    "syringe.e_steps_mode": {"per_tool": N_("set by each block (M92 T1)"), "firmware": N_("the firmware's own")},
+    "syringe.refill_command": {"@pause": N_("OctoPrint pauses"), "M0": N_("the printer waits for its button"),
+                               "M600": N_("the printer's filament change")},
+    "dump.source": {"design": N_("the tray printed with the design"), "fixed": N_("a fixed container")},
+    "planning.strategy": {"highest": N_("each cell at its highest layer (the paper's rule)"),
+                          "fewest_stops": N_("as few stops as possible")},
+    "machine.origin": {"lower_left": N_("front left corner"), "center": N_("centre of the bed")},
+    "magnet.direction": {"down": N_("down"), "x+": N_("towards +X"), "x-": N_("towards -X"), "y+": N_("towards +Y"),
+                         "y-": N_("towards -Y")},
+    "magnet.home": {"xy": N_("X and Y"), "none": N_("nothing"), "xyz": N_("all axes")},
+    "firmware.flavor": {"marlin": N_("Marlin"), "klipper": N_("Klipper")},
+    "firmware.klipper_tool_change": {"activate_extruder": N_("ACTIVATE_EXTRUDER"), "macros": N_("the printer's T0 / T1 macros")},
+}
+
 TABLE = tuple(dataclasses.replace(s, label=LABELS.get(s.key, s.key)) for s in _ROWS)
 BY_KEY = {s.key: s for s in TABLE}
 

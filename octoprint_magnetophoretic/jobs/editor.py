@@ -84,8 +84,10 @@ class Session:
         if op == "model":
             self.model(req)
             m = self.mesh
+            up, share = m.metadata.get("up_guess", ("z", 0.0))
             return {"ok": True, "key": "%x" % (hash(self.key) & 0xFFFFFFFF), "faces": int(len(m.faces)),
                     "bounds": np.asarray(m.bounds).round(3).tolist(), "repairs": self.repairs,
+                    "up_guess": {"axis": up, "base_share": share},
                     "positions": b64(m.vertices, "<f4"), "indices": b64(m.faces, "<u4")}
         if op == "preview":
             params = self.model(req)

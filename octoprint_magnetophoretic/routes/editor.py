@@ -83,6 +83,15 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                                  settings=settings.as_nested())
         return flask.jsonify(public(job))
 
+    @octoprint.plugin.BlueprintPlugin.route("/editor/slice/cancel", methods=["POST"])
+    @Permissions.SLICE.require(403)
+    @replies
+    def editor_slice_cancel(self):
+        """Cancel the editor's slice of a body (the plugin's own slicers; OctoPrint's API has no cancel)."""
+        path = self._processor.storage_path(json_object().get("path"))
+        disk = self._file_manager.path_on_disk("local", path)
+        return flask.jsonify({"ok": True, "cancelled": self.cancel_slicing_of(disk)})
+
     @octoprint.plugin.BlueprintPlugin.route("/editor/job", methods=["GET"])
     @Permissions.FILES_LIST.require(403)
     def editor_job(self):

@@ -89,6 +89,8 @@ class _Slicer(octoprint.plugin.SlicerPlugin):
                 on_progress(*(on_progress_args or ()), **kwargs)
 
         running = self.__dict__.setdefault("_slicing", {})
+        models = self.__dict__.setdefault("_slicing_models", {})
+        models[out] = os.path.realpath(model_path)
         try:
             ok, message = self._slice(profile, model_path, out, printer_profile, position, progress,
                                       lambda proc: running.__setitem__(out, proc))
@@ -96,6 +98,7 @@ class _Slicer(octoprint.plugin.SlicerPlugin):
             ok, message = False, str(exc)
         finally:
             proc = running.pop(out, None)
+            models.pop(out, None)
         if getattr(proc, "cancelled", False):
             raise SlicingCancelled()
         if not ok or not os.path.isfile(out):
@@ -109,6 +112,15 @@ class _Slicer(octoprint.plugin.SlicerPlugin):
         if proc is not None:
             proc.cancelled = True
             proc.terminate()
+
+    def cancel_slicing_of(self, model_disk_path):
+        """Cancel this slicer's running slices of the model at `model_disk_path` (the editor's
+        Cancel: OctoPrint's own API has none); how many were cancelled."""
+        wanted = os.path.realpath(model_disk_path)
+        outs = [out for out, model in list(self.__dict__.get("_slicing_models", {}).items()) if model == wanted]
+        for out in outs:
+            self.cancel_slicing(out)
+        return len(outs)
 
 
 class CuraSlicer(_Slicer):

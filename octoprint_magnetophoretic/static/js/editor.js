@@ -91,16 +91,32 @@ $(function () {
             return path.split("/").pop().replace(/\.[^.]+$/, "").replace(/[^A-Za-z0-9._-]+/g, "_");
         });
         self.canGenerate = ko.pureComputed(function () {
-            return !!self.modelPath() && !self.running() && !self.error() && self.canUpload();
+            return !self.generateWhy();
         });
-        self.canSlice = ko.pureComputed(function () {
-            return !!self.result() && self.sliceState() !== self.msg("slicing") &&
-                self.perm("SLICE");
+        /* Why Generate (Slice, Print) is off, in words: shown beside the button and on hover. */
+        self.generateWhy = ko.pureComputed(function () {
+            if (!self.canUpload()) return gettext("You may not upload files, so you cannot store a design.");
+            if (!self.modelPath()) return gettext("Pick or upload a model first.");
+            if (self.running()) return gettext("A design is being generated.");
+            if (self.localError()) return gettext("A value is out of its range (marked above).");
+            if (self.error()) return gettext("Fix the problem shown above first.");
+            return "";
         });
-        self.canPrint = ko.pureComputed(function () {
-            return !!self.processedPath() && self.printerState.isOperational() && !self.printerState.isPrinting() &&
-                self.perm("PRINT");
+        self.sliceWhy = ko.pureComputed(function () {
+            if (!self.perm("SLICE")) return gettext("You may not slice.");
+            if (!self.result()) return gettext("Generate the design first.");
+            if (self.sliceState() === self.msg("slicing")) return gettext("Slicing is under way.");
+            return "";
         });
+        self.printWhy = ko.pureComputed(function () {
+            if (!self.perm("PRINT")) return gettext("You may not print.");
+            if (!self.printerState.isOperational()) return gettext("The printer is not connected (Connection, left).");
+            if (self.printerState.isPrinting() || self.printerState.isPaused()) return gettext("Another print is running.");
+            if (!self.processedPath()) return gettext("Slice the design first.");
+            return "";
+        });
+        self.canSlice = ko.pureComputed(function () { return !self.sliceWhy(); });
+        self.canPrint = ko.pureComputed(function () { return !self.printWhy(); });
 
         self.msg = function (key) { return messages()[key] || key; };
         self.count = function (status) {
@@ -158,7 +174,9 @@ $(function () {
             if (!self.modelPath() || !self.view) return;
             var problem = self.localError();
             if (problem) {
-                self.error(problem);
+                ++sequence;  // a preview still on its way answers for values no longer there
+                self.busy(false);
+                self.error("");
                 return;
             }
             var mine = ++sequence, data = {path: self.modelPath(), params: self.params()};
@@ -167,6 +185,7 @@ $(function () {
             var modelStep = loadedKey === self.modelKey() ? $.Deferred().resolve().promise() :
                 api.model(data).done(function (reply) {
                     if (mine !== sequence) return;
+                    if (self.applyUpGuess(reply.up_guess)) return;  // loaded again, the guessed side up
                     self.view.setModel(decode(reply.positions, Float32Array), decode(reply.indices, Uint32Array),
                                        reply.bounds);
                     self.repairs(reply.repairs || []);
@@ -175,7 +194,7 @@ $(function () {
             modelStep.then(function () {
                 return api.preview(data);
             }).done(function (reply) {
-                if (mine !== sequence) return;  // a newer change is on its way
+                if (mine !== sequence || self.localError()) return;  // a newer change is on its way
                 self.error("");
                 self.status(reply.status);
                 self.figures(reply.figures);
@@ -203,7 +222,38 @@ $(function () {
             return [self.modelPath(), p.model_size, p.up].join("|");
         };
 
+        /* The up axis, guessed from the model once per model (until the user picks one): the
+         * axis whose lowest faces lie flat over the most area; said beside the model. */
+        self.upChosen = false;
+        self.upNote = ko.observable("");
+        var guessing = false;
+        self.applyUpGuess = function (guess) {
+            var field = self.fields().filter(function (f) { return f.key === "up"; })[0];
+            if (!guess || !field || self.upChosen) return false;
+            self.upChosen = true;  // once per model: the user's change afterwards stands
+            var axis = guess.axis.toUpperCase(), share = (100 * guess.base_share).toFixed(1);
+            self.upNote(guess.base_share > 0.005 ?
+                format(gettext("Up axis: {axis}, guessed from the model's flat base ({share} % of its surface); change it under Cells if it is wrong."),
+                       {axis: axis, share: share}) :
+                gettext("Up axis: Z, as in the file (the model has no flat base to go by); change it under Cells if it is wrong."));
+            if (field.value() === guess.axis) return false;
+            guessing = true;
+            field.value(guess.axis);
+            guessing = false;
+            return true;
+        };
+        self.watchUp = function () {
+            var field = self.fields().filter(function (f) { return f.key === "up"; })[0];
+            if (field) field.value.subscribe(function () {
+                if (!guessing) {
+                    self.upChosen = true;
+                    self.upNote("");
+                }
+            });
+        };
         self.modelPath.subscribe(function () {
+            self.upChosen = false;
+            self.upNote("");
             loadedKey = null;
             self.result(null);
             self.processedPath("");
@@ -229,18 +279,34 @@ $(function () {
             });
         };
 
+        /* A model file: checked here first (its kind, empty), then uploaded; what goes wrong is
+         * said beside the Upload button and blocks nothing else. */
+        self.uploadError = ko.observable("");
+        self.uploading = ko.observable(false);
         self.uploadModel = function () {
             var input = document.getElementById("mag-editor-upload");
-            if (!input.files.length) return;
+            self.uploadError("");
+            if (!input.files.length) {
+                self.uploadError(gettext("Choose a model file first."));
+                return;
+            }
             var file = input.files[0];
-            self.error("");
+            if (!/\.(stl|obj|3mf|ply)$/i.test(file.name)) {
+                self.uploadError(format(gettext("{name} is not a model: upload an STL, OBJ, 3MF or PLY file."), {name: file.name}));
+                return;
+            }
+            if (!file.size) {
+                self.uploadError(format(gettext("{name} is empty."), {name: file.name}));
+                return;
+            }
+            self.uploading(true);
             OctoPrint.files.upload("local", file).done(function (response) {
                 var path = (response.files && response.files.local && response.files.local.path) || file.name;
                 input.value = "";
                 self.refreshModels().done(function () { self.modelPath(path); });
             }).fail(function (xhr) {
-                self.error(self.requestError(xhr));
-            });
+                self.uploadError(format(gettext("{name} was not uploaded: {reason}"), {name: file.name, reason: self.requestError(xhr)}));
+            }).always(function () { self.uploading(false); });
         };
 
         /* -- generation */
@@ -289,12 +355,48 @@ $(function () {
             self.expectedGcode = gcode;
             self.processedPath("");
             self.sliceState(self.msg("slicing"));
+            self.sliceProgress(0);
+            self.sliceNow(Date.now());
+            self.sliceStarted(Date.now());
+            self.sliceBody = r.body_path;
             OctoPrint.files.slice("local", r.body_path, {slicer: "magnetophoretic_cura", gcode: gcode,
                                                          profile: "_default", select: true})
                 .fail(function (xhr) {
                     self.sliceState("");
                     self.error(self.requestError(xhr));
                 });
+        };
+        /* A slice's face: CuraEngine's own progress (OctoPrint's slicingProgress), the time so
+         * far, Cancel. */
+        self.sliceProgress = ko.observable(0);
+        self.sliceStarted = ko.observable(null);
+        self.sliceNow = ko.observable(Date.now());
+        self.slicing = ko.pureComputed(function () { return self.sliceState() === self.msg("slicing"); });
+        self.sliceElapsed = ko.pureComputed(function () {
+            var started = self.sliceStarted();
+            if (!started || !self.slicing()) return "";
+            var s = Math.max(0, Math.round((self.sliceNow() - started) / 1000));
+            return format(gettext("{percent} %, {time} so far"),
+                          {percent: Math.round(self.sliceProgress()), time: s < 60 ? s + " s" : Math.floor(s / 60) + " min " + (s % 60) + " s"});
+        });
+        setInterval(function () { if (self.slicing()) self.sliceNow(Date.now()); }, 1000);
+        // OctoPrint's onSlicingProgress callback reads keys its message does not carry (model_path):
+        // the message itself names the source (source_path) and the percentage
+        OctoPrint.socket.onMessage("slicingProgress", function (message) {
+            var d = (message && message.data) || {};
+            if (self.slicing() && self.sliceBody && d.source_path === self.sliceBody && isFinite(d.progress)) {
+                self.sliceProgress(Number(d.progress));
+            }
+        });
+        self.cancelSlice = function () {
+            if (!self.sliceBody) return;
+            api.cancelSlice(self.sliceBody).fail(function (xhr) { self.error(self.requestError(xhr)); });
+        };
+        self.onEventSlicingCancelled = function (payload) {
+            if (payload && self.expectedGcode && payload.gcode === self.expectedGcode) {
+                self.sliceState(gettext("slicing cancelled"));
+                self.expectedGcode = null;
+            }
         };
         self.print = function () {
             OctoPrint.files.select("local", self.processedPath(), true).fail(function (xhr) {
@@ -328,7 +430,10 @@ $(function () {
                 self.gauge = response.gauge;
                 self.needleOd = response.needle_od;
                 self.slicerReady(!!response.slicer_ready);
-                if (!self.fields().length) self.makeFields(response.parameters, response.shown, response.choice_text);
+                if (!self.fields().length) {
+                    self.makeFields(response.parameters, response.shown, response.choice_text);
+                    self.watchUp();
+                }
                 if (!self.drawFields().length) self.makeDrawFields(response.draw_fit, response.test_pictures);
                 if (response.job) self.applyJob(response.job);
             });

@@ -4,6 +4,9 @@
  */
 (function () {
     var BASE = "plugin/magnetophoretic/editor/";
+    var format = function (text, values) {
+        return text.replace(/\{(\w+)\}/g, function (m, key) { return values[key] !== undefined ? values[key] : m; });
+    };
 
     window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {
         api: {
@@ -12,16 +15,31 @@
             preview: function (data) { return OctoPrint.postJson(BASE + "preview", data); },
             generate: function (data) { return OctoPrint.postJson(BASE + "generate", data); },
             cancel: function () { return OctoPrint.postJson(BASE + "cancel", {}); },
+            cancelSlice: function (path) { return OctoPrint.postJson(BASE + "slice/cancel", {path: path}); },
             job: function () { return OctoPrint.get(BASE + "job"); },
             processed: function () { return OctoPrint.get(BASE + "processed"); },
             plan: function (path) { return OctoPrint.get(BASE + "plan?path=" + encodeURIComponent(path)); },
             downloadUrl: function (designId, kind) {
                 return BASEURL + BASE + "download/" + encodeURIComponent(designId) + "/" + kind;
             },
-            /* The reason a request failed: the plugin's {"error"}, OctoPrint's {"description"}, or the status. */
+            /* The reason a request failed, in words: the plugin's {"error"}, OctoPrint's
+             * {"error"|"description"|"message"}, else what the status means. OctoPrint's upload
+             * rejects with [xhr, status, error] and a bare XMLHttpRequest (no responseJSON). */
             error: function (xhr) {
-                var body = xhr.responseJSON || {};
-                return body.error || body.description || (xhr.status + " " + xhr.statusText);
+                if (Array.isArray(xhr)) xhr = xhr[0] || {};
+                xhr = xhr || {};
+                var body = xhr.responseJSON;
+                if (!body && xhr.responseText) {
+                    try { body = JSON.parse(xhr.responseText); } catch (e) { body = null; }
+                }
+                body = body || {};
+                var text = body.error || body.description || body.message;
+                if (text) return String(text);
+                if (!xhr.status) return gettext("The server did not answer: is OctoPrint running?");
+                if (xhr.status === 413) return gettext("The file is too large for the server.");
+                if (xhr.status === 415) return gettext("The server does not take this kind of file.");
+                if (xhr.status === 403) return gettext("You do not have the permission for this.");
+                return format(gettext("The request failed ({status} {text})."), {status: xhr.status, text: xhr.statusText || ""});
             }
         }
     });

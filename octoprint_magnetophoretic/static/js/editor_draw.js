@@ -202,7 +202,12 @@
                 self.drawError(self.requestError(xhr));
             }).always(function () { self.drawBusy(false); });
         };
-        self.drawNow = function () { self.storeDrawing(false, true); };
+        /* The head moves over the part with no print around it: what must be true is asked first. */
+        self.drawNow = function () { $("#mag-draw-confirm").modal("show"); };
+        self.confirmDrawNow = function () {
+            $("#mag-draw-confirm").modal("hide");
+            self.storeDrawing(false, true);
+        };
         self.attachDrawing = function () { self.storeDrawing(true, false); };
 
         self.drawPath.subscribe(self.scheduleDraw);

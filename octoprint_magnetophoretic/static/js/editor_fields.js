@@ -4,6 +4,10 @@
  * values they give, and the local bounds check (with the server's bounds). Added to the editor's view model by `addFields(self)`.
  */
 (function () {
+    var format = function (text, values) {
+        return text.replace(/\{(\w+)\}/g, function (m, key) { return values[key] !== undefined ? values[key] : m; });
+    };
+
     function addFields(self) {
         /* One field (the template mag-field-template) from a server row `p` (a geometry.schema
          * Field); its element ids are `ids.id`, `ids.slider`, `ids.group` + the key. Labels, hints
@@ -22,6 +26,16 @@
                 return "(" + self.msg("range") + " " + f.lo() + "–" + f.hi() + " " + f.unit + ")";
             });
             f.visible = ko.pureComputed(function () { return true; });
+            /* This field's own range error, beside it while typing (no request needed). */
+            f.error = ko.pureComputed(function () {
+                if (kind !== "number") return "";
+                var v = parseFloat(f.value());
+                if ((f.key === "fine_size" || f.key === "model_size") && v === 0) return "";
+                if (isFinite(v) && v >= f.lo() - 1e-9 && v <= f.hi() + 1e-9) return "";
+                return (String(f.value()).trim() === "" || !isFinite(v) ? gettext("Enter a number.") :
+                        format(gettext("{value} {unit} is out of range: {lo}–{hi} {unit}."),
+                               {value: f.value(), unit: f.unit || "", lo: f.lo(), hi: f.hi()}));
+            });
             return f;
         };
 
@@ -69,18 +83,12 @@
             return out;
         };
 
-        /* Local bounds check first: an out-of-range value gets its message without a request. */
+        /* Local bounds check first: an out-of-range value gets its message without a request
+         * (each field shows its own; this is the first, by its label). */
         self.localError = function () {
             var bad = null;
             self.fields().forEach(function (f) {
-                if (bad || f.kind !== "number") return;
-                var v = parseFloat(f.value());
-                if (f.key === "fine_size" && v === 0) return;
-                if (f.key === "model_size" && v === 0) return;
-                if (!isFinite(v) || v < f.lo() - 1e-9 || v > f.hi() + 1e-9) {
-                    bad = f.label + ": " + f.value() + " " + f.unit + " — " + self.msg("range") + " " + f.lo() +
-                        "–" + f.hi() + " " + f.unit;
-                }
+                if (!bad && f.error()) bad = f.label + ": " + f.error();
             });
             return bad;
         };

@@ -141,6 +141,15 @@ $(function () {
             return text;
         });
 
+        /* The navbar entry: the print's figures while one runs, else the way to the tab (which
+         * OctoPrint folds into its overflow menu on narrower screens). */
+        self.navLabel = ko.pureComputed(function () {
+            return self.navText() || gettext("Magnetophoretic");
+        });
+        self.navTitle = ko.pureComputed(function () {
+            return self.navText() ? gettext("Injection progress of the print") : gettext("Open the Magnetophoretic tab: design, print, draw");
+        });
+
         // -- the refill dialog
         self.refillText = ko.pureComputed(function () {
             var s = self.state();
