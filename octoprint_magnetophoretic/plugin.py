@@ -38,6 +38,7 @@ from .engine import settings as engine_settings
 from .engine.settings import CHOICE_TEXT, TABLE, flatten
 from .jobs.runner import Runner
 from .processing import Processor
+from .sessions import EditorSessions
 from .slicers.plugins import CuraSlicer
 
 
@@ -57,7 +58,7 @@ class MagnetophoreticPlugin(
 ):
     def __init__(self):
         self._config = self._store = self._processor = self._drawing = self._control = self._editor = None
-        self._calibration = self._first_print = self._monitor = self._runner = None
+        self._calibration = self._first_print = self._monitor = self._runner = self._sessions = None
 
     ##~~ StartupPlugin
 
@@ -69,6 +70,7 @@ class MagnetophoreticPlugin(
         # the engine's slots: processing, reading bundles and drawing, each in a worker child
         runner = self._runner = Runner(self._config, folder, in_request=flask.has_request_context)
         self._store = DesignStore(folder, read=BundleReader(runner))
+        self._sessions = EditorSessions(folder)
         self._processor = Processor(self._config, self._file_manager, self._printer, self._store, runner, folder,
                                     IDENTIFIER, self._notify, self._message, upload_asked, self._logger)
         self._drawing = Drawing(self._config, self._file_manager, self._store, runner, self._processor, folder)

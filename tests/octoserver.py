@@ -174,6 +174,13 @@ class Server:
     def patch(self, path, json=None, key=ADMIN, **kw):
         return requests.patch(self.url + path, json=json, headers=self.headers(key), timeout=60, **kw)
 
+    def session_put(self, body, key=ADMIN):
+        """PUT the editor's state (a raw JSON body: NaN as JSON's NaN)."""
+        import json as _json
+
+        return requests.put(self.url + "/plugin/magnetophoretic/editor/session", data=_json.dumps(body),
+                            headers=dict(self.headers(key), **{"Content-Type": "application/json"}), timeout=60)
+
     def command(self, command, key=ADMIN, **data):
         return self.post("/api/plugin/magnetophoretic", json=dict(data, command=command), key=key)
 

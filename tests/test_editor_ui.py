@@ -372,3 +372,47 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
     server.post("/api/job", json={"command": "cancel"})
     server.wait(lambda: server.get("/api/job").json()["state"] == "Operational", 60)
     assert not page.errors, page.errors
+
+
+def test_the_editor_keeps_its_state_over_a_reload_with_undo_and_defaults(page, server):
+    """The model, the parameters and the name come back after a reload (kept on the server for
+    this user); parameter changes undo and redo; Defaults puts every parameter back; what the
+    state route is given is checked (a path outside the uploads, a value out of bounds, a huge name)."""
+    page.click("#mag-navbar")
+    page.wait_for_selector("#magnetophoretic_editor", state="visible", timeout=30000)
+    page.select_option("#mag-editor-model", "stanford-bunny.obj")
+    _figures_ready(page)
+    depth = page.input_value("#mag-param-depth")
+    _set(page, "cell_size", 5)
+    _set(page, "depth", 3)
+    page.click("#mag-editor-undo")
+    assert page.input_value("#mag-param-depth") == depth and page.input_value("#mag-param-cell_size") == "5"
+    page.click("#mag-editor-redo")
+    assert page.input_value("#mag-param-depth") == "3"
+    page.fill("#mag-editor-name", "bun5")
+    page.press("#mag-editor-name", "Tab")
+    server.wait(lambda: server.get("/plugin/magnetophoretic/editor/session").json().get("name") == "bun5", 10)
+    kept = server.get("/plugin/magnetophoretic/editor/session").json()
+    assert kept["model"] == "stanford-bunny.obj" and kept["params"]["cell_size"] == 5 and kept["params"]["depth"] == 3
+    page.reload(wait_until="domcontentloaded")
+    page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
+    page.click("#mag-navbar")
+    page.wait_for_function("() => document.getElementById('mag-editor-model').value === 'stanford-bunny.obj'"
+                           " && document.getElementById('mag-param-cell_size').value === '5'", timeout=60000)
+    assert page.input_value("#mag-param-depth") == "3" and page.input_value("#mag-editor-name") == "bun5"
+    _figures_ready(page)
+    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-after-reload.png"))
+    page.click("#mag-editor-reset")
+    assert page.input_value("#mag-param-depth") == depth and page.input_value("#mag-param-cell_size") != "5"
+    assert page.is_enabled("#mag-editor-undo")
+    page.click("#mag-editor-reset-view")
+    # the route checks what it keeps
+    put = lambda body: server.session_put(body)  # noqa: E731
+    for body in ({"model": "../../config.yaml"}, {"params": {"depth": 99}}, {"params": {"cell_size": float("nan")}},
+                 {"name": "<b>x</b>/.."}):
+        r = put(body)
+        assert r.status_code == 400, (body, r.text)
+        assert server.basedir not in r.json()["error"]
+    r = put({"name": "x" * 20000})  # a name is cut to a plain name's length
+    assert r.status_code == 200 and len(r.json()["name"]) <= 64
+    assert put({"model": "stanford-bunny.obj", "params": {"depth": 4}}).status_code == 200

@@ -572,4 +572,12 @@ DE = {
     "Up axis: {axis}, guessed from the model's flat base ({share} % of its surface); change it under Cells if it is wrong.": 'Hochachse: {axis}, geschätzt aus der flachen Standfläche des Modells ({share} % seiner Oberfläche); ändern Sie sie unter Zellen, falls sie falsch ist.',
     'slicing cancelled': 'Slicen abgebrochen',
     '{percent} %, {time} so far': '{percent} %, bisher {time}',
+    'Defaults': 'Standardwerte',
+    'Every parameter back to its default': 'Alle Parameter auf ihren Standardwert zurück',
+    'Look at the whole model again': 'Wieder das ganze Modell ansehen',
+    'Redo': 'Wiederholen',
+    'Reset view': 'Ansicht zurücksetzen',
+    'Undo': 'Rückgängig',
+    'Undo the last change of the parameters': 'Die letzte Änderung der Parameter rückgängig machen',
+    '{n} cells previewed in {s} s': '{n} Zellen in {s} s vorausberechnet',
 }

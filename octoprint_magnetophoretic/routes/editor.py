@@ -83,6 +83,55 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                                  settings=settings.as_nested())
         return flask.jsonify(public(job))
 
+    @octoprint.plugin.BlueprintPlugin.route("/editor/session", methods=["GET"])
+    @Permissions.FILES_UPLOAD.require(403)
+    def editor_session(self):
+        """This user's editor state, checked again: a model that is gone, parameters out of bounds
+        and a name that is not plain are left out (the editor then keeps its defaults)."""
+        return flask.jsonify(self._checked_session(self._sessions.read(user_name())))
+
+    @octoprint.plugin.BlueprintPlugin.route("/editor/session", methods=["PUT"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_session_put(self):
+        state = self._checked_session(json_object(), strict=True)
+        try:
+            self._sessions.write(user_name(), state)
+        except ValueError as exc:
+            raise BadRequest(str(exc)) from None
+        return flask.jsonify(state)
+
+    def _checked_session(self, raw, strict=False):
+        """{"model", "params", "name"} of `raw` that hold; with `strict` a bad part is refused (400)."""
+        out = {}
+        model = raw.get("model")
+        if model:
+            try:
+                out["model"] = self._model_path(model)[0]
+                if not self._file_manager.file_exists("local", out["model"]):
+                    raise NotFound("no such model")
+            except Exception as exc:
+                out.pop("model", None)
+                if strict and not isinstance(exc, NotFound):
+                    raise BadRequest("model: %s" % exc) from None
+        params = raw.get("params")
+        if isinstance(params, dict):
+            shown = {k: v for k, v in params.items() if k in design_job.SHOWN}
+            try:
+                _params(shown, self._config.engine()["injector.needle_gauge"])
+                out["params"] = shown
+            except ValueError as exc:
+                if strict:
+                    raise BadRequest(str(exc)) from None
+        name = raw.get("name")
+        if isinstance(name, str) and name.strip():
+            try:
+                out["name"] = safe_name(name)
+            except Exception:
+                if strict:
+                    raise BadRequest("the design name is not a plain name") from None
+        return out
+
     @octoprint.plugin.BlueprintPlugin.route("/editor/slice/cancel", methods=["POST"])
     @Permissions.SLICE.require(403)
     @replies

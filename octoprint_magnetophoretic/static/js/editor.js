@@ -199,7 +199,7 @@ $(function () {
                 self.status(reply.status);
                 self.figures(reply.figures);
                 self.view.setOutlines(decode(reply.outlines, Float32Array), reply.counts, reply.status);
-                self.viewNote(format("{n} · {s} s", {n: reply.counts.length, s: ((Date.now() - started) / 1000).toFixed(1)}));
+                self.viewNote(format(gettext("{n} cells previewed in {s} s"), {n: reply.counts.length, s: ((Date.now() - started) / 1000).toFixed(1)}));
             }).fail(function (xhr) {
                 if (mine !== sequence) return;
                 if (xhr.status === 429) {  // the preview is busy (another tab, another user): ask again
@@ -347,6 +347,94 @@ $(function () {
             }
         };
 
+        /* -- the state that lasts: model, parameters and name kept on the server per user (a reload
+         * finds them), undo / redo of parameter changes, reset to defaults, reset view */
+        var restoring = false, applying = false, saveTimer = null;
+        self.history = ko.observableArray([]);
+        self.future = ko.observableArray([]);
+        var lastParams = null;
+        self.applyParams = function (values) {
+            applying = true;
+            try {
+                self.fields().forEach(function (f) {
+                    if (values[f.key] === undefined || values[f.key] === null) return;
+                    f.value(f.kind === "number" ? String(values[f.key]) : values[f.key]);
+                });
+            } finally {
+                applying = false;
+            }
+            lastParams = JSON.stringify(self.params());
+        };
+        self.restoreSession = function () {
+            lastParams = JSON.stringify(self.params());
+            self.fields().forEach(function (f) {
+                f.value.subscribe(function () {
+                    var now = JSON.stringify(self.params());
+                    if (!applying && !restoring && lastParams !== null && now !== lastParams) {
+                        self.history.push(lastParams);
+                        self.future.removeAll();
+                    }
+                    lastParams = now;
+                    self.saveSoon();
+                });
+            });
+            api.session().done(function (state) {
+                restoring = true;
+                try {
+                    if (state.params) {
+                        self.applyParams(state.params);
+                        if (state.params.up) self.upChosen = true;
+                    }
+                    if (state.name) self.designName(state.name);
+                } finally {
+                    restoring = false;
+                }
+                if (state.model) {
+                    self.refreshModels().done(function () {
+                        var up = self.upChosen;
+                        self.modelPath(state.model);
+                        self.upChosen = up || !!(state.params && state.params.up);
+                    });
+                }
+            });
+        };
+        self.saveSoon = function () {
+            if (restoring || !self.fields().length || !self.canUpload()) return;
+            if (saveTimer) clearTimeout(saveTimer);
+            saveTimer = setTimeout(function () {
+                saveTimer = null;
+                api.saveSession({model: self.modelPath() || null, params: self.params(), name: self.designName() || null});
+            }, 800);
+        };
+        self.modelPath.subscribe(function () { self.saveSoon(); });
+        self.designName.subscribe(function () { self.saveSoon(); });
+        self.undo = function () {
+            if (!self.history().length) return;
+            self.future.push(JSON.stringify(self.params()));
+            self.applyParams(JSON.parse(self.history.pop()));
+            self.schedulePreview();
+            self.saveSoon();
+        };
+        self.redo = function () {
+            if (!self.future().length) return;
+            self.history.push(JSON.stringify(self.params()));
+            self.applyParams(JSON.parse(self.future.pop()));
+            self.schedulePreview();
+            self.saveSoon();
+        };
+        self.resetDefaults = function () {
+            var defaults = {};
+            self.fields().forEach(function (f) { defaults[f.key] = f.initial; });
+            self.history.push(JSON.stringify(self.params()));
+            self.future.removeAll();
+            self.applyParams(defaults);
+            self.schedulePreview();
+            self.saveSoon();
+        };
+        self.resetView = function () {
+            if (self.view && self.view.ready && self.view.lastBounds) self.view.frame(self.view.lastBounds);
+        };
+
         /* -- slice and print */
         self.slice = function () {
             var r = self.result();
@@ -433,6 +521,7 @@ $(function () {
                 if (!self.fields().length) {
                     self.makeFields(response.parameters, response.shown, response.choice_text);
                     self.watchUp();
+                    self.restoreSession();
                 }
                 if (!self.drawFields().length) self.makeDrawFields(response.draw_fit, response.test_pictures);
                 if (response.job) self.applyJob(response.job);

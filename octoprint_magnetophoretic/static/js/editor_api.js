@@ -15,6 +15,8 @@
             preview: function (data) { return OctoPrint.postJson(BASE + "preview", data); },
             generate: function (data) { return OctoPrint.postJson(BASE + "generate", data); },
             cancel: function () { return OctoPrint.postJson(BASE + "cancel", {}); },
+            session: function () { return OctoPrint.get(BASE + "session"); },
+            saveSession: function (state) { return OctoPrint.putJson(BASE + "session", state); },
             cancelSlice: function (path) { return OctoPrint.postJson(BASE + "slice/cancel", {path: path}); },
             job: function () { return OctoPrint.get(BASE + "job"); },
             processed: function () { return OctoPrint.get(BASE + "processed"); },

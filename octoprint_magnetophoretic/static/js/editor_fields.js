@@ -19,6 +19,7 @@
                      kind: kind, label: p.label ? gettext(p.label) : p.key, hint: p.hint ? gettext(p.hint) : "",
                      unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
             f.value = ko.observable(kind === "number" ? String(p.default) : p.default);
+            f.initial = f.value();  // what "reset to defaults" gives back
             f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
                 return {value: c, text: choiceText[c] ? gettext(choiceText[c]) : c};
             });
@@ -48,6 +49,7 @@
                                        choiceText);
                 if (key === "fine_region") f.value("+z");
                 if (key === "fine_size") f.lo(0);
+                f.initial = f.value();
                 return f;
             });
             var get = function (k) { return fields.filter(function (f) { return f.key === k; })[0]; };

@@ -95,6 +95,7 @@
         /* The camera looking at the box `bounds` ([[x, y, z], [x, y, z]], mm) from the front right. */
         self.frame = function (bounds) {
             var T = self.T;
+            self.lastBounds = bounds;
             var lo = new T.Vector3().fromArray(bounds[0]), hi = new T.Vector3().fromArray(bounds[1]);
             var centre = lo.clone().add(hi).multiplyScalar(0.5), size = Math.max(hi.clone().sub(lo).length(), 1);
             self.controls.target.copy(centre);
