@@ -38,6 +38,12 @@ def test_settings_tab_renders_edits_and_saves(page, server):
     options = page.eval_on_selector_all("#magnetophoretic-planning-strategy option", "os => os.map(o => o.innerText)")
     assert options == ["each cell at its highest layer (the paper's rule) (highest)", "as few stops as possible (fewest_stops)"]
     assert "name.mag.gcode" in page.inner_text("#magnetophoretic_settings")
+    # the long page has its sections to jump to
+    page.click("#mag-settings-nav >> text=Drawing with the magnet")
+    page.wait_for_function("() => { const r = document.getElementById('mag-settings-magnet').getBoundingClientRect();"
+                           " return r.top >= 0 && r.top < window.innerHeight; }", timeout=10000)
+    page.locator("#mag-settings-nav").screenshot(path=os.path.join(ARTIFACTS, "settings-sections.png"))
+    page.click("#mag-settings-nav >> text=Output")
     page.fill("#magnetophoretic-syringe-purge_ul", "75")
     # the steps/ml helper: 200 steps x 16 / 8 mm pitch on a 20 mm barrel = 400 / 314.16 µl
     helper = page.locator(".magnetophoretic-helper input")
