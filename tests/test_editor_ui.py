@@ -228,9 +228,16 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
                                " return n.offsetParent !== null && n.innerText.indexOf('Up axis: ' + up) === 0; }",
                                arg=up.upper(), timeout=60000)
         assert page.input_value("#mag-param-up") == up, name
+        time.sleep(0.6)  # the preview for the guessed side up is under way
+        page.wait_for_function("() => !ko.dataFor(document.getElementById('magnetophoretic_editor')).busy()",
+                               timeout=60000)
         _figures_ready(page)
         if name == "sidebox.stl":
+            page.wait_for_selector(".magnetophoretic-view-busy", state="hidden", timeout=60000)
             page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-up-guess.png"))
+            # the box stands on its largest face: 40 x 30 mm across, 10 mm high
+            bounds = page.evaluate("() => ko.dataFor(document.getElementById('magnetophoretic_editor')).view.lastBounds")
+            assert abs((bounds[1][2] - bounds[0][2]) - 10 * 60 / 40) < 0.5, bounds  # scaled to 60 mm
     before = _uploads(server)
     page.select_option("#mag-editor-model", "stanford-bunny.obj")
     _figures_ready(page)

@@ -237,6 +237,8 @@ $(function () {
                        {axis: axis, share: share}) :
                 gettext("Up axis: Z, as in the file (the model has no flat base to go by); change it under Cells if it is wrong."));
             if (field.value() === guess.axis) return false;
+            ++sequence;       // the preview on its way is for the other side up
+            self.busy(true);  // until the new one (scheduled by the field's change) answers
             guessing = true;
             field.value(guess.axis);
             guessing = false;
