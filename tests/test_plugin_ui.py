@@ -1,6 +1,7 @@
 """The settings tab and the injector panel in headless Chromium, on a real OctoPrint server."""
 
 import os
+import time
 
 import pytest
 
@@ -67,7 +68,19 @@ def test_injector_panel_acts_on_the_printer(page, server):
     page.wait_for_selector("#magnetophoretic_injector", state="visible", timeout=30000)
     page.wait_for_function("() => !document.querySelector('#magnetophoretic-mode-toggle').disabled", timeout=30000)
     assert page.inner_text("#magnetophoretic-mode").strip() == "off"
+    before = len(server.serial_log())
     page.click("#magnetophoretic-mode-toggle")
+    # the first move since connecting asks what must be true; Cancel moves nothing
+    page.wait_for_selector(".mag-first-move", state="visible", timeout=10000)
+    assert "the bed is clear" in page.inner_text(".mag-first-move")
+    page.screenshot(path=os.path.join(ARTIFACTS, "injector-first-move.png"))
+    page.click(".mag-first-move .modal-footer >> text=Cancel")
+    page.wait_for_selector(".mag-first-move", state="hidden", timeout=10000)
+    time.sleep(0.5)
+    assert page.inner_text("#magnetophoretic-mode").strip() == "off" and "T1 S1" not in server.serial_log()[before:]
+    page.click("#magnetophoretic-mode-toggle")
+    page.wait_for_selector(".mag-first-move", state="visible", timeout=10000)
+    page.click(".mag-first-move .modal-footer >> text=Move")
     page.wait_for_function("() => document.querySelector('#magnetophoretic-mode').innerText.trim() === 'on'",
                            timeout=30000)
     page.fill("#magnetophoretic-volume", "40")

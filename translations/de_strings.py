@@ -580,4 +580,8 @@ DE = {
     'Undo': 'Rückgängig',
     'Undo the last change of the parameters': 'Die letzte Änderung der Parameter rückgängig machen',
     '{n} cells previewed in {s} s': '{n} Zellen in {s} s vorausberechnet',
+    "The injector's first move": 'Die erste Bewegung des Injektors',
+    'The printer will move the syringe, the needle or the tool. Before the first move since connecting: the bed is clear, the needle is raised or clear of the bed, and the syringe is mounted and loaded.': 'Der Drucker bewegt gleich die Spritze, die Nadel oder das Werkzeug. Vor der ersten Bewegung seit dem Verbinden: Das Bett ist frei, die Nadel ist oben oder frei vom Bett, und die Spritze ist eingesetzt und gefüllt.',
+    'Move now?': 'Jetzt bewegen?',
+    'Move': 'Bewegen',
 }

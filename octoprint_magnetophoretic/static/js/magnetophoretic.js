@@ -86,20 +86,38 @@ $(function () {
                 });
         };
 
+        /* The first move from the panel after connecting asks what must be true first (the head
+         * and the syringe move with no print to say where they are); once per connection. */
+        self.firstMoveConfirmed = false;
+        self.guarded = function (run) {
+            if (self.firstMoveConfirmed) return run();
+            showConfirmationDialog({
+                title: gettext("The injector's first move"),
+                message: gettext("The printer will move the syringe, the needle or the tool. Before the first move since connecting: the bed is clear, the needle is raised or clear of the bed, and the syringe is mounted and loaded."),
+                question: gettext("Move now?"),
+                proceed: gettext("Move"),
+                proceedClass: "primary",
+                dialogClass: "mag-first-move",
+                onproceed: function () {
+                    self.firstMoveConfirmed = true;
+                    run();
+                }
+            });
+        };
         self.toggleMode = function () {
-            self.command("injector_mode", {enabled: !self.injectorMode()});
+            self.guarded(function () { self.command("injector_mode", {enabled: !self.injectorMode()}); });
         };
         self.toggleNeedle = function () {
-            self.command("needle", {down: !self.needleDown()});
+            self.guarded(function () { self.command("needle", {down: !self.needleDown()}); });
         };
         self.prime = function () {
-            self.command("prime", {volume_ul: parseFloat(self.volume())});
+            self.guarded(function () { self.command("prime", {volume_ul: parseFloat(self.volume())}); });
         };
         self.retract = function () {
-            self.command("retract", {volume_ul: parseFloat(self.volume())});
+            self.guarded(function () { self.command("retract", {volume_ul: parseFloat(self.volume())}); });
         };
         self.testInject = function () {
-            self.command("test_inject", {volume_ul: parseFloat(self.volume())});
+            self.guarded(function () { self.command("test_inject", {volume_ul: parseFloat(self.volume())}); });
         };
         self.fixProfile = function () {
             self.command("fix_profile").done(self.requestStatus);
@@ -178,6 +196,7 @@ $(function () {
         self.fromCurrentData = function (data) {
             if (data && data.state && data.state.flags) {
                 self.printing(!!(data.state.flags.printing || data.state.flags.paused));
+                if (!data.state.flags.operational) self.firstMoveConfirmed = false;  // asked again after a reconnect
                 self.operational(!!data.state.flags.operational);
             }
         };
