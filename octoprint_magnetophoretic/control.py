@@ -140,8 +140,7 @@ class InjectorControl:
         if problem:
             self._notify("error", problem)
         if self.state()["needle_down"]:
-            # paused once OctoPrint has left "Starting" (which would undo an earlier pause)
-            self._later(1.0, self._hold_needle_down)
+            self._once_printing(self._hold_needle_down)
 
     def on_print_ended(self):
         self.printing_processed = False
@@ -155,9 +154,9 @@ class InjectorControl:
             if self._is_processed(payload):
                 return panel.print_start(s)
             if job.get("origin") == "local" and job.get("path") and self._design_for(job["path"]):
-                # ask before hours are spent on a display without liquid: pause (once OctoPrint has
-                # left its "Starting" state, which would undo an earlier pause), the UI asks
-                self._later(1.0, self._hold_unprocessed, job["path"])
+                # ask before hours are spent on a display without liquid: paused, the UI asks
+                path = job["path"]
+                self._once_printing(lambda: self._hold_unprocessed(path))
             return None
         with self._lock:
             down, tool = self._state["needle_down"], self._state["tool"]
@@ -171,22 +170,28 @@ class InjectorControl:
                 return panel.resume(s, down)
         return None
 
-    def _hold_unprocessed(self, path, tries=20):
-        if self._printer.is_printing():
-            self._printer.pause_print()
-            self._notify("ask_unprocessed", gettext("%(file)s belongs to a design but has not been processed: "
-                                                    "it would print without injections. The print is paused.",
-                                                    file=path), path=path)
-        elif tries and not self._printer.is_paused():
-            self._later(0.5, self._hold_unprocessed, path, tries - 1)
+    def _hold_unprocessed(self, path):
+        self._printer.pause_print()
+        self._notify("ask_unprocessed", gettext("%(file)s belongs to a design but has not been processed: "
+                                                "it would print without injections. The print is paused.",
+                                                file=path), path=path)
 
-    def _hold_needle_down(self, tries=20):
-        if self._printer.is_printing():
-            self._pause("needle")
-            self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
-                                          "injector panel, then resume."))
-        elif tries and not self._printer.is_paused():
-            self._later(0.5, self._hold_needle_down, tries - 1)
+    def _hold_needle_down(self):
+        self._pause("needle")
+        self._notify("error", gettext("The needle is down: the print was paused. Raise it in the "
+                                      "injector panel, then resume."))
+
+    def _once_printing(self, hold, tries=20, delay=1.0):
+        """Run `hold` (it pauses the print) once OctoPrint has left "Starting", whose end would undo
+        an earlier pause: looked at after `delay` s, then every 0.5 s, `tries` times; not at all
+        when the print is paused or over by then."""
+        def look(left):
+            if self._printer.is_printing():
+                hold()
+            elif left and not self._printer.is_paused():
+                self._later(0.5, look, left - 1)
+
+        self._later(delay, look, tries)
 
     def _pause(self, reason):
         self._pausing(reason)

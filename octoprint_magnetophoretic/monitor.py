@@ -8,6 +8,7 @@ Reading the file (`engine.progress.index_file`, one regex pass) runs in a thread
 never in a request or in the serial thread. No Flask here: refusals are `errors.Refused`.
 """
 
+import bisect
 import json
 import math
 import os
@@ -51,6 +52,7 @@ class PrintMonitor:
         self._active_since = None    # monotonic time printing (not paused) began, None while paused
         self._active_s = 0.0
         self._cells = {}             # design key -> the cells' triangles (the 3D view's, once per design)
+        self._making = set()         # design keys whose cells a worker child is making
         self._load()
 
     # -- the print's lifecycle (OctoPrint's events)
@@ -234,8 +236,20 @@ class PrintMonitor:
     def cached_cells(self, key):
         return self._cells.get(key)
 
+    def claim_cells(self, key):
+        """True for the one caller who is to make the cells of `key` (none made, none being made)."""
+        with self._lock:
+            if key in self._making or key in self._cells:
+                return False
+            self._making.add(key)
+            return True
+
     def keep_cells(self, key, answer):
-        self._cells = {key: answer}  # one design's at a time: it is the print's
+        """The cells of `key` made (`answer`), or None when making them failed."""
+        with self._lock:
+            self._making.discard(key)
+            if answer is not None:
+                self._cells = {key: answer}  # one design's at a time: it is the print's
 
     def _compute(self):
         record, index = self._record, self._index
@@ -258,7 +272,6 @@ class PrintMonitor:
         state["unfilled"] = record["unfilled"] if record["ended"] else None
         if record["ended"] in ("cancelled", "failed", "interrupted") and state["phase"] != "done":
             state["phase"] = record["ended"]
-        self._state = state
         return state
 
     @staticmethod
@@ -270,8 +283,6 @@ class PrintMonitor:
         return min(20.0, max(0.05, elapsed / estimated))
 
     def _mark_after(self, pos):
-        import bisect
-
         i = bisect.bisect_left(self._marks, pos)
         return self._marks[i] if i < len(self._marks) else math.inf
 
@@ -281,16 +292,18 @@ class PrintMonitor:
             state = self._compute()
             if state is None:
                 return
+            self._state = state  # what was told: the next push's events compare with it
             record = self._record
             if self._index is not None:
                 self._next_mark = self._mark_after(record["pos"])
             self._next_tick = time.monotonic() + TICK_S
             changed = before is None or any(before.get(k) != state.get(k) for k in (
                 "phase", "block", "cell", "cells_done", "blocks_done", "paused", "ended", "error"))
+            kept = dict(record, loaded=dict(record["loaded"])) if changed or force else None
         self._events(before, state)
         self._publish(state)
-        if changed or force:
-            self._save()
+        if kept is not None:
+            self._saver.submit(self._write, kept)
 
     def _events(self, before, state):
         if "blocks" not in state or state["ended"]:
@@ -313,12 +326,7 @@ class PrintMonitor:
                                   "need_ml": refill.get("need_ml"), "syringe_ml": state["syringe_ml"],
                                   "park": state["park"]})
 
-    # -- kept on disk: a restart mid-print shows where it stood
-    def _save(self):
-        record = dict(self._record)
-        record["loaded"] = dict(record["loaded"])
-        self._saver.submit(self._write, record)
-
+    # -- kept on disk (each push that changed something): a restart mid-print shows where it stood
     def _write(self, record):
         try:
             write_json(self._path, record, indent=None)

@@ -72,7 +72,11 @@ class PrintIndex:
     reserve_ml: float = None
     layers: tuple = ((), (), ())     # (offsets, numbers, z or None) of the slicer's layer starts
     times: tuple = ((), ())          # (offsets, seconds) of the whole print, blocks included
-    total_s: float = None            # the whole print's estimate, None when the file has none
+
+    @property
+    def total_s(self):
+        """The whole print's estimate in seconds, None when the file has none."""
+        return self.times[1][-1] if len(self.times[0]) else None
 
     def time_at(self, pos):
         """Estimated seconds of printing from the start to `pos` (None: the file has no estimate)."""
@@ -104,12 +108,17 @@ def _words(text):
     return {k.decode(): v.decode() for k, v in _WORDS.findall(text)}
 
 
-def _float(words, key, default=None):
+def _number(text, default=None):
+    """A finite number from a mark's text, else `default` (NaN and infinity are no numbers here)."""
     try:
-        value = float(words[key])
-    except (KeyError, ValueError):
+        value = float(text)
+    except (TypeError, ValueError):
         return default
     return value if math.isfinite(value) else default
+
+
+def _float(words, key, default=None):
+    return _number(words.get(key), default)
 
 
 def _duration(text):
@@ -143,7 +152,6 @@ def index_file(path):
     size = os.path.getsize(path)
     blocks = []
     block = None
-    previous_line_end = {}      # the start of the line before a REFILL mark: found by a short read
     layers_at, layer_numbers, layer_z = [], [], []
     slicer_times = []           # (offset, seconds) from Cura's TIME_ELAPSED or M73 percentages
     m73 = []
@@ -186,7 +194,6 @@ def index_file(path):
                 last_cell = None
             elif word == b"REFILL":
                 block.refill_mark = at
-                previous_line_end[block.number] = at
             elif word == b"END" and body.startswith(b"END layer="):
                 block.end = at
                 block.seconds = _float(w, "seconds", 0.0)
@@ -194,11 +201,11 @@ def index_file(path):
                     last_cell.done_at = at
                 block = last_cell = None
         elif line.startswith(b";TIME_ELAPSED:"):
-            t = _float({"t": line[14:].decode("ascii", "replace").strip()}, "t")
+            t = _number(line[14:].decode("ascii", "replace"))
             if t is not None:
                 slicer_times.append((at, t))
         elif line.startswith(b";TIME:"):
-            total = _float({"t": line[6:].decode("ascii", "replace").strip()}, "t", total)
+            total = _number(line[6:].decode("ascii", "replace"), total)
         elif line.startswith(b";LAYER:"):
             layers_at.append(at)
             layer_numbers.append(int(line[7:]))
@@ -208,7 +215,7 @@ def index_file(path):
             layer_numbers.append(len(layer_numbers))
             layer_z.append(None)
         elif line.startswith(b";Z:") and layers_at and layer_z[-1] is None:
-            layer_z[-1] = _float({"z": line[3:].decode("ascii", "replace").strip()}, "z")
+            layer_z[-1] = _number(line[3:].decode("ascii", "replace"))
         elif line.startswith(b"M73 "):
             p = re.search(rb"\bP(\d+(?:\.\d+)?)", line)
             if p:
@@ -219,7 +226,7 @@ def index_file(path):
         raise ProgressError("the file has no injection blocks")
     if any(b.end == 0 for b in blocks):
         raise ProgressError("an injection block has no end mark: the file is cut short")
-    _refill_lines(path, blocks, previous_line_end)
+    _refill_lines(path, blocks)
     _layer_heights(path, layers_at, layer_z)
     if not slicer_times and m73 and total:
         slicer_times = [(at, total * p / 100.0) for at, p in m73]
@@ -227,15 +234,14 @@ def index_file(path):
                        capacity_ml=_float(header, "capacity_ml"), reserve_ml=_float(header, "reserve_ml"),
                        layers=(layers_at, layer_numbers, layer_z))
     index.times = _timeline(size, blocks, slicer_times, total)
-    index.total_s = index.times[1][-1] if index.times[0] else None
     return index
 
 
-def _refill_lines(path, blocks, marks):
+def _refill_lines(path, blocks):
     """Each refill block's stop line: the line just before its REFILL mark."""
     with open(path, "rb") as f:
         for b in blocks:
-            at = marks.get(b.number)
+            at = b.refill_mark
             if at is None:
                 continue
             start = max(b.begin, at - 512)
@@ -391,7 +397,7 @@ def state_at(index, pos, loaded=None, pace=1.0, capacity_ml=None, initial_ml=Non
         "blocks_left_s": round(left_s * pace),
         "layer": layer, "z": z,
         "position": int(pos), "size": index.size,
-        "remaining_s": None if now is None else round(max(0.0, index.times[1][-1] - now) * pace),
+        "remaining_s": None if now is None else round(max(0.0, index.total_s - now) * pace),
     }
     if refill is not None:
         need = _need_until_next_refill(index, refill)

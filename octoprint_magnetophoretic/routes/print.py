@@ -12,7 +12,7 @@ import flask
 import octoprint.plugin
 from octoprint.access.permissions import Permissions
 
-from ..errors import NotFound
+from ..errors import BadRequest, NotFound
 from .api import json_object, replies, require
 
 
@@ -49,22 +49,20 @@ class PrintApi(octoprint.plugin.BlueprintPlugin):
             job = dict(job, design=self._store.json_path(job["design"]))
         except Exception:
             raise NotFound("the print's design is no longer stored") from None
-        with _making:
-            if key not in _pending:
-                _pending.add(key)
-                threading.Thread(target=self._make_cells, args=(key, job), daemon=True,
-                                 name="magnetophoretic-print-cells").start()
+        if self._monitor.claim_cells(key):
+            threading.Thread(target=self._make_cells, args=(key, job), daemon=True,
+                             name="magnetophoretic-print-cells").start()
         return flask.make_response(flask.jsonify({"pending": True}), 202)
 
     def _make_cells(self, key, job):
+        answer = None
         try:
             result = self._runner.run("cells", job, "print-cells", wait=True)
             if result.get("ok"):
-                self._monitor.keep_cells(key, {k: result[k] for k in ("ids", "triangles", "counts")})
-            self._message({"type": "print_cells", "ok": bool(result.get("ok"))})
+                answer = {k: result[k] for k in ("ids", "triangles", "counts")}
         finally:
-            with _making:
-                _pending.discard(key)
+            self._monitor.keep_cells(key, answer)
+        self._message({"type": "print_cells", "ok": answer is not None})
 
     @octoprint.plugin.BlueprintPlugin.route("/print", methods=["POST"])
     @replies
@@ -72,11 +70,6 @@ class PrintApi(octoprint.plugin.BlueprintPlugin):
         require(Permissions.PRINT)  # a refill resumes the print
         body = json_object()
         if body.get("action") != "refill":
-            from ..errors import BadRequest
-
             raise BadRequest("unknown action; the one action is refill")
         return flask.jsonify(self._monitor.refill(body.get("loaded_ml"), resume=body.get("resume", True) is not False))
 
-
-_making = threading.Lock()
-_pending = set()

@@ -4,9 +4,8 @@
  */
 (function () {
     var BASE = "plugin/magnetophoretic/editor/";
-    var format = function (text, values) {
-        return text.replace(/\{(\w+)\}/g, function (m, key) { return values[key] !== undefined ? values[key] : m; });
-    };
+    // the editor's one text formatter (editor_view.js, loaded first)
+    var format = function (text, values) { return window.MagnetophoreticEditor.format(text, values); };
 
     window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {
         api: {

@@ -4,9 +4,8 @@
  * values they give, and the local bounds check (with the server's bounds). Added to the editor's view model by `addFields(self)`.
  */
 (function () {
-    var format = function (text, values) {
-        return text.replace(/\{(\w+)\}/g, function (m, key) { return values[key] !== undefined ? values[key] : m; });
-    };
+    // the editor's one text formatter (editor_view.js, loaded first)
+    var format = function (text, values) { return window.MagnetophoreticEditor.format(text, values); };
 
     function addFields(self) {
         /* One field (the template mag-field-template) from a server row `p` (a geometry.schema
