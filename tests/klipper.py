@@ -13,6 +13,8 @@ CHECK = os.environ.get("MAGNETOPHORETIC_KLIPPY_CHECK") or os.path.normpath(
 _PROBLEM = re.compile(r"^\s*(\d+)\s+(.*\S)\s*$")
 #: klippy killed by a signal (139: SIGSEGV, 134: SIGABRT), not a verdict on the G-code
 CRASH = re.compile(r"klippy exit (139|134)\b")
+#: Runs of a file alone after a crash before the crash is the answer.
+RETRIES = 3
 
 
 def available():
@@ -31,9 +33,12 @@ def problems_of(paths, timeout=1800):
     out = []
     for path, proc in zip(paths, procs):
         text = proc.communicate(timeout=timeout)[0].decode("utf-8", "replace")
-        if CRASH.search(text):
-            # klippy itself crashed (seen once: a segfault as it exited, after a whole replay, with
-            # two replays side by side): one more run of that file alone, whose answer counts
+        for _ in range(RETRIES):
+            if not CRASH.search(text):
+                break
+            # klippy itself crashed (seen twice: a segfault, and "munmap_chunk(): invalid pointer",
+            # as it exited after a whole replay, two replays side by side; once the run alone after
+            # it crashed too): another run of that file alone, whose answer counts
             text = subprocess.run([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   timeout=timeout).stdout.decode("utf-8", "replace")
         if "klippy exit 0" not in text and "accepts every command" not in text:
