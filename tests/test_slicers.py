@@ -60,8 +60,13 @@ def test_the_cura_slicer_writes_no_template_token(curaengine, panel, tmp_path):
     d, body = _body(panel)
     out = str(tmp_path / "cura.gcode")
     cmd = slicer.command(slicer.find_engine(), curaengine.definitions(), {}, body, out)
-    code, log = slicer.run(cmd, curaengine.definitions())
+    seen = []
+    code, log = slicer.run(cmd, curaengine.definitions(), on_progress=seen.append)
     assert code == 0, log
+    # the slice's progress is CuraEngine's share of the whole, rising to 1 (each of its stages
+    # counts to its own total: read alone, the quick first stages would say 100 % at once)
+    assert seen and seen == sorted(seen) and seen[-1] == 1.0, seen[:20]
+    assert sum(1 for f in seen if f < 0.5) > 1 and seen[0] < 0.2, seen[:20]
     text = open(out).read()
     assert "G1 X0 Y220 ;Present print" in text  # the Ender 3 Pro's machine_depth
     assert not re.search(r"^[^;\n]*\{", text, re.M)

@@ -38,7 +38,9 @@ ROWS = (
 DEFAULT_PROFILE = dict({f.key: f.default for f in ROWS}, extra={})
 #: What the engine needs of CuraEngine's G-code, or what would run code: not for "extra".
 FIXED = ("machine_gcode_flavor", "support_type", "print_sequence", "machine_extruder_count")
-_PROGRESS = re.compile(r"Progress:[^:]*:(\d+):(\d+)")
+# "Progress:<stage>:<done>:<total>\t<whole>%": each stage counts to its own total; <whole> is
+# CuraEngine's own share of the whole slice (0..1, stages weighted by their usual time)
+_PROGRESS = re.compile(r"Progress:[^:]*:(\d+):(\d+)(?:\s+([0-9.]+)%)?")
 #: Cura's start/end G-code tokens: {setting} or {setting, extruder}
 _TOKEN = re.compile(r"\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*(?:,\s*([A-Za-z0-9_]+)\s*)?\}")
 #: Tokens Cura's front end fills in besides settings (StartSliceJob's replacement tokens).
@@ -226,7 +228,8 @@ def run(cmd, definitions, on_progress=None, register=None, timeout=None, memory=
             m = _PROGRESS.search(line)
             if m and on_progress:
                 done, total = int(m.group(1)), max(int(m.group(2)), 1)
-                on_progress(min(done / total, 1.0))
+                whole = float(m.group(3)) if m.group(3) else done / total
+                on_progress(min(max(whole, 0.0), 1.0))
             tail = (tail + [line.rstrip()])[-20:]
         proc.wait()
     if expired.is_set():
