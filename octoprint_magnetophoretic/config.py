@@ -9,6 +9,8 @@ import threading
 
 from flask_babel import gettext
 
+from geometry.schema import N_
+
 from .engine import settings as engine_settings
 from .engine.settings import TABLE, Setting, Settings, SettingsError, check_value, flatten, nest
 
@@ -37,6 +39,36 @@ PLUGIN_BY_KEY = {s.key: s for s in PLUGIN_TABLE}
 #: Settings of the injector hardware: only users with the HARDWARE permission change them.
 BY_HARDWARE = {s.key for s in TABLE if s.group in ("injector", "syringe", "dump", "brush", "marlin", "firmware", "magnet")}
 _FOLDER = re.compile(r"^[A-Za-z0-9][A-Za-z0-9 ._-]{0,63}$")
+
+
+#: The settings page's words for the plugin's own rows (the engine's are engine.settings.LABELS).
+PLUGIN_LABELS = {
+    "output.mode": N_("Where processed files go"), "output.suffix": N_("Suffix"),
+    "output.folder": N_("Originals folder"), "processing.timeout": N_("Processing time limit"),
+    "processing.memory_mb": N_("Processing memory limit"), "slicer.curaengine": N_("CuraEngine program"),
+    "slicer.definitions": N_("Cura printer definitions"), "slicer.prusaslicer": N_("PrusaSlicer program"),
+    "slicer.timeout": N_("Slicing time limit"), "slicer.memory_mb": N_("Slicer memory limit"),
+    "editor.max_faces": N_("Largest model"), "editor.timeout": N_("Design time limit"),
+    "editor.memory_mb": N_("Editor memory limit"),
+}
+_KEY = re.compile(r"\b[a-z_]+\.[a-z_0-9]+\b")
+
+
+def worded(message):
+    """A settings problem as the settings page shows it: {"message": the message with each setting
+    key in it replaced by the setting's label (translated, quoted), "keys": the keys it names}."""
+    keys = []
+
+    def label(match):
+        key = match.group(0)
+        text = engine_settings.LABELS.get(key) or PLUGIN_LABELS.get(key)
+        if not text:
+            return key  # a file name, a unit: not a setting
+        if key not in keys:
+            keys.append(key)
+        return "\u201c%s\u201d" % gettext(text)
+
+    return {"message": _KEY.sub(label, str(message)), "keys": keys}
 
 
 def defaults():

@@ -64,6 +64,28 @@ def test_a_checkerboard_on_the_panel_is_exact():
     assert 0 < seconds < 120
 
 
+def test_the_editors_thumbnails_agree_with_the_cells():
+    """The picture thumbnail beside the cells (the picture where it lies over them, as fit) is
+    dark where a cell turns dark and light where one stays light, also turned and moved."""
+    import base64
+
+    from octoprint_magnetophoretic.engine.draw import preview_file
+
+    design = load_design(os.path.join(SAMPLE, "panel.design.json"))
+    board = picture.builtin_picture("checkerboard", n=7)
+    for fit in ({}, {"rotate": 90.0}, {"shift": (4.0, 0.0), "scale": 0.8}):
+        report = preview_file(design, board, Settings(), os.path.join(SAMPLE, "panel.gcode"), **fit)
+        pic = report["picture"]
+        image = np.frombuffer(base64.b64decode(pic["data"]), dtype=np.uint8).reshape(pic["height"], pic["width"])
+        assert max(image.shape) == 96 and len(report["uv"]) == len(report["pixels"]) == 49
+        u0, v0, u1, v1 = report["box"]
+        for (cid, state, _), (u, v) in zip(report["pixels"], report["uv"]):
+            col = int((u - u0) / (u1 - u0) * pic["width"])
+            row = int((v1 - v) / (v1 - v0) * pic["height"])
+            value = image[min(row, pic["height"] - 1), min(col, pic["width"] - 1)]
+            assert (value >= 128) == (state == "dark"), (fit, cid, state, value)
+
+
 def test_the_inverse_picture_and_a_letter():
     design = load_design(os.path.join(SAMPLE, "panel.design.json"))
     s = Settings()

@@ -1,6 +1,7 @@
 """The design editor's back end in a real `octoprint serve`: previews, generation, bad input, crashes."""
 
 import io
+import json
 import os
 import signal
 import time
@@ -170,6 +171,12 @@ def test_generate_stores_the_design_and_the_body_and_offers_downloads(server, sp
     paper, fewest = s["strategies"]["highest"], s["strategies"]["fewest_stops"]
     assert 1 <= fewest["blocks"] <= paper["blocks"] and fewest["added_time_s"] <= paper["added_time_s"]
     assert fewest["fill_min"] >= 0.8 - 1e-3 and paper["fill_mean"] >= fewest["fill_mean"]
+    # the figures panel then describes this design (the configured strategy, the paper's by default)
+    f = s["figures"]
+    assert f["strategy"] == "highest" and f["cells"] == s["cells"] and f["injectable"] == s["injectable"]
+    assert f["blocks"] == paper["blocks"] and abs(f["added_time_s"] - paper["added_time_s"]) < 1.0
+    assert sum(f["counts"].values()) == s["cells"] and 0 < f["cell_ml"] <= s["liquid_ml"] + 0.01
+    assert f["mixture_g"]["iron_powder"] > 0
     assert result["body_path"] == "ball.body.stl" and "ball.body.stl" in _files(server)
     assert "ball" in [d["id"] for d in server.get("/plugin/magnetophoretic/designs").json()["designs"]]
     body = server.get(EDITOR + "download/ball/body")
@@ -180,6 +187,41 @@ def test_generate_stores_the_design_and_the_body_and_offers_downloads(server, sp
     assert sorted(bundle.namelist()) == ["ball.body.stl", "ball.cells.3mf", "ball.design.json"]
     assert server.get(EDITOR + "download/ball/../../x").status_code == 404
     assert server.get(EDITOR + "download/ball/secret").status_code == 404
+
+
+def test_a_stored_design_opens_in_the_editor_with_its_model_and_parameters(server, sphere):
+    r = server.post(EDITOR + "generate", json={"path": sphere, "name": "reopen", "params": {
+        "model_size": 0, "shape": "square", "cell_size": 4.5, "gap": 1.5, "depth": 3.0, "access": 8}})
+    assert r.status_code == 200
+    assert _wait_job(server)["state"] == "done"
+    assert server.session_put({"params": {"cell_size": 3.0}}).status_code == 200
+    r = server.post(EDITOR + "open", json={"design": "reopen"})
+    assert r.status_code == 200, r.text
+    state = r.json()
+    assert state["model"] == sphere and state["name"] == "reopen" and state["model_missing"] is None
+    assert state["params"]["shape"] == "square" and state["params"]["cell_size"] == 4.5
+    assert state["params"]["gap"] == 1.5
+    # kept as the user's editor state: a reload of the tab finds it
+    again = server.get(EDITOR + "session").json()
+    assert again["model"] == sphere and again["params"]["cell_size"] == 4.5
+    # a design whose model is not uploaded (made by the CLI elsewhere) opens with its parameters
+    # and says which model is missing
+    folder = os.path.join(server.basedir, "data", "magnetophoretic", "designs", "reopen")
+    json_file = os.path.join(folder, "reopen.design.json")
+    record = json.load(open(json_file))
+    original = dict(record)
+    record["parameters"]["model"] = "/home/someone/gone.stl"
+    try:
+        with open(json_file, "w") as handle:
+            json.dump(record, handle)
+        state = server.post(EDITOR + "open", json={"design": "reopen"}).json()
+        assert "model" not in state and state["model_missing"] == "gone.stl"
+        assert state["params"]["shape"] == "square"
+    finally:
+        with open(json_file, "w") as handle:
+            json.dump(original, handle)
+    for bad in ({"design": "../reopen"}, {"design": "nope"}, {"design": 3}, {}):
+        assert server.post(EDITOR + "open", json=bad).status_code == 404, bad
 
 
 def test_cancel_stops_the_worker_and_the_server_survives_worker_crashes(server, sphere):

@@ -102,7 +102,32 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
         g.readPixels(Math.floor(c.width / 2) - 32, Math.floor(c.height / 2) - 32, 64, 64, g.RGBA, g.UNSIGNED_BYTE, px);
         return new Set(Array.from({length: 64 * 64}, (_, i) => px[4 * i] + ',' + px[4 * i + 1])).size > 4;
     }""")
-    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-preview.png"))
+    _shot(page, "#magnetophoretic_editor", "editor-preview.png")
+    # the workspace: the stepper ticks what is done and marks where the user is; the figures say
+    # whose they are; the legend is the preview's
+    assert _steps(page) == {"model": "done", "cells": "done", "generate": "current", "slice": "", "print": "",
+                            "draw": ""}
+    assert "preview of stanford-bunny.obj" in page.inner_text("#mag-figures-of")
+    assert page.is_visible("#mag-legend-cells") and not page.is_visible("#mag-legend-draw")
+    assert page.inner_text("#mag-view-title").startswith("Preview of stanford-bunny.obj")
+    page.screenshot(path=os.path.join(ARTIFACTS, "editor-workspace.png"))
+    # the view stays in sight while the steps scroll under it (a step picked in the stepper)
+    page.click("#mag-stepper-slice a")
+    page.wait_for_function("() => { const r = document.getElementById('mag-step-slice').getBoundingClientRect();"
+                           " return r.top > 0 && r.top < window.innerHeight; }", timeout=10000)
+    page.wait_for_timeout(600)
+    view = page.evaluate("() => { const r = document.getElementById('mag-editor-view').getBoundingClientRect();"
+                         " return [r.top, r.bottom, window.pageYOffset]; }")
+    assert view[2] > 300 and 0 <= view[0] and view[1] <= 1100, view
+    page.screenshot(path=os.path.join(ARTIFACTS, "editor-workspace-scrolled.png"))
+    # the view's box can be made taller (its corner dragged: here its height set), the view follows
+    page.evaluate("() => { document.getElementById('mag-editor-view').style.height = '420px'; }")
+    page.wait_for_function("() => document.querySelector('#mag-editor-view canvas').clientHeight === 420", timeout=10000)
+    page.evaluate("() => { document.getElementById('mag-editor-view').style.height = ''; window.scrollTo(0, 0); }")
+    # each step's help, in place
+    page.click("#mag-step-cells .mag-help-toggle")
+    assert page.is_visible("#mag-help-cells") and "too close" in page.inner_text("#mag-help-cells")
+    page.click("#mag-step-cells .mag-help-toggle")
     # a change of parameters updates the preview: larger cells, fewer of them
     _set(page, "cell_size", 6)
     page.wait_for_function("(n) => parseInt(document.getElementById('mag-figure-cells').textContent) < n", arg=cells,
@@ -121,7 +146,15 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     assert abs(made - cells) <= 0.1 * cells, summary
     assert "stanford-bunny.body.stl" in _uploads(server)
     assert page.get_attribute("#mag-download-bundle", "href").endswith("/download/stanford-bunny/bundle")
-    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-generated.png"))
+    _shot(page, "#magnetophoretic_editor", "editor-generated.png")
+    # the figures now describe the generated design, the view shows its cells
+    page.wait_for_function("() => document.getElementById('mag-figures-of').innerText.includes('generated design')",
+                           timeout=30000)
+    assert "stanford-bunny" in page.inner_text("#mag-figures-of")
+    assert int(page.inner_text("#mag-figure-cells").split()[0]) == made
+    assert "generated cells" in page.inner_text("#mag-view-title")
+    assert not page.is_visible("#mag-legend-cells >> text=too close")
+    assert _steps(page)["generate"] == "done" and _steps(page)["slice"] == "current"
     # 4. slice with CuraEngine: the G-code comes back processed; print it
     started = time.time()
     # slicing shows CuraEngine's progress and the time so far, and Cancel stops it
@@ -132,7 +165,7 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
                            timeout=60000)
     page.wait_for_function("() => parseInt(document.getElementById('mag-editor-slice-elapsed').innerText) > 0",
                            timeout=300000)
-    page.locator("#mag-editor-result").screenshot(path=os.path.join(ARTIFACTS, "editor-slicing.png"))
+    _shot(page, "#mag-step-slice", "editor-slicing.png")
     page.click("#mag-editor-slice-cancel")
     page.wait_for_function("() => document.getElementById('mag-editor-slice-state').innerText === 'slicing cancelled'",
                            timeout=60000)
@@ -151,7 +184,13 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     page.dispatch_event("#mag-plan-layer", "input")
     text = page.inner_text("#mag-plan-text")
     assert text.startswith("After layer") and "injection stops" in text
-    page.locator("#mag-plan").screenshot(path=os.path.join(ARTIFACTS, "editor-plan.png"))
+    _shot(page, "#mag-plan", "editor-plan.png")
+    # the view lights that stop's cells, its legend says how many
+    stop = int(text.split(": ")[1].split()[0])
+    page.wait_for_function("() => document.getElementById('mag-view-title').innerText.includes('injection stop')",
+                           timeout=10000)
+    assert page.is_visible("#mag-legend-plan-count") and int(page.inner_text("#mag-legend-plan-count")) == stop
+    assert _steps(page)["slice"] == "done" and _steps(page)["print"] == "current"
     page.wait_for_function("() => !document.getElementById('mag-editor-print').disabled", timeout=60000)
     page.click("#mag-editor-print")
     server.wait(lambda: server.get("/api/job").json()["state"].startswith("Printing"), 60)
@@ -167,6 +206,10 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
                                                                          "unreachable")}
     assert sum(counts.values()) == made and 0 < counts["dark"] + counts["light"] < 0.2 * made, counts
     assert "faces away" in page.inner_text("#mag-draw-why")
+    assert page.is_visible("#mag-legend-draw") and not page.is_visible("#mag-legend-cells")
+    # too few cells for the picture: said before anything is drawn
+    reach = counts["dark"] + counts["light"]
+    assert page.is_visible("#mag-draw-too-few") == (reach < 49), (reach, page.inner_text("#mag-draw-too-few"))
     page.wait_for_timeout(300)
     colours = _canvas_colours(page)
     assert colours["amber"] > 0.01 * colours["total"], colours
@@ -175,6 +218,37 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     with open(os.path.join(ARTIFACTS, "editor-timings.txt"), "w") as f:
         f.write("bunny: %d preview cells, %d generated, generate %.1f s, slice+process %.1f s\n"
                 % (cells, made, generated, sliced))
+
+
+def _shot(page, selector, name):
+    """A screenshot of one element of the steps, the sticky view above them let go for it (else
+    the element scrolled into view lies under the view)."""
+    page.evaluate("() => { document.getElementById('mag-workspace-top').style.position = 'static'; }")
+    try:
+        page.locator(selector).screenshot(path=os.path.join(ARTIFACTS, name))
+    finally:
+        page.evaluate("() => { document.getElementById('mag-workspace-top').style.position = ''; }")
+
+
+def _steps(page):
+    """{step: "done" | "current" | ""} as the stepper shows them."""
+    return page.evaluate("() => Object.fromEntries(Array.from(document.querySelectorAll('#mag-stepper li'))"
+                         ".map(li => [li.id.replace('mag-stepper-', ''), li.classList.contains('done') ? 'done' :"
+                         " li.classList.contains('current') ? 'current' : '']))")
+
+
+def _thumb(page, which):
+    """(dark, light) pixel counts of a Draw thumbnail canvas."""
+    return page.evaluate("""(id) => {
+        const c = document.getElementById(id), px = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let dark = 0, light = 0;
+        for (let i = 0; i < px.length; i += 4) {
+            if (px[i + 3] < 200) continue;
+            const v = (px[i] + px[i + 1] + px[i + 2]) / 3;
+            if (v < 80) dark++; else if (v > 200) light++;
+        }
+        return [dark, light];
+    }""", "mag-draw-thumb-" + which)
 
 
 def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path):
@@ -188,7 +262,7 @@ def test_bad_model_and_out_of_bound_values_show_a_message(page, server, tmp_path
     page.wait_for_selector("#mag-editor-error", state="visible", timeout=60000)
     assert "broken.stl holds no triangles" in page.inner_text("#mag-editor-error")
     assert page.is_disabled("#mag-editor-generate")
-    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-bad-model.png"))
+    _shot(page, "#magnetophoretic_editor", "editor-bad-model.png")
     # a typed value outside the paper's bounds: the message names the field and its range
     page.select_option("#mag-editor-model", "stanford-bunny.obj")
     _figures_ready(page)
@@ -232,9 +306,11 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
         page.wait_for_function("() => !ko.dataFor(document.getElementById('magnetophoretic_editor')).busy()",
                                timeout=60000)
         _figures_ready(page)
+        # the figures (and the view) are this model's, not the one before
+        assert name in page.inner_text("#mag-figures-of"), (name, page.inner_text("#mag-figures-of"))
         if name == "sidebox.stl":
             page.wait_for_selector(".magnetophoretic-view-busy", state="hidden", timeout=60000)
-            page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-up-guess.png"))
+            _shot(page, "#magnetophoretic_editor", "editor-up-guess.png")
             # the box stands on its largest face: 40 x 30 mm across, 10 mm high
             bounds = page.evaluate("() => ko.dataFor(document.getElementById('magnetophoretic_editor')).view.lastBounds")
             assert abs((bounds[1][2] - bounds[0][2]) - 10 * 60 / 40) < 0.5, bounds  # scaled to 60 mm
@@ -253,7 +329,7 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
         text = page.inner_text("#mag-editor-upload-error")
         assert text.startswith(name) and words in text and "undefined" not in text, text
         shots.append(name)
-    page.locator(".magnetophoretic-upload").screenshot(path=os.path.join(ARTIFACTS, "editor-upload-error.png"))
+    _shot(page, ".magnetophoretic-upload", "editor-upload-error.png")
     assert _uploads(server) == before
     assert page.is_enabled("#mag-editor-generate"), page.inner_text("#mag-editor-generate-why")
     # the server's refusal (a model type OctoPrint does not take) reaches the same place in words
@@ -278,7 +354,7 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
     time.sleep(1.0)  # whatever preview was on its way has answered
     assert page.is_visible("#mag-param-model_size-error") and "1000" in page.inner_text("#mag-param-model_size-error")
     assert page.is_disabled("#mag-editor-generate")
-    page.locator("#mag-field-model_size").screenshot(path=os.path.join(ARTIFACTS, "editor-range-error.png"))
+    _shot(page, "#mag-field-model_size", "editor-range-error.png")
     page.fill("#mag-param-model_size", "60")
     page.press("#mag-param-model_size", "Tab")
     page.wait_for_selector("#mag-param-model_size-error", state="hidden", timeout=30000)
@@ -319,7 +395,14 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
     colours = _canvas_colours(page)
     assert colours["dark"] > 0.005 * colours["total"] and colours["red"] == 0, colours
     page.locator("#mag-editor-view").screenshot(path=os.path.join(ARTIFACTS, "editor-draw-view.png"))
-    page.locator("#mag-draw").screenshot(path=os.path.join(ARTIFACTS, "editor-draw.png"))
+    # the picture beside the cells it becomes: the checkerboard over the cells' box, and the cells
+    # as they will show (about half dark); enough cells for it, so no warning
+    page.wait_for_selector("#mag-draw-thumbs", state="visible", timeout=10000)
+    picture, cells_shown = _thumb(page, "picture"), _thumb(page, "cells")
+    assert picture[0] > 0.3 * sum(picture) and picture[1] > 0.3 * sum(picture), picture
+    assert cells_shown[0] > 0 and cells_shown[1] > 0, cells_shown
+    assert not page.is_visible("#mag-draw-too-few")
+    _shot(page, "#mag-draw", "editor-draw.png")
     # another picture: the letter
     page.select_option("#mag-draw-picture", "letter")
     _drawn(page, "letter")
@@ -330,6 +413,8 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
     page.fill("#mag-draw-text", "HI")
     _drawn(page, "text:HI")
     assert 5 <= int(page.inner_text("#mag-draw-count-dark")) <= 30
+    # two letters on 49 cells: too few to read, and said so
+    assert page.is_visible("#mag-draw-too-few") and "2 letters" in page.inner_text("#mag-draw-too-few")
     # an uploaded picture, named with markup: all black, every cell dark; the name stays text
     black = tmp_path / "<img src=x onerror=alert(1)>.png"
     Image.new("L", (16, 16), 0).save(black)
@@ -408,11 +493,34 @@ def test_the_editor_keeps_its_state_over_a_reload_with_undo_and_defaults(page, s
                            " && document.getElementById('mag-param-cell_size').value === '5'", timeout=60000)
     assert page.input_value("#mag-param-depth") == "3" and page.input_value("#mag-editor-name") == "bun5"
     _figures_ready(page)
-    page.locator("#magnetophoretic_editor").screenshot(path=os.path.join(ARTIFACTS, "editor-after-reload.png"))
+    _shot(page, "#magnetophoretic_editor", "editor-after-reload.png")
     page.click("#mag-editor-reset")
     assert page.input_value("#mag-param-depth") == depth and page.input_value("#mag-param-cell_size") != "5"
     assert page.is_enabled("#mag-editor-undo")
     page.click("#mag-editor-reset-view")
+    # a stored design opens again in the editor: its model and its parameters (the bunny's
+    # design from the first test: 4 mm hexagons); Undo gives back what was there
+    before = page.input_value("#mag-param-cell_size")
+    _set(page, "cell_size", 5.5)
+    page.wait_for_function("() => Array.from(document.querySelectorAll('#mag-editor-open-design option'))"
+                           ".some(o => o.value === 'stanford-bunny')", timeout=30000)
+    page.select_option("#mag-editor-open-design", "stanford-bunny")
+    page.click("#mag-editor-open")
+    page.wait_for_selector("#mag-editor-opened", state="visible", timeout=30000)
+    assert page.input_value("#mag-param-cell_size") == "4" and page.input_value("#mag-param-shape") == "hexagon"
+    assert page.input_value("#mag-editor-name") == "stanford-bunny"
+    assert "Opened stanford-bunny" in page.inner_text("#mag-editor-opened")
+    page.click("#mag-editor-undo")
+    assert page.input_value("#mag-param-cell_size") == "5.5"
+    # and from the settings' table of designs
+    page.click("#navbar_settings")
+    page.wait_for_selector("#settings_dialog", state="visible", timeout=30000)
+    page.click("#settings_plugin_magnetophoretic_link a")
+    page.click("#mag-open-in-editor-stanford-bunny")
+    page.wait_for_selector("#settings_dialog", state="hidden", timeout=30000)
+    page.wait_for_function("() => document.getElementById('mag-param-cell_size').value === '4'", timeout=30000)
+    assert page.is_visible("#magnetophoretic_editor")
+    _set(page, "cell_size", before)
     # the route checks what it keeps
     put = lambda body: server.session_put(body)  # noqa: E731
     for body in ({"model": "../../config.yaml"}, {"params": {"depth": 99}}, {"params": {"cell_size": float("nan")}},

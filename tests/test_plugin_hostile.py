@@ -268,6 +268,9 @@ def test_bad_plugin_settings_are_refused(server, settings, word):
     r = server.command("validate_settings", settings=settings)
     assert r.status_code == 200 and r.json()["ok"] is False, r.text
     assert word in r.json()["errors"][0]
+    # the settings page gets it in words: the setting's label, not its key, and which field it is
+    problem = r.json()["problems"][0]
+    assert word in problem["keys"] and word not in problem["message"] and "\u201c" in problem["message"]
 
 
 def test_an_editor_child_over_its_memory_limit_fails_alone(server, tmp_path):

@@ -44,6 +44,28 @@ def test_settings_tab_renders_edits_and_saves(page, server):
     page.wait_for_function("() => { const r = document.getElementById('mag-settings-magnet').getBoundingClientRect();"
                            " return r.top >= 0 && r.top < window.innerHeight; }", timeout=10000)
     page.locator("#mag-settings-nav").screenshot(path=os.path.join(ARTIFACTS, "settings-sections.png"))
+    # a value out of its range is marked beside its field as it is typed; a value that only the
+    # settings as a whole refuse (more liquid than the syringe holds) is marked on its field in
+    # the page's words (the field's label, not its key), and both clear when mended
+    field = "#magnetophoretic-syringe-purge_ul"
+    page.fill(field, "-5")
+    page.dispatch_event(field, "change")
+    page.wait_for_selector(field + "-problem", state="visible", timeout=5000)
+    assert "out of range" in page.inner_text(field + "-problem")
+    page.fill("#magnetophoretic-syringe-initial_ml", "500")
+    page.dispatch_event("#magnetophoretic-syringe-initial_ml", "change")
+    page.fill(field, "80")
+    page.dispatch_event(field, "change")
+    page.wait_for_selector("#magnetophoretic-syringe-initial_ml-problem", state="visible", timeout=10000)
+    said = page.inner_text("#magnetophoretic-syringe-initial_ml-problem")
+    assert "exceeds" in said and "syringe." not in said, said
+    assert page.is_visible("#magnetophoretic-syringe-capacity_ml-problem")
+    assert not page.is_visible(field + "-problem")
+    page.locator("#magnetophoretic-syringe-initial_ml").scroll_into_view_if_needed()
+    page.screenshot(path=os.path.join(ARTIFACTS, "settings-field-problem.png"), full_page=False)
+    page.fill("#magnetophoretic-syringe-initial_ml", "30")
+    page.dispatch_event("#magnetophoretic-syringe-initial_ml", "change")
+    page.wait_for_selector("#magnetophoretic-syringe-initial_ml-problem", state="hidden", timeout=10000)
     page.click("#mag-settings-nav >> text=Output")
     page.fill("#magnetophoretic-syringe-purge_ul", "75")
     # the steps/ml helper: 200 steps x 16 / 8 mm pitch on a 20 mm barrel = 400 / 314.16 µl

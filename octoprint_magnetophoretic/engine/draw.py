@@ -82,6 +82,8 @@ class Drawing:
     top: float                   # the print's highest point, mm
     height: object = None        # reach.Field2D of the print's height
     path: np.ndarray = None      # (n, 3) the magnet face's positions, printer frame, as rendered
+    uv: np.ndarray = None        # (n, 2) each cell's place in the picture's plane, mm (design.cells order)
+    box: tuple = None            # (u0, v0, u1, v1) the picture's box over the reachable cells, mm
 
     def summary(self):
         on = [p for p in self.pixels if p.on]
@@ -149,15 +151,30 @@ def plan_drawing(design, offset, darkness, settings, scale=1.0, rotate=0.0, shif
         raise DrawError("the magnet (facing %s) reaches none of the %d cells" % (direction, len(surfaces)))
     uv = picture.plane_coords(surfaces, direction)
     radius = 0.5 * picture.pitch(uv[ok]) if ok.sum() > 1 else s["magnet.diameter"]
+    lo, hi = uv[ok].min(axis=0) - radius, uv[ok].max(axis=0) + radius
+    box = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
     dark = np.zeros(len(surfaces))
-    dark[ok] = picture.sample(darkness, uv[ok], radius, scale=scale, rotate=rotate, offset=shift)
+    dark[ok] = picture.sample(darkness, uv[ok], radius, scale=scale, rotate=rotate, offset=shift, box=box)
     on = np.zeros(len(surfaces), dtype=bool)
     on[ok] = picture.pixels(dark[ok], uv[ok], threshold=threshold, dither=dither)
     pixels = [Pixel(int(c["id"]), surfaces[i], bool(on[i]), bool(ok[i]), why[i], standoff[i])
               for i, c in enumerate(design.cells)]
     order = _order([p for p in pixels if p.on], surfaces, u, v)
     top = float(tri[..., 2].max())
-    return Drawing(pixels, order, direction, offset, top, height)
+    return Drawing(pixels, order, direction, offset, top, height, uv=uv, box=box)
+
+
+def picture_over_cells(drawing, darkness, size=96, scale=1.0, rotate=0.0, shift=(0.0, 0.0), **_):
+    """The picture as it lies over the drawing's box of cells (fit as the cells sample it): an
+    (h, w) uint8 darkness image, its longer side `size` pixels, top row at the box's highest v."""
+    u0, v0, u1, v1 = drawing.box
+    ratio = (v1 - v0) / max(u1 - u0, 1e-9)
+    w, h = (size, max(1, int(round(size * ratio)))) if ratio <= 1 else (max(1, int(round(size / ratio))), size)
+    u = u0 + (np.arange(w) + 0.5) * (u1 - u0) / w
+    v = v1 - (np.arange(h) + 0.5) * (v1 - v0) / h
+    grid = np.stack(np.meshgrid(u, v), axis=-1).reshape(-1, 2)
+    values = picture.sample(darkness, grid, 1e-6, scale=scale, rotate=rotate, offset=shift, box=drawing.box)
+    return np.clip(np.round(values * 255.0), 0, 255).astype(np.uint8).reshape(h, w)
 
 
 def _order(dark, surfaces, u, v):
@@ -212,8 +229,17 @@ def _drawing_of(design, darkness, settings, gcode_path, fit):
 def preview_file(design, darkness, settings, gcode_path, **fit):
     """The report of a drawing of `darkness` onto `design` as printed by `gcode_path`, nothing
     written (the editor's preview)."""
+    import base64
+
     drawing, _, seconds = _drawing_of(design, darkness, settings, gcode_path, fit)
-    return drawing_report(drawing, seconds)
+    report = drawing_report(drawing, seconds)
+    # the two thumbnails beside the cells: the picture where it lies, the cells where they are
+    image = picture_over_cells(drawing, darkness, **fit)
+    report["picture"] = {"width": int(image.shape[1]), "height": int(image.shape[0]),
+                         "data": base64.b64encode(image.tobytes()).decode("ascii")}
+    report["box"] = [round(c, 3) for c in drawing.box]
+    report["uv"] = np.round(drawing.uv, 3).tolist()
+    return report
 
 
 def draw_file(design, darkness, settings, gcode_path, out_path, append=False, **fit):

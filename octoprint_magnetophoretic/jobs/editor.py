@@ -161,6 +161,7 @@ def outlook(design, summary, layer_height, gauge, settings):
     from geometry import needle
     from geometry.injection import injection_windows, printed_layers
 
+    from ..engine.estimate import figures as estimate
     from ..engine.plan import fewest_stops
 
     solids = design.cell_solids()
@@ -178,9 +179,14 @@ def outlook(design, summary, layer_height, gauge, settings):
                       "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
                       "reason": None if ok else found.reason})
     summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
-    summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in
-                             (("highest", {cid: w[0] for cid, w in windows.items()}),
-                              ("fewest_stops", fewest_stops(windows)))}
+    plans = {"highest": {cid: w[0] for cid, w in windows.items()}, "fewest_stops": fewest_stops(windows)}
+    summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in plans.items()}
+    # the editor's figures panel for this design, as the preview's: the strategy the settings pick
+    picks = list(plans.get(settings["planning.strategy"], plans["highest"]).values())
+    summary["figures"] = dict(
+        estimate([i.z for i in picks], [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks]),
+        cells=len(cells), injectable=summary["injectable"], strategy=settings["planning.strategy"],
+        counts={k: sum(1 for c in cells if c["status"] == k) for k in ("ok", "adjusted", "not_injectable")})
     flat, counts = cell_triangles(design, solids, shift)
     return cells, flat, counts
 

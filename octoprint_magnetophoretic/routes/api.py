@@ -24,6 +24,7 @@ from geometry.picture import TEST_PICTURES, PictureError, check_text
 from geometry.schema import Field, coerce_rows
 
 from .. import __version__
+from ..config import worded
 from ..designs import DesignExists, NotOwner
 from ..editor import EditorBusy, EditorError
 from ..errors import BadRequest, Busy, Conflict, Forbidden, NotFound, Printing, Refused, TimedOut, TooLarge, Unavailable
@@ -204,7 +205,8 @@ class Api(octoprint.plugin.SimpleApiPlugin, octoprint.plugin.BlueprintPlugin):
             return flask.jsonify(self._control.fix_profile(self._printer_profile_manager))
         if command == "validate_settings":
             errors = self._config.validate(data.get("settings"))
-            return flask.jsonify({"ok": not errors, "errors": errors})
+            # errors: as the engine says them (keys, for scripts); problems: in the page's words
+            return flask.jsonify({"ok": not errors, "errors": errors, "problems": [worded(e) for e in errors]})
         if command == "associate":
             self._store.associate(self._processor.storage_path(data.get("path")), data.get("design"))
             return flask.jsonify({"ok": True})

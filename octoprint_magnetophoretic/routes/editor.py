@@ -101,6 +101,57 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             raise BadRequest(str(exc)) from None
         return flask.jsonify(state)
 
+    @octoprint.plugin.BlueprintPlugin.route("/editor/open", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_open(self):
+        """A stored design back in the editor: its parameters, its model when that is among the
+        uploads (by the path the editor gave it, else by the file's name), and its name, kept as
+        this user's editor state; `model_missing` names a model that is not here."""
+        data = json_object()
+        design_id = data.get("design")
+        if not isinstance(design_id, str) or design_id not in self._store.ids():
+            raise NotFound("there is no stored design of that name")
+        try:
+            design = self._store.get(design_id)
+        except DesignError as exc:
+            raise BadRequest(str(exc)) from None
+        params = dict(design.parameters or {})
+        wanted = params.get("model")
+        state = self._checked_session({"params": params, "name": design_id,
+                                       "model": self._find_model(wanted) if isinstance(wanted, str) else None})
+        try:
+            self._sessions.write(user_name(), state)
+        except ValueError as exc:
+            raise BadRequest(str(exc)) from None
+        missing = None
+        if "model" not in state:
+            missing = os.path.basename(wanted) if isinstance(wanted, str) and wanted else None
+        return flask.jsonify(dict(state, design=design_id, model_missing=missing))
+
+    def _find_model(self, wanted):
+        """The storage path of the uploaded model `wanted` names: that path if it is a model here,
+        else the first model (by path) with the same file name; None if there is none."""
+        try:
+            path = self._model_path(wanted)[0]
+            if self._file_manager.file_exists("local", path):
+                return path
+        except Exception:
+            pass
+        name = os.path.basename(wanted.replace("\\", "/")).lower()
+        found = []
+
+        def walk(entries):
+            for entry in (entries or {}).values():
+                if entry.get("type") == "folder":
+                    walk(entry.get("children"))
+                elif entry.get("name", "").lower() == name and entry.get("path"):
+                    found.append(entry["path"])
+
+        walk(self._file_manager.list_files("local", recursive=True).get("local"))
+        found = [p for p in sorted(found) if os.path.splitext(p)[1].lower().lstrip(".") in MODEL_TYPES]
+        return found[0] if found else None
+
     def _checked_session(self, raw, strict=False):
         """{"model", "params", "name"} of `raw` that hold; with `strict` a bad part is refused (400)."""
         out = {}

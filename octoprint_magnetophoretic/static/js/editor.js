@@ -80,7 +80,7 @@ $(function () {
         self.stageText = ko.pureComputed(function () {
             var job = self.job();
             if (!job) return "";
-            if (job.state === "failed") return self.msg("failed") + ": " + (job.error || "");
+            if (job.state === "failed") return self.msg("failed") + ": " + self.worded(job.error);
             if (job.state === "cancelled" || job.state === "done") return self.msg(job.state);
             var stage = (job.stage || "starting").split(" ")[0];
             var elapsed = Math.round((Date.now() / 1000) - job.started);
@@ -118,6 +118,70 @@ $(function () {
         self.canSlice = ko.pureComputed(function () { return !self.sliceWhy(); });
         self.canPrint = ko.pureComputed(function () { return !self.printWhy(); });
 
+        /* -- the workspace: what the view shows (its legend follows), whose figures the panel
+         * gives, the stepper (done steps ticked, the first undone one current), help per step */
+        self.viewMode = ko.observable("preview");  // preview | design | plan | draw
+        self.figuresSource = ko.observable(null);  // {kind: "preview" | "design", name}
+        self.viewTitle = ko.pureComputed(function () {
+            var mode = self.viewMode(), r = self.result(), model = self.modelPath() || "";
+            if (mode === "draw") return format(gettext("Drawing on {file}"), {file: self.drawPath() || ""});
+            if (mode === "plan" && r) return format(gettext("Design {name}: the cells of one injection stop"), {name: r.design_id});
+            if (mode === "design" && r) return format(gettext("Design {name}: the generated cells"), {name: r.design_id});
+            return model ? format(gettext("Preview of {model}: the cells these parameters place"), {model: model}) : "";
+        });
+        self.figuresOf = ko.pureComputed(function () {
+            var src = self.figuresSource();
+            if (!src) return "";
+            return src.kind === "design" ?
+                format(gettext("Figures of the generated design {name} ({strategy})."), {name: src.name, strategy: src.strategy}) :
+                format(gettext("Estimates for the preview of {model} with these parameters (not generated yet)."), {model: src.name});
+        });
+        self.legendNote = ko.pureComputed(function () {
+            var mode = self.viewMode();
+            if (mode === "design") return gettext("injectable with the needle at 0.2 mm layers or not");
+            if (mode === "plan") return gettext("pick the stop with the slider in step 5");
+            return "";
+        });
+        var printing = function () {
+            var path = self.processedPath();
+            return !!path && self.printerState.filepath && self.printerState.filepath() === path &&
+                (self.printerState.isPrinting() || self.printerState.isPaused() || self.printerState.progress() === 100);
+        };
+        var STEPS = [
+            ["model", gettext("Model"), function () { return !!self.modelPath(); }, gettext("Pick or upload a model.")],
+            ["cells", gettext("Cells"), function () { return !!self.figures() && !self.localError() && !self.error(); },
+             gettext("Set the cells until the preview suits you.")],
+            ["generate", gettext("Generate"), function () { return !!self.result(); }, gettext("Generate the design.")],
+            ["slice", gettext("Slice"), function () { return !!self.processedPath(); }, gettext("Slice the body.")],
+            ["print", gettext("Print"), printing, gettext("Print the processed file.")],
+            ["draw", gettext("Draw"), function () { return !!self.drawStored(); }, gettext("Draw a picture on the print.")]
+        ];
+        self.steps = STEPS.map(function (row, i) {
+            return {key: row[0], n: i + 1, label: row[1], why: row[3], done: ko.pureComputed(row[2])};
+        });
+        self.steps.forEach(function (step, i) {
+            step.current = ko.pureComputed(function () {
+                for (var k = 0; k < i; k++) if (!self.steps[k].done()) return false;
+                return !step.done();
+            });
+        });
+        self.goStep = function (step) {
+            var section = document.getElementById("mag-step-" + step.key);
+            var top = document.getElementById("mag-workspace-top");
+            if (!section) return;
+            // below the sticky view (and OctoPrint's fixed navbar)
+            var cover = (top && $(top).css("position") === "sticky" ? top.getBoundingClientRect().height : 0) +
+                navbarCover() + 8;
+            window.scrollTo({top: window.pageYOffset + section.getBoundingClientRect().top - cover, behavior: "smooth"});
+        };
+        /* OctoPrint's navbar, when it stays at the top (fixed), covers that much of the window. */
+        function navbarCover() {
+            var bar = $("#navbar");
+            return bar.length && bar.css("position") === "fixed" ? Math.round(bar.outerHeight()) : 0;
+        }
+        self.helpOpen = ko.observable("");
+        self.toggleHelp = function (key) { self.helpOpen(self.helpOpen() === key ? "" : key); };
+
         self.msg = function (key) { return messages()[key] || key; };
         self.count = function (status) {
             return self.status().filter(function (s) { return s === status; }).length;
@@ -152,6 +216,9 @@ $(function () {
             }
             return text;
         };
+        self.strategyText = function (key) {
+            return key === "fewest_stops" ? gettext("the fewest stops") : gettext("each cell at its highest layer");
+        };
         self.downloadUrl = function (kind) {
             var r = self.result();
             return r ? api.downloadUrl(r.design_id, kind) : "#";
@@ -167,7 +234,15 @@ $(function () {
             timer = setTimeout(self.preview, 250);
         };
 
-        self.requestError = api.error;
+        /* A refusal in the user's words: a parameter's key in it (cell_size) becomes its label. */
+        self.requestError = function (xhr) { return self.worded(api.error(xhr)); };
+        self.worded = function (text) {
+            text = String(text || "");
+            self.fields().concat(self.drawFields ? self.drawFields() : []).forEach(function (f) {
+                if (f.key.indexOf("_") > 0) text = text.split(f.key).join("\u201c" + f.label + "\u201d");
+            });
+            return text;
+        };
 
         self.preview = function () {
             timer = null;
@@ -198,6 +273,8 @@ $(function () {
                 self.error("");
                 self.status(reply.status);
                 self.figures(reply.figures);
+                self.figuresSource({kind: "preview", name: self.modelPath()});
+                self.viewMode("preview");
                 self.view.setOutlines(decode(reply.outlines, Float32Array), reply.counts, reply.status);
                 self.viewNote(format(gettext("{n} cells previewed in {s} s"), {n: reply.counts.length, s: ((Date.now() - started) / 1000).toFixed(1)}));
             }).fail(function (xhr) {
@@ -208,6 +285,7 @@ $(function () {
                 }
                 self.error(self.requestError(xhr));
                 self.figures(null);
+                self.figuresSource(null);
                 self.status([]);
                 if (loadedKey !== self.modelKey()) self.view.clear("model");
                 self.view.clear("outlines");
@@ -259,7 +337,19 @@ $(function () {
             loadedKey = null;
             self.result(null);
             self.processedPath("");
+            self.sliceState("");
             self.error("");
+            // nothing of the model before stays on show: its cells, its figures
+            self.figures(null);
+            self.figuresSource(null);
+            self.status([]);
+            self.cellData = null;
+            if (self.view && self.view.ready) {
+                self.view.clear("outlines");
+                self.view.clear("cells");
+                self.view.clear("path");
+                self.view.render();
+            }
             self.schedulePreview();
         });
 
@@ -340,8 +430,14 @@ $(function () {
                     self.status(status);
                     self.cellIds = r.cells.map(function (c) { return c.id; });
                     self.cellData = {triangles: decode(r.triangles, Float32Array), counts: r.counts, status: status};
+                    if (r.summary.figures) {
+                        self.figures(r.summary.figures);
+                        self.figuresSource({kind: "design", name: r.design_id,
+                                            strategy: self.strategyText(r.summary.figures.strategy)});
+                    }
                     if (self.view && self.view.ready) {
                         self.view.setCells(self.cellData.triangles, r.counts, status);
+                        self.viewMode("design");
                         self.viewNote(self.msg("cells") + ": " + status.length);
                     }
                     self.refreshModels();
@@ -380,25 +476,35 @@ $(function () {
                     self.saveSoon();
                 });
             });
-            api.session().done(function (state) {
-                restoring = true;
-                try {
-                    if (state.params) {
-                        self.applyParams(state.params);
-                        if (state.params.up) self.upChosen = true;
-                    }
-                    if (state.name) self.designName(state.name);
-                } finally {
-                    restoring = false;
+            api.session().done(function (state) { self.applySession(state); });
+        };
+        /* `state` ({model, params, name}) into the editor; `undoable`: the parameters it replaces
+         * can be had back with Undo. */
+        self.applySession = function (state, undoable) {
+            if (undoable && state.params) {
+                self.history.push(JSON.stringify(self.params()));
+                self.future.removeAll();
+            }
+            restoring = true;
+            try {
+                if (state.params) {
+                    self.applyParams(state.params);
+                    if (state.params.up) self.upChosen = true;
                 }
-                if (state.model) {
-                    self.refreshModels().done(function () {
-                        var up = self.upChosen;
-                        self.modelPath(state.model);
-                        self.upChosen = up || !!(state.params && state.params.up);
-                    });
-                }
-            });
+                if (state.name) self.designName(state.name);
+            } finally {
+                restoring = false;
+            }
+            if (state.model) {
+                self.refreshModels().done(function () {
+                    var up = self.upChosen;
+                    if (self.modelPath() === state.model) self.schedulePreview();
+                    self.modelPath(state.model);
+                    self.upChosen = up || !!(state.params && state.params.up);
+                });
+            } else if (undoable) {
+                self.schedulePreview();
+            }
         };
         self.saveSoon = function () {
             if (restoring || !self.fields().length || !self.canUpload()) return;
@@ -436,6 +542,32 @@ $(function () {
         self.resetView = function () {
             if (self.view && self.view.ready && self.view.lastBounds) self.view.frame(self.view.lastBounds);
         };
+
+        /* -- a stored design back in the editor: its model (when it is among the uploads), its
+         * parameters and its name, kept as this user's state */
+        self.storedDesigns = ko.observableArray([]);
+        self.openPick = ko.observable();
+        self.openedNote = ko.observable("");
+        self.refreshDesigns = function () {
+            if (!self.perm("FILES_LIST")) return;
+            OctoPrint.get("plugin/magnetophoretic/designs").done(function (response) {
+                self.storedDesigns((response.designs || []).filter(function (d) { return !d.error; })
+                                   .map(function (d) { return d.id; }));
+            });
+        };
+        self.openDesign = function (id) {
+            if (!id) return;
+            self.openedNote("");
+            api.open(id).done(function (state) {
+                self.applySession(state, true);
+                self.openedNote(state.model_missing ?
+                    format(gettext("Opened {design}: its parameters are set. Its model {model} is not among the uploads: upload it to see and change the design."),
+                           {design: state.design, model: state.model_missing}) :
+                    format(gettext("Opened {design}: its model and parameters are set; change them and generate again."), {design: state.design}));
+                if (window.location.hash !== "#tab_plugin_magnetophoretic") $("#tab_plugin_magnetophoretic_link a").tab("show");
+            }).fail(function (xhr) { self.openedNote(self.requestError(xhr)); });
+        };
+        M.openDesign = function (id) { self.openDesign(id); };  // the settings' design table opens here too
 
         /* -- slice and print */
         self.slice = function () {
@@ -506,7 +638,10 @@ $(function () {
             self.view = new View(document.getElementById("mag-editor-view"));
             M.loadThree().done(function (THREE) {
                 self.view.init(THREE);
-                if (self.cellData) self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status);
+                if (self.cellData) {
+                    self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status);
+                    self.viewMode("design");
+                }
                 self.schedulePreview();
             }).fail(function () {
                 self.error(gettext("The 3D view could not be loaded."));
@@ -530,11 +665,16 @@ $(function () {
             });
             self.refreshModels();
             self.refreshProcessed();
+            self.refreshDesigns();
         };
 
         self.onStartupComplete = self.loadParameters;
         self.onUserLoggedIn = self.loadParameters;
         self.onAfterTabChange = function (current) {
+            // Bootstrap's tab content scrolls (overflow: auto), which would keep the view from
+            // staying in sight: let it overflow while this tab is shown
+            $("#tabs_content").toggleClass("mag-sticky-host", current === "#tab_plugin_magnetophoretic");
+            $("#mag-workspace-top").css("top", navbarCover() + "px");
             if (current === "#tab_plugin_magnetophoretic") {
                 self.start();
                 setTimeout(function () { if (self.view) self.view.resize(); }, 50);
@@ -543,6 +683,13 @@ $(function () {
         self.onEventUpdatedFiles = function () {
             self.refreshModels();
             self.refreshProcessed();
+        };
+        self.onAfterBinding = function () {
+            // the view follows its box when the user drags its corner
+            var box = document.getElementById("mag-editor-view");
+            if (box && window.ResizeObserver) {
+                new ResizeObserver(function () { if (self.view) self.view.resize(); }).observe(box);
+            }
         };
         self.onEventSlicingFailed = function (payload) {
             if (payload && self.expectedGcode && payload.gcode === self.expectedGcode) {
@@ -574,6 +721,7 @@ $(function () {
         self.onDataUpdaterPluginMessage = function (plugin, data) {
             if (plugin !== "magnetophoretic") return;
             if (data.type === "editor_job") self.applyJob(data.job);
+            if (data.type === "designs") self.refreshDesigns();
             if (data.type === "processed" && self.expectedGcode && data.path === self.expectedGcode) {
                 self.checkProcessed();
             }

@@ -14,6 +14,7 @@
             preview: function (data) { return OctoPrint.postJson(BASE + "preview", data); },
             generate: function (data) { return OctoPrint.postJson(BASE + "generate", data); },
             cancel: function () { return OctoPrint.postJson(BASE + "cancel", {}); },
+            open: function (design) { return OctoPrint.postJson(BASE + "open", {design: design}); },
             session: function () { return OctoPrint.get(BASE + "session"); },
             saveSession: function (state) { return OctoPrint.putJson(BASE + "session", state); },
             cancelSlice: function (path) { return OctoPrint.postJson(BASE + "slice/cancel", {path: path}); },

@@ -49,6 +49,20 @@
             }
             return text;
         });
+        /* A picture needs enough cells to be seen: about 5 x 7 per letter of a text, the test
+         * pictures their own 7 x 7, any other picture at least 5 x 5. Fewer reachable cells than
+         * that and the drawing will not be recognisable: said before anything is drawn. */
+        self.drawTooFew = ko.pureComputed(function () {
+            var r = self.drawReport(), picture = self.drawPicture();
+            if (!r) return "";
+            var letters = picture === "text" ? self.drawWords().replace(/\s+/g, "").length : 0;
+            var need = picture === "text" ? 35 * Math.max(letters, 1) : (picture === "upload" ? 25 : 49);
+            if (r.reachable >= need) return "";
+            return format(picture === "text" ?
+                gettext("Only {n} cells can show the picture; {letters} letters need about {need} (5 × 7 each) to be readable. Use fewer letters, smaller cells or a larger, flatter part of the model.") :
+                gettext("Only {n} cells can show the picture; it needs about {need} to be recognisable. Use smaller cells or a larger, flatter part of the model."),
+                {n: r.reachable, need: need, letters: letters});
+        });
         /* Why cells are out of reach, most common first: "reason (count)". */
         self.drawWhy = ko.pureComputed(function () {
             var r = self.drawReport(), counts = {};
@@ -176,6 +190,7 @@
                 path.set([p[0] - shift[0], p[1] - shift[1], p[2] - shift[2]], 3 * i);
             });
             view.setPath(path);
+            self.viewMode("draw");
             self.viewNote(gettext("drawing") + ": " + report.drawn + " / " + report.cells);
         };
 
@@ -218,4 +233,48 @@
     }
 
     window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {addDraw: addDraw});
+
+    /* The Draw step's two thumbnails on a <canvas>: data-bind="magDrawThumb: {report: drawReport,
+     * what: 'picture' | 'cells'}": the picture where it lies over the cells (the report's darkness
+     * image over its box), or each cell at its place in that box, coloured as the view colours it. */
+    var STATE_COLOURS = {dark: "#222222", light: "#e6e8eb", unreachable_dark: "#d9342b", unreachable: "#e0a100"};
+    ko.bindingHandlers.magDrawThumb = {
+        update: function (canvas, valueAccessor) {
+            var value = valueAccessor(), r = ko.unwrap(value.report), ctx = canvas.getContext("2d");
+            ctx.clearRect(0, 0, canvas.width, canvas.height);
+            if (!r || !r.picture || !r.box) return;
+            var pic = r.picture, scale = Math.min(canvas.width / pic.width, canvas.height / pic.height);
+            var w = pic.width * scale, h = pic.height * scale, x0 = (canvas.width - w) / 2, y0 = (canvas.height - h) / 2;
+            ctx.fillStyle = "#ffffff";
+            ctx.fillRect(x0, y0, w, h);
+            ctx.strokeStyle = "#bbbbbb";
+            ctx.strokeRect(x0 + 0.5, y0 + 0.5, w - 1, h - 1);
+            if (value.what === "picture") {
+                var raw = atob(pic.data), image = ctx.createImageData(pic.width, pic.height);
+                for (var i = 0; i < raw.length; i++) {
+                    var g = 255 - raw.charCodeAt(i);
+                    image.data.set([g, g, g, 255], 4 * i);
+                }
+                var tmp = document.createElement("canvas");
+                tmp.width = pic.width;
+                tmp.height = pic.height;
+                tmp.getContext("2d").putImageData(image, 0, 0);
+                ctx.imageSmoothingEnabled = false;
+                ctx.drawImage(tmp, x0, y0, w, h);
+                return;
+            }
+            var u0 = r.box[0], v0 = r.box[1], u1 = r.box[2], v1 = r.box[3];
+            var dot = Math.max(2, 0.42 * w / Math.max(4, Math.sqrt(r.cells) * 1.6));
+            r.pixels.forEach(function (p, k) {
+                var uv = r.uv[k];
+                if (!uv || p[2] === "faces away") return;  // the cells facing away are not in the picture
+                var x = x0 + (uv[0] - u0) / (u1 - u0) * w, y = y0 + (v1 - uv[1]) / (v1 - v0) * h;
+                if (x < x0 - dot || x > x0 + w + dot || y < y0 - dot || y > y0 + h + dot) return;
+                ctx.beginPath();
+                ctx.arc(x, y, dot, 0, 2 * Math.PI);
+                ctx.fillStyle = STATE_COLOURS[p[1]] || "#999999";
+                ctx.fill();
+            });
+        }
+    };
 })();

@@ -47,6 +47,11 @@
             }
             return text;
         });
+        /* The cells of the stop picked, for the view's legend. */
+        self.planStopCells = ko.pureComputed(function () {
+            var blocks = self.planBlocks(), i = parseInt(self.planIndex(), 10) || 0;
+            return blocks.length ? blocks[Math.min(i, blocks.length - 1)][1].length : 0;
+        });
         self.refreshProcessed = function () {
             api.processed().done(function (response) {
                 var current = self.planPath();
@@ -71,6 +76,7 @@
             b[1].forEach(function (id) { on[id] = true; });
             var flags = self.cellIds.map(function (id) { return !!on[id]; });
             self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status, flags);
+            self.viewMode("plan");
         };
     }
 

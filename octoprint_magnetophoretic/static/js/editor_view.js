@@ -64,7 +64,12 @@
         };
         self.resize = function () {
             if (!self.ready) return;
-            var w = element.clientWidth || 600, h = Math.max(320, Math.round(w * 0.62));
+            // a box the user sizes (the editor's, CSS resize) gives its height; else 0.62 of the width
+            var w = element.clientWidth || 600;
+            var h = $(element).hasClass("mag-resizable") ? Math.max(160, element.clientHeight) :
+                Math.max(320, Math.round(w * 0.62));
+            if (self.size && self.size[0] === w && self.size[1] === h) return self.render();
+            self.size = [w, h];
             self.renderer.setSize(w, h);
             self.camera.aspect = w / h;
             self.camera.updateProjectionMatrix();

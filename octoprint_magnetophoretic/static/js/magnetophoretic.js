@@ -123,6 +123,12 @@ $(function () {
             self.command("fix_profile").done(self.requestStatus);
         };
 
+        self.openInEditor = function (design) {
+            var editor = window.MagnetophoreticEditor;
+            if (!editor || !editor.openDesign) return;
+            $("#settings_dialog").modal("hide");
+            editor.openDesign(design.id);
+        };
         self.deleteDesign = function (design) {
             self.command("delete_design", {design: design.id}).done(self.requestStatus);
         };
@@ -164,12 +170,46 @@ $(function () {
             });
         };
 
+        /* The settings checked as a whole (cross checks: the syringe's fill against its
+         * capacity, ...) by the server, in the page's words, each beside the fields it names;
+         * while the dialog is open, again a moment after each change. */
+        self.problems = ko.observableArray([]);
         self.validate = function () {
             var data = ko.mapping.toJS(self.settings());
             return self.command("validate_settings", {settings: data}).done(function (response) {
-                self.errors(response.errors || []);
+                var problems = response.problems || (response.errors || []).map(function (e) { return {message: e, keys: []}; });
+                self.problems(problems);
+                self.errors(problems.map(function (p) { return p.message; }));
             });
         };
+        /* What is wrong with one field: a number outside [lo, hi] at once, as typed; else the
+         * server's last problem naming it. */
+        self.fieldProblem = function (key, value, lo, hi) {
+            var v = ko.unwrap(value);
+            if (lo !== undefined && hi !== undefined) {
+                var x = typeof v === "number" ? v : parseFloat(v);
+                if (String(v === undefined || v === null ? "" : v).trim() === "" || !isFinite(x)) return gettext("Enter a number.");
+                if (x < lo - 1e-9 || x > hi + 1e-9) {
+                    return format(gettext("{value} is out of range: {lo}–{hi}."), {value: v, lo: lo, hi: hi});
+                }
+            }
+            var found = self.problems().filter(function (p) { return (p.keys || []).indexOf(key) >= 0; })[0];
+            return found ? found.message : "";
+        };
+        function format(text, values) {
+            return text.replace(/\{(\w+)\}/g, function (m, k) { return values[k] !== undefined ? values[k] : m; });
+        }
+        self.dialogOpen = ko.observable(false);
+        ko.computed(function () {
+            if (!self.dialogOpen()) return;
+            var all;
+            try {
+                all = ko.toJS(self.settings());  // every value: a dependency
+            } catch (e) {
+                return;
+            }
+            if (all) ko.ignoreDependencies(self.validate);
+        }).extend({rateLimit: {timeout: 600, method: "notifyWhenChangesStop"}});
 
         // every notification goes through here: PNotify inserts text and title as markup unless
         // told to escape them, and server messages carry file names and file content
@@ -190,8 +230,11 @@ $(function () {
         self.onUserLoggedIn = self.requestStatus;
         self.onSettingsShown = function () {
             self.errors([]);
+            self.problems([]);
             self.requestStatus();
+            self.dialogOpen(true);
         };
+        self.onSettingsHidden = function () { self.dialogOpen(false); };
         self.onSettingsBeforeSave = self.validate;
         self.fromCurrentData = function (data) {
             if (data && data.state && data.state.flags) {
