@@ -12,7 +12,7 @@ from octoprint_magnetophoretic.engine.clearance import ClearanceError, Obstacles
 from octoprint_magnetophoretic.engine.plan import Block, Plan, PlanError, Target, _blocks, _check_tray, order_cells
 from octoprint_magnetophoretic.engine.render import RenderError, num, render_block, split_e
 from octoprint_magnetophoretic.engine.scan import Layer
-from octoprint_magnetophoretic.engine.settings import Settings
+from octoprint_magnetophoretic.engine.settings import Settings, SettingsError
 from octoprint_magnetophoretic.engine.state import State, Tracker
 
 
@@ -124,10 +124,38 @@ def test_blocks_refill_before_the_syringe_would_pass_its_reserve():
 def test_a_tray_that_would_overflow_is_refused():
     dump = {"min": [0.0, 0.0, 0.0], "max": [10.0, 10.0, 5.0]}   # 100 mm² cavity
     layer = Layer(index=0, number=3, group=0, end=0)
-    early = [Block(layer=layer, top=0.5, cells=[], liquid=0.0, refill=False, syringe_before=0.0)] * 2
-    _check_tray(early[:1], dump, (0.0, 0.0, 0.0), 40.0)          # 40 µl under a 50 µl rim
+    early = [Block(layer=layer, top=0.5, cells=[], liquid=0.0, refill=False, syringe_before=0.0, purge=40.0)] * 2
+    s = Settings()
+    _check_tray(early[:1], dump, (0.0, 0.0, 0.0), s)          # 40 µl under a 50 µl rim
     with pytest.raises(PlanError, match="overflow"):
-        _check_tray(early, dump, (0.0, 0.0, 0.0), 40.0)          # 80 µl
+        _check_tray(early, dump, (0.0, 0.0, 0.0), s)          # 80 µl
+
+
+def test_the_purge_grows_with_the_time_the_needle_waited():
+    """syringe.purge_mode idle: the first block and one after a refill purge in full; the others
+    purge the full amount scaled by the wait since the block before (the slicer's clock), at least
+    the smallest purge; without the slicer's clock, and in fixed mode, every purge is full."""
+    base = {"syringe.capacity_ml": 1.0, "syringe.initial_ml": 1.0, "syringe.reserve_ml": 0.1,
+            "syringe.purge_ul": 100.0, "syringe.purge_min_ul": 30.0, "syringe.purge_full_after_s": 900.0}
+    s = Settings(base)
+    scan = _Scan(6)
+    for layer, clock in zip(scan.layers, (60.0, 120.0, 570.0, 2000.0, 2060.0, 2960.0)):
+        layer.clock = clock
+    targets = [_target(i, 10.0 * i, 0.0, volume=150.0, layer=i) for i in range(6)]
+    blocks = _blocks(scan, targets, (0.0, 0.0), s)
+    # waits: -, 60 s, 450 s, 1430 s, 60 s, 900 s; the syringe refills before the fifth block
+    assert [b.refill for b in blocks] == [False, False, False, False, True, False]
+    assert [round(b.purge, 3) for b in blocks] == [100.0, 30.0, 50.0, 100.0, 100.0, 100.0]
+    assert [b.liquid for b in blocks] == [b.purge + 150.0 for b in blocks]
+    # the syringe is counted with what each block really takes
+    assert blocks[1].syringe_before == 1000.0 - 250.0 and blocks[2].syringe_before == 750.0 - 180.0
+    fixed = _blocks(scan, targets, (0.0, 0.0), Settings(dict(base, **{"syringe.purge_mode": "fixed"})))
+    assert all(b.purge == 100.0 for b in fixed)
+    for layer in scan.layers:
+        layer.clock = None
+    assert all(b.purge == 100.0 for b in _blocks(scan, targets, (0.0, 0.0), s))
+    with pytest.raises(SettingsError, match="purge_min_ul"):
+        Settings({"syringe.purge_min_ul": 120.0})
 
 
 # -- the block writer -------------------------------------------------------------------------
@@ -152,12 +180,18 @@ STATES = {
 }
 
 
+@pytest.mark.parametrize("skip", [0.0, 1000.0], ids=["wiped", "brush skipped"])
 @pytest.mark.parametrize("name", sorted(STATES))
-def test_a_block_restores_the_state_the_next_line_assumes(name):
+def test_a_block_restores_the_state_the_next_line_assumes(name, skip):
+    """Whatever the slicer left (E modes, its retraction, relative moves), a block hands it back;
+    with the brush (the paper's) or without (brush.skip_below_s over the block's time: the
+    filament goes back where it was, no trip to the brush)."""
     state = STATES[name]
-    s = Settings()
+    s = Settings({"brush.skip_below_s": skip})
     cells = [_target(7, 100.0, 100.0, 60.0, z=5.8), _target(8, 110.0, 120.0, 45.5, z=5.8)]
     lines, seconds = render_block(_block(cells), state, _plan(), s)
+    at_brush = [line for line in lines if line.startswith("G0") and " X%s" % num(s["brush.x"]) in line]
+    assert bool(at_brush) == (not skip)
     after = _track(lines, state)
     for field in ("x", "y", "z", "f", "absolute_xyz", "absolute_e", "tool", "fw_retracted"):
         assert getattr(after, field) == getattr(state, field), field

@@ -49,7 +49,8 @@ class Scanner(SectionScanner):
             self.groups += data.count(b";LAYER_COUNT:")
 
     def _new_layer(self, data):
-        return Layer(index=len(self.layers), number=_layer_number(data), group=self.groups, end=0)
+        return Layer(index=len(self.layers), number=_layer_number(data), group=self.groups, end=0,
+                     clock=_elapsed(data))
 
     def _last_end(self, data):
         # the last layer ends after its ;TIME_ELAPSED line; what follows is the end G-code
@@ -69,6 +70,19 @@ def _cura_settings(tail):
         return {}
     text = b"".join(p.rstrip(b"\r") for p in parts).decode("utf-8", "replace").replace("\\n", "\n")
     return dict(re.findall(r"^\s*([a-z0-9_]+)\s*=\s*([^\n\\]*)", text, re.M))
+
+
+def _elapsed(data):
+    """The last ;TIME_ELAPSED of a layer section (Cura's print clock at the layer's end), s, or None."""
+    at = data.rfind(b"\n;TIME_ELAPSED:")
+    if at < 0:
+        return None
+    stop = data.find(b"\n", at + 1)
+    try:
+        value = float(data[at + len(b"\n;TIME_ELAPSED:"):stop if stop > 0 else None])
+    except ValueError:
+        return None
+    return value if value == value and abs(value) < 1e9 else None  # no NaN, no absurd clock
 
 
 def _layer_number(data):

@@ -73,16 +73,20 @@ def figures(tops, volumes_ul, layer_height, settings, xy=None):
     blocks = len(groups(tops, layer_height))
     cell_ml = float(sum(volumes_ul)) / 1000.0
     purge_ml = blocks * settings["syringe.purge_ul"] / 1000.0
+    # without the slicer's clock the purge scaled by idle time is not known: the full purge is its bound
     return {"blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
+            "purge_at_most": settings["syringe.purge_mode"] != "fixed",
             "mixture_g": {k: round(v, 1) for k, v in mixture.grams(cell_ml + purge_ml).items()},
             "added_time_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy), 1)}
 
 
-def strategy(blocks, seconds, fills, settings):
+def strategy(blocks, seconds, fills, settings, purge_ul=None):
     """One planning strategy's figures, as the report of a processed file and the editor both give
-    them: its `blocks` (count), the time they add (`seconds`), the liquid purged before them (ml)
-    and the cells' fill (`fills`: fractions of each cell's volume below its injection)."""
+    them: its `blocks` (count), the time they add (`seconds`), the liquid purged before them (ml:
+    `purge_ul` in all, or the full purge before each block) and the cells' fill (`fills`:
+    fractions of each cell's volume below its injection)."""
+    purged = blocks * settings["syringe.purge_ul"] if purge_ul is None else purge_ul
     return {"blocks": blocks, "added_time_s": round(seconds, 1),
-            "purge_ml": round(blocks * settings["syringe.purge_ul"] / 1000.0, 3),
+            "purge_ml": round(purged / 1000.0, 3),
             "fill_min": round(min(fills), 4) if fills else None, "fill_max": round(max(fills), 4) if fills else None,
             "fill_mean": round(sum(fills) / len(fills), 4) if fills else None}

@@ -29,6 +29,8 @@ class Layer:
     samples: dict = field(default_factory=dict)  # mesh name -> (n, 2) float: some outer-wall points, mm
     outline: list = None       # [minx, miny, maxx, maxy] of every outline-type extrusion
     height: float = None       # the layer's thickness as the slicer states it (PrusaSlicer's ;HEIGHT:), mm
+    clock: float = None        # the slicer's print clock at the layer's end, s (only differences count:
+                               # Cura's ;TIME_ELAPSED, less PrusaSlicer's M73 remaining time; None: not given)
 
 
 @dataclass

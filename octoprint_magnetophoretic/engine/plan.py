@@ -42,6 +42,10 @@ class Block:
     refill: bool        # stop for a refill before this block
     syringe_before: float  # µl in the syringe when the block starts (after any refill)
     confirm: bool = False  # the print pauses before it (planning.confirm_first_block), the user watching
+    purge: float = None    # µl purged into the dump area before the cells (purge_for); None: the full purge
+
+    def purge_ul(self, settings):
+        return settings["syringe.purge_ul"] if self.purge is None else self.purge
 
 
 @dataclass
@@ -114,7 +118,7 @@ def make_plan(scan, design, settings):
     if blocks and settings["planning.confirm_first_block"]:
         blocks[0].confirm = True
     if tray is not None:
-        _check_tray(blocks, design.dump, reg.offset, settings["syringe.purge_ul"])
+        _check_tray(blocks, design.dump, reg.offset, settings)
     paper = None
     if fewest:
         paper_targets = [target(cid, w[0]) for cid, w in windows.items()]
@@ -174,7 +178,7 @@ def _blocks(scan, targets, start, settings):
     capacity = settings["syringe.capacity_ml"] * 1000.0
     reserve = settings["syringe.reserve_ml"] * 1000.0
     left = settings["syringe.initial_ml"] * 1000.0
-    purge = settings["syringe.purge_ul"]
+    full = settings["syringe.purge_ul"]
     blocks = []
     top = 0.0
     tops = {}
@@ -182,22 +186,41 @@ def _blocks(scan, targets, start, settings):
         if layer.top is not None:
             top = max(top, layer.top)
         tops[layer.index] = top
+    last = None  # the layer of the block before
     for index in sorted(by_layer):
+        layer = scan.layers[index]
         cells = order_cells(by_layer[index], start)
-        need = purge + sum(c.volume for c in cells)
-        if need > capacity - reserve:
+        volume = sum(c.volume for c in cells)
+        if full + volume > capacity - reserve:
             raise PlanError("the block after layer %d needs %.1f ml, more than the syringe holds (%.1f ml less a %.1f ml "
-                            "reserve)" % (scan.layers[index].number, need / 1000, capacity / 1000, reserve / 1000))
-        refill = left - need < reserve
+                            "reserve)" % (layer.number, (full + volume) / 1000, capacity / 1000, reserve / 1000))
+        idle = None if last is None or layer.clock is None or last.clock is None else layer.clock - last.clock
+        purge = purge_for(idle, settings)
+        refill = left - (purge + volume) < reserve
         if refill:
             left = capacity
-        blocks.append(Block(layer=scan.layers[index], top=tops[index], cells=cells, liquid=need, refill=refill,
-                            syringe_before=left))
+            purge = full  # fresh liquid: the needle may hold air
+        need = purge + volume
+        blocks.append(Block(layer=layer, top=tops[index], cells=cells, liquid=need, refill=refill,
+                            syringe_before=left, purge=purge))
         left -= need
+        last = layer
     return blocks
 
 
-def _check_tray(blocks, dump, offset, purge):
+def purge_for(idle_s, settings):
+    """µl to purge before a block whose needle has been idle `idle_s` seconds since the block
+    before (None: the first block, or the slicer gives no clock). `syringe.purge_mode` "fixed":
+    always `syringe.purge_ul` (the paper's); "idle": that full amount scaled by the idle time
+    over `syringe.purge_full_after_s`, at least `syringe.purge_min_ul`, at most the full amount."""
+    full = settings["syringe.purge_ul"]
+    if settings["syringe.purge_mode"] == "fixed" or idle_s is None:
+        return full
+    share = max(0.0, idle_s) / settings["syringe.purge_full_after_s"]
+    return min(full, max(settings["syringe.purge_min_ul"], full * share))
+
+
+def _check_tray(blocks, dump, offset, settings):
     """Refuse a plan whose purges would overflow the printed dump tray: the liquid that can stay in it
     at a block is its cavity's area times the height printed so far above its floor."""
     lo = np.asarray(dump["min"], dtype=float) + offset
@@ -205,7 +228,7 @@ def _check_tray(blocks, dump, offset, purge):
     area = (hi[0] - lo[0]) * (hi[1] - lo[1])
     total = 0.0
     for block in blocks:
-        total += purge
+        total += block.purge_ul(settings)
         room = area * max(0.0, min(block.top, hi[2]) - lo[2])
         if total > room:
             raise PlanError("the dump tray would overflow at the block after layer %d: %.1f ml purged by then but "

@@ -76,6 +76,17 @@ def marks(comment, state):
         state.mesh = None
 
 
+_M73 = re.compile(rb"M73 P\d+(?:\.\d+)? R(\d+)")
+
+
+def _clock(data):
+    """The print clock at the layer's end from its last `M73 P.. R<minutes left>` (normal mode),
+    as minus the time left, s; None without one (remaining times switched off)."""
+    at = data.rfind(b"\nM73 P")
+    found = _M73.match(data, at + 1) if at >= 0 else None
+    return -60.0 * int(found.group(1)) if found else None
+
+
 class Scanner(SectionScanner):
     """PrusaSlicer's G-code, one section at a time: the start G-code, each `;LAYER_CHANGE` layer
     (from its marker on), the last layer with the end G-code and the configuration."""
@@ -88,7 +99,8 @@ class Scanner(SectionScanner):
                  "Bambu printer, or not by PrusaSlicer)")
 
     def _new_layer(self, data):
-        return Layer(index=len(self.layers), number=len(self.layers), group=0, end=0, height=_object_height(data))
+        return Layer(index=len(self.layers), number=len(self.layers), group=0, end=0, height=_object_height(data),
+                     clock=_clock(data))
 
     def _last_end(self, data):
         # the last layer ends where the end G-code begins; the configuration comes after it

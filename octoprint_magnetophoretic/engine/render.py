@@ -64,10 +64,15 @@ def _g(value):
     return "%.1f" % value
 
 
-def render_block(block, state, plan, settings):
+#: The phases a block's time is split into (render_block's `phases`), in the order they run.
+PHASES = ("tool change", "refill", "to dump", "purge", "injections", "wipe", "return", "other")
+
+
+def render_block(block, state, plan, settings, phases=None):
     """G-code lines (str, no line endings) of one block and its estimated duration in seconds.
 
-    `state` is the printer state at the insertion point (scan.Layer.state).
+    `state` is the printer state at the insertion point (scan.Layer.state); `phases`, a dict,
+    gets the seconds of each of PHASES.
     """
     label = "block after layer %d" % block.layer.number
     if state.z is None or state.x is None or state.y is None:
@@ -75,6 +80,8 @@ def render_block(block, state, plan, settings):
     obstacles = Obstacles(footprint=plan.footprint, top=block.top, tray=plan.tray, tray_top=_tray_top(plan, block))
     w = CheckedWriter(settings, obstacles, state, label)
     write_block(w, block, state, plan, settings)
+    if phases is not None:
+        phases.update(w.phases)
     return w.lines, w.seconds
 
 
@@ -105,16 +112,20 @@ def write_block(w, block, state, plan, settings):
     if not state.absolute_xyz:
         w.emit("G90")
     w.emit("M83")
+    w.phase = "tool change"
     filament.over_retract(w, s)
     w.move(z=z_down, speed=zs, why="rise")
     if block.refill:
+        w.phase = "refill"
         syringe.refill(w, s, block.liquid)
+        w.phase = "tool change"
     syringe.select(w, s)
     fork.down(w, s, state)
     # nothing of the block may start below the safe height the fork moves may have left
     w.move(z=max(w.z, z_down), speed=zs, why="rise after fork")
     tip_z = plan.dump_z if plan.dump_z is not None else _tray_top(plan, block) + s["dump.clearance"]
-    dump.purge(w, s, plan.dump_tip, tip_z, z_down)
+    dump.purge(w, s, plan.dump_tip, tip_z, z_down, block.purge_ul(s))
+    w.phase = "injections"
     for cell in cells:
         w.mark("INJECT cell=%d volume_ul=%s x=%s y=%s z=%s" % (cell.id, num(cell.volume, 2), num(cell.x),
                                                                num(cell.y), num(cell.z)))
@@ -122,15 +133,27 @@ def write_block(w, block, state, plan, settings):
         w.move(z=cell.z + s["injector.clearance"] + w.drop, speed=zs, why="down to cell %d" % cell.id)
         syringe.inject(w, s, cell.volume)
         w.move(z=z_down, speed=zs, why="up from cell %d" % cell.id)
+    w.phase = "tool change"
     fork.up(w, s, state)
     w.move(z=max(w.z, z_up), speed=zs, why="rise after fork")
     syringe.release(w, s, state.tool)
-    # filament: purge over the brush, wipe, and hand back the retraction the slicer left
-    brush.wipe(w, s)
-    filament.as_left(w, s, state)
+    # filament: purge over the brush, wipe, and hand back the retraction the slicer left; a block
+    # shorter than brush.skip_below_s left the retracted nozzle too little time to ooze: the
+    # filament goes back where the slicer left it, no trip to the brush
+    w.phase = "wipe"
+    if w.seconds < s["brush.skip_below_s"]:
+        w.move(z=max(z_up, w.z), speed=zs, why="rise")
+        w.phase = "return"
+        w.move(x=state.x, y=state.y, speed=travel, why="return")
+        filament.unretract(w, s)
+    else:
+        brush.wipe(w, s)
+        filament.as_left(w, s, state)
     w.move(z=max(z_up, w.z), speed=zs, why="rise from brush")
+    w.phase = "return"
     w.move(x=state.x, y=state.y, speed=travel, why="return")
     w.move(z=state.z, speed=zs, why="return")
+    w.phase = "other"
     if not state.absolute_xyz:
         w.emit("G91")
     if state.absolute_e:

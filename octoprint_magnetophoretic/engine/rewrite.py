@@ -46,12 +46,15 @@ def inject_file(gcode_path, design, settings, out_path, progress=None):
     added = 0.0
     block_reports = []
     for block in plan.blocks:
-        lines, seconds = render_block(block, block.layer.state, plan, settings)
+        phases = {}
+        lines, seconds = render_block(block, block.layer.state, plan, settings, phases=phases)
         inserts.append((block.layer.end, lines))
         added += seconds
         block_reports.append({"layer": block.layer.number, "layer_index": block.layer.index,
                               "cells": [c.id for c in block.cells], "liquid_ul": round(block.liquid, 2),
-                              "refill": block.refill, "seconds": round(seconds, 1)})
+                              "refill": block.refill, "seconds": round(seconds, 1),
+                              "purge_ul": round(block.purge_ul(settings), 2),
+                              "phases": {k: round(v, 2) for k, v in phases.items()}})
     grams = mixture.grams(plan.liquid_ul / 1000.0)
     header = _encode(render_header(plan, design, settings, added, grams), scan.line_ending)
     report_progress(0.8)
@@ -80,7 +83,8 @@ def _strategies(plan, added, settings):
 
 
 def _summary(blocks, seconds, settings):
-    return strategy(len(blocks), seconds, [c.fill for b in blocks for c in b.cells], settings)
+    return strategy(len(blocks), seconds, [c.fill for b in blocks for c in b.cells], settings,
+                    purge_ul=sum(b.purge_ul(settings) for b in blocks))
 
 
 def _encode(lines, ending):
@@ -136,6 +140,7 @@ def _report(gcode_path, design, settings, scan, plan, blocks, added, grams):
             "cells_not_injectable": len(plan.skipped),
             "liquid_ml": round(plan.liquid_ul / 1000.0, 4),
             "cells_liquid_ml": round(sum(t.volume for t in plan.targets) / 1000.0, 4),
+            "purge_ml": round(sum(b.purge_ul(settings) for b in plan.blocks) / 1000.0, 4),
             "blocks": len(plan.blocks),
             "refills": sum(1 for b in plan.blocks if b.refill),
             "added_time_s": round(added, 1),

@@ -71,7 +71,15 @@ _ROWS = (
         "Small liquid retraction after every injection and after the purge.")),
     Setting("syringe.retract_speed", 50.0, "float", 0.1, 2000, "µl/s", N_("Flow of the liquid retraction.")),
     Setting("syringe.purge_ul", 100.0, "float", 0.0, 10000, "µl", N_(
-        "Liquid over-purged into the dump area at the start of every block.")),
+        "Liquid over-purged into the dump area at the start of a block (the full purge).")),
+    Setting("syringe.purge_mode", "idle", "choice", choices=("idle", "fixed"), help=N_(
+        "'idle': the purge grows with the time since the block before (the needle's liquid settles as "
+        "it waits), the full purge after a refill, for the first block and from the full-purge time on; "
+        "'fixed': the full purge before every block (the paper's).")),
+    Setting("syringe.purge_min_ul", 30.0, "float", 0.0, 10000, "µl", N_(
+        "Smallest purge in 'idle' mode, however short the wait.")),
+    Setting("syringe.purge_full_after_s", 900.0, "float", 1.0, 86400, "s", N_(
+        "Wait after which 'idle' mode purges the full amount.")),
     Setting("syringe.dwell_ms", 500, "int", 0, 60000, "ms", N_(
         "Pause after each injection so the pressure settles before the retraction.")),
     Setting("syringe.refill_command", "@pause", "choice", choices=("@pause", "M0", "M600"), help=N_(
@@ -100,6 +108,9 @@ _ROWS = (
     Setting("brush.wipes", 3, "int", 0, 50, "", N_("Back-and-forth wipes over the brush.")),
     Setting("brush.wipe_length", 12.0, "float", 0.0, 100, "mm", N_("Length of one wipe stroke (along Y).")),
     Setting("brush.wipe_speed", 80.0, "float", 1, 500, "mm/s", N_("Wipe speed.")),
+    Setting("brush.skip_below_s", 0.0, "float", 0.0, 3600, "s", N_(
+        "Skip the brush after a block shorter than this (the retracted nozzle had too little time to ooze); "
+        "0: wipe after every block (the paper's).")),
     # -- planning
     Setting("planning.min_fill", 0.8, "float", 0.5, 1.0, "", N_(
         "Give up on a cell once less than this share of its volume lies below the opening.")),
@@ -198,6 +209,9 @@ LABELS = {
     "syringe.retract_ul": N_("Liquid retraction"),
     "syringe.retract_speed": N_("Retraction flow"),
     "syringe.purge_ul": N_("Liquid purge"),
+    "syringe.purge_mode": N_("Purge amount"),
+    "syringe.purge_min_ul": N_("Smallest purge"),
+    "syringe.purge_full_after_s": N_("Full purge after"),
     "syringe.dwell_ms": N_("Dwell after injection"),
     "syringe.refill_command": N_("Refill pause command"),
     "syringe.park_x": N_("Refill park X"),
@@ -217,6 +231,7 @@ LABELS = {
     "brush.wipes": N_("Wipes"),
     "brush.wipe_length": N_("Wipe length"),
     "brush.wipe_speed": N_("Wipe speed"),
+    "brush.skip_below_s": N_("Skip the brush below"),
     "planning.min_fill": N_("Minimum fill"),
     "planning.strategy": N_("Injection layers"),
     "planning.registration_tolerance": N_("Registration tolerance"),
@@ -262,6 +277,7 @@ CHOICE_TEXT = {
     "syringe.refill_command": {"@pause": N_("OctoPrint pauses"), "M0": N_("the printer waits for its button"),
                                "M600": N_("the printer's filament change")},
     "dump.source": {"design": N_("the tray printed with the design"), "fixed": N_("a fixed container")},
+    "syringe.purge_mode": {"idle": N_("as long as the needle waited"), "fixed": N_("always the full purge (the paper's)")},
     "planning.strategy": {"highest": N_("each cell at its highest layer (the paper's rule)"),
                           "fewest_stops": N_("as few stops as possible")},
     "machine.origin": {"lower_left": N_("front left corner"), "center": N_("centre of the bed")},
@@ -393,6 +409,9 @@ def _cross_check(v):
     if v["syringe.initial_ml"] > v["syringe.capacity_ml"]:
         raise SettingsError("syringe.initial_ml (%s ml) exceeds syringe.capacity_ml (%s ml)"
                             % (v["syringe.initial_ml"], v["syringe.capacity_ml"]))
+    if v["syringe.purge_min_ul"] > v["syringe.purge_ul"]:
+        raise SettingsError("syringe.purge_min_ul (%s µl) exceeds syringe.purge_ul (%s µl)"
+                            % (v["syringe.purge_min_ul"], v["syringe.purge_ul"]))
     if v["syringe.reserve_ml"] >= v["syringe.capacity_ml"]:
         raise SettingsError("syringe.reserve_ml must be less than syringe.capacity_ml")
     if v["syringe.e_steps_mode"] == "per_tool" and v["syringe.steps_per_ml"] < 20:

@@ -51,6 +51,9 @@ class Writer:
         self.marks = marks
         self.lines = []
         self.seconds = 0.0
+        # where the seconds go: {phase: seconds}, the phase named by the block's writer (`phase`)
+        self.phase = "other"
+        self.phases = {}
         self.x, self.y, self.z = x, y, z
         self.needle_down = False
         self.ox = settings["injector.tip_offset_x"]
@@ -60,7 +63,12 @@ class Writer:
     def emit(self, line, seconds=0.0):
         if self.record:
             self.lines.append(line)
+        self._count(seconds)
+
+    def _count(self, seconds):
         self.seconds += seconds
+        if seconds:
+            self.phases[self.phase] = self.phases.get(self.phase, 0.0) + seconds
 
     def mark(self, text):
         """A ;MAGNETOPHORETIC comment (what the simulator and the user read)."""
@@ -105,7 +113,7 @@ class Writer:
         """Relative E move (M83 active) of `units`, split to the firmware's per-move limit."""
         for i, step in enumerate(split_e(units, self.s.e_move_limit)):
             self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""))
-        self.seconds += abs(units) / speed_units_s
+        self._count(abs(units) / speed_units_s)
 
     def dwell(self, ms):
         if ms > 0:

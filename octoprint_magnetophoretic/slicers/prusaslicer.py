@@ -120,6 +120,9 @@ def config(profile, printer_profile=None, slicer_version=None):
         "bed_temperature": p["bed_temperature"], "first_layer_bed_temperature": p["bed_temperature"],
         "retract_length": p["retract_length"],
         "gcode_flavor": flavor,
+        # M73 P<percent> R<minutes left>: the printer's display shows the time left, and the
+        # engine reads the print clock per layer from it (the purge scaled by idle time)
+        "remaining_times": 1,
         "nozzle_diameter": nozzle,
         "start_gcode": START_GCODE,
         "end_gcode": END_GCODE.format(x0=round(x0, 3), y1=round(y1, 3)),

@@ -7,8 +7,17 @@ def over_retract(w, s):
 
 
 def prime(w, s):
-    """Undo the over-retraction and purge a little (over the brush)."""
-    w.extrude(s["filament.over_retract"] + s["filament.purge"], s["filament.purge_speed"], " ; filament purge")
+    """Undo the over-retraction (as fast as it was made: the filament only goes back where it was)
+    and purge a little (over the brush, at the slow purge speed)."""
+    unretract(w, s)
+    if s["filament.purge"] > 0:
+        w.extrude(s["filament.purge"], s["filament.purge_speed"], " ; filament purge")
+
+
+def unretract(w, s):
+    """Undo the over-retraction only: the filament back where the slicer left it."""
+    if s["filament.over_retract"] > 0:
+        w.extrude(s["filament.over_retract"], s["filament.retract_speed"], " ; filament back")
 
 
 def as_left(w, s, state):
