@@ -27,6 +27,30 @@ def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+class StagePeaks:
+    """The highest resident memory seen in each stage (sampled every 10 ms by a thread), MB."""
+
+    def __init__(self):
+        import threading
+
+        self.stage, self.peaks, self.done = "load+repair", {}, False
+        self.thread = threading.Thread(target=self._watch, daemon=True)
+        self.thread.start()
+
+    def _watch(self):
+        page = os.sysconf("SC_PAGE_SIZE")
+        while not self.done:
+            with open("/proc/self/statm") as handle:
+                rss = int(handle.read().split()[1]) * page / 2 ** 20
+            self.peaks[self.stage] = max(self.peaks.get(self.stage, 0.0), rss)
+            time.sleep(0.01)
+
+    def stop(self):
+        self.done = True
+        self.thread.join()
+        return ", ".join("%s %.0f MB" % kv for kv in self.peaks.items())
+
+
 def run(name, up, size):
     from scipy.spatial import cKDTree
 
@@ -38,9 +62,12 @@ def run(name, up, size):
 
     cpu = time.process_time()
     marks = [("start", time.perf_counter())]
+    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "body": "body boolean+tray"}
+    peaks = StagePeaks()
 
     def say(stage):
         marks.append((stage, time.perf_counter()))  # `stage` begins now
+        peaks.stage = names.get(stage, stage)
 
     mesh, _ = load_model(os.path.join(MODELS, name), size=size, up=up)
     say("shell")
@@ -48,7 +75,7 @@ def run(name, up, size):
                                     progress=lambda stage: None if stage == "shell" else say(stage))
     say("end")
     cpu = time.process_time() - cpu
-    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "body": "body boolean+tray"}
+    stage_peaks = peaks.stop()
     per_stage = ["%s %.1f s" % (names[a], tb - ta) for (a, ta), (_, tb) in zip(marks, marks[1:])]
     total = marks[-1][1] - marks[0][1]
     solids = [to_manifold(c) for _, c, _ in cells]
@@ -60,8 +87,8 @@ def run(name, up, size):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB"
-          % (name, total, ", ".join(per_stage), cpu, rss_mb()))
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s)"
+          % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))
@@ -92,8 +119,10 @@ def main():
     print("closest points: %s; CPU time is printed beside wall time (this VM's wall time moves with "
           "other guests' load)" % ("C (geometry._bvh)" if geometry.sdf._bvh else "numpy fallback"))
     preview_time()
+    only = [a for a in sys.argv[1:] if not a.startswith("--")]
     for name, up, size in CASES:
-        run(name, up, size)
+        if not only or any(name.startswith(o) for o in only):
+            run(name, up, size)
 
 
 if __name__ == "__main__":
