@@ -51,6 +51,9 @@ PLUGIN_LABELS = {
     "editor.max_faces": N_("Largest model"), "editor.timeout": N_("Design time limit"),
     "editor.memory_mb": N_("Editor memory limit"),
 }
+#: The plugin rows the settings page shows under "Limits of this server".
+LIMIT_KEYS = ("editor.max_faces", "editor.memory_mb", "editor.timeout", "processing.memory_mb", "processing.timeout",
+              "slicer.memory_mb", "slicer.timeout")
 _KEY = re.compile(r"\b[a-z_]+\.[a-z_0-9]+\b")
 
 

@@ -24,7 +24,7 @@ from geometry.needle import GAUGES
 from . import __version__
 from .routes.api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
 from .calibration import Calibration
-from .config import PLUGIN_TABLE, Config, defaults
+from .config import LIMIT_KEYS, PLUGIN_LABELS, PLUGIN_TABLE, Config, defaults
 from .first_print import FirstPrint
 from .control import InjectorControl
 from .designs import BundleReader, DesignStore
@@ -155,7 +155,11 @@ class MagnetophoreticPlugin(
             if not groups or groups[-1]["name"] != spec.group:
                 groups.append({"name": spec.group, "settings": []})
             groups[-1]["settings"].append(spec)
-        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__, "choices": CHOICE_TEXT}
+        # the server's own limits, a section of their own (rows of config.PLUGIN_TABLE)
+        limits = [dict(key=spec.key, unit=spec.unit, lo=spec.lo, hi=spec.hi, kind=spec.kind, label=PLUGIN_LABELS[spec.key])
+                  for spec in PLUGIN_TABLE if spec.key in LIMIT_KEYS]
+        return {"groups": groups, "gauges": sorted(GAUGES.items()), "version": __version__, "choices": CHOICE_TEXT,
+                "limits": limits}
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page

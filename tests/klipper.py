@@ -27,8 +27,38 @@ def problems(path, timeout=1800):
     return problems_of([path], timeout)[0]
 
 
+_warm = False
+
+
+def warm(timeout=1800):
+    """klippy-check's cache built once, by one run alone (under a lock all test processes share):
+    first runs side by side build into the same files (the tool unpacks Klipper afresh when its
+    dictionary is missing; Klipper compiles its C helper to one temporary name and moves it into
+    place), and a klippy that loads a helper another run is still writing crashes (SIGABRT
+    "munmap_chunk(): invalid pointer", SIGSEGV), as fresh CI runs showed."""
+    global _warm
+    if _warm:
+        return
+    import fcntl
+    import tempfile
+
+    with open(os.path.join(tempfile.gettempdir(), "magnetophoretic-klippy-warm.lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            with tempfile.NamedTemporaryFile("w", suffix=".gcode", delete=False) as tiny:
+                tiny.write("G4 P1\n")
+            try:
+                subprocess.run([CHECK, tiny.name], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, timeout=timeout)
+            finally:
+                os.unlink(tiny.name)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    _warm = True
+
+
 def problems_of(paths, timeout=1800):
     """`problems` of each file, the klippy runs side by side (each is one busy process)."""
+    warm(timeout)
     procs = [subprocess.Popen([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT) for path in paths]
     out = []
     for path, proc in zip(paths, procs):
@@ -36,9 +66,8 @@ def problems_of(paths, timeout=1800):
         for _ in range(RETRIES):
             if not CRASH.search(text):
                 break
-            # klippy itself crashed (seen twice: a segfault, and "munmap_chunk(): invalid pointer",
-            # as it exited after a whole replay, two replays side by side; once the run alone after
-            # it crashed too): another run of that file alone, whose answer counts
+            # klippy itself crashed (a segfault, "munmap_chunk(): invalid pointer": seen before
+            # `warm` built the cache alone): another run of that file alone, whose answer counts
             text = subprocess.run([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                   timeout=timeout).stdout.decode("utf-8", "replace")
         if "klippy exit 0" not in text and "accepts every command" not in text:

@@ -329,6 +329,25 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
         text = page.inner_text("#mag-editor-upload-error")
         assert text.startswith(name) and words in text and "undefined" not in text, text
         shots.append(name)
+    # a model larger than the editor takes (setting editor.max_faces, lowered here) is refused
+    # before it is sent, with the limit and where to change it
+    vm = "ko.dataFor(document.getElementById('magnetophoretic_editor'))"
+    try:
+        server.post("/api/settings", json={"plugins": {"magnetophoretic": {"editor": {"max_faces": 1000}}}})
+        page.evaluate("() => %s.loadParameters()" % vm)
+        page.wait_for_function("() => %s.maxModelBytes === 200000" % vm, timeout=30000)
+        big = tmp_path / "big.stl"
+        big.write_bytes(b"\0" * 84 + b"\1" * 300000)
+        page.set_input_files("#mag-editor-upload", str(big))
+        page.click("#mag-editor-upload-button")
+        page.wait_for_function("() => document.getElementById('mag-editor-upload-error').innerText.startsWith('big.stl')",
+                               timeout=10000)
+        text = page.inner_text("#mag-editor-upload-error")
+        assert "larger than the editor takes (0.2 MB" in text and "Largest model" in text, text
+    finally:
+        server.post("/api/settings", json={"plugins": {"magnetophoretic": {"editor": {"max_faces": 3000000}}}})
+        page.evaluate("() => %s.loadParameters()" % vm)
+    page.wait_for_function("() => %s.maxModelBytes === 600000000" % vm, timeout=30000)
     _shot(page, ".magnetophoretic-upload", "editor-upload-error.png")
     assert _uploads(server) == before
     assert page.is_enabled("#mag-editor-generate"), page.inner_text("#mag-editor-generate-why")

@@ -66,6 +66,20 @@ def test_settings_tab_renders_edits_and_saves(page, server):
     page.fill("#magnetophoretic-syringe-initial_ml", "30")
     page.dispatch_event("#magnetophoretic-syringe-initial_ml", "change")
     page.wait_for_selector("#magnetophoretic-syringe-initial_ml-problem", state="hidden", timeout=10000)
+    # the server's own limits have their section; a worker memory limit under 256 MB is refused
+    # beside its field, by its label
+    page.click("#mag-settings-nav >> text=Limits")
+    limit = "#magnetophoretic-processing-memory_mb"
+    page.fill(limit, "100")
+    page.dispatch_event(limit, "change")
+    page.wait_for_selector(limit + "-problem", state="visible", timeout=10000)
+    said = page.inner_text(limit + "-problem")
+    assert "256" in said and "Processing memory limit" in said and "processing." not in said, said
+    page.fill(limit, "1024")
+    page.dispatch_event(limit, "change")
+    page.wait_for_selector(limit + "-problem", state="hidden", timeout=10000)
+    assert "Raspberry Pi" in page.inner_text("#mag-settings-limits")
+    assert "ooze" in page.inner_text("#mag-settings-about-filament")
     page.click("#mag-settings-nav >> text=Output")
     page.fill("#magnetophoretic-syringe-purge_ul", "75")
     # the steps/ml helper: 200 steps x 16 / 8 mm pitch on a 20 mm barrel = 400 / 314.16 µl

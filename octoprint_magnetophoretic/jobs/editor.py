@@ -21,6 +21,10 @@ import numpy as np
 from .children import emit
 from ..designs import proved
 
+#: A model file larger than this many bytes per triangle the editor takes is refused unread
+#: (about 50 bytes a triangle in a binary STL, more in text formats).
+MODEL_BYTES_PER_FACE = 200
+
 #: Share of the generation time each stage takes on the bunny (for the progress bar).
 STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
 
@@ -45,8 +49,8 @@ def _check_file(path, max_faces):
         if not head.lstrip().lower().startswith(b"solid") and size == 84 + 50 * count and count > max_faces:
             raise ModelError("the model has %d triangles, more than the %d the editor takes (setting "
                              "editor.max_faces): simplify it first" % (count, max_faces))
-    # about 50 bytes a triangle in a binary STL, more in text formats: a cheap upper bound first
-    if size > 200 * max_faces:
+    # a cheap upper bound first
+    if size > MODEL_BYTES_PER_FACE * max_faces:
         raise ModelError("the model file is %.0f MB, too large for %d triangles (setting editor.max_faces)"
                          % (size / 1e6, max_faces))
 

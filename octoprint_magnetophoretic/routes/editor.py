@@ -22,6 +22,7 @@ from .api import json_object, replies, user_name
 from ..engine.draw import FIT
 from ..errors import BadRequest, NotFound
 from ..processing import TOTALS
+from ..jobs.editor import MODEL_BYTES_PER_FACE
 from ..slicers.plugins import SLICER
 
 #: Model files the editor takes (OctoPrint knows STL; the others are added to its file types).
@@ -54,6 +55,8 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                               "layer_height": slicer.DEFAULT_PROFILE["layer_height"], "slicer": SLICER,
                               "slicer_ready": self.is_slicer_configured(), "formats": list(MODEL_TYPES),
                               "draw_fit": [_row(f) for f in FIT], "test_pictures": list(TEST_PICTURES),
+                              # the model file the editor refuses unread (jobs.editor._check_file)
+                              "max_model_bytes": MODEL_BYTES_PER_FACE * self._config.get("editor.max_faces"),
                               "job": public(self._editor.job()) if self._editor else None})
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/model", methods=["POST"])

@@ -257,6 +257,9 @@ $(function () {
             var mine = ++sequence, data = {path: self.modelPath(), params: self.params()};
             self.busy(true);
             var started = Date.now();
+            if (loadedKey !== self.modelKey()) {  // the first view of a model takes its seconds: say why
+                self.viewNote(gettext("loading and repairing the model…"));
+            }
             var modelStep = loadedKey === self.modelKey() ? $.Deferred().resolve().promise() :
                 api.model(data).done(function (reply) {
                     if (mine !== sequence) return;
@@ -389,6 +392,11 @@ $(function () {
             }
             if (!file.size) {
                 self.uploadError(format(gettext("{name} is empty."), {name: file.name}));
+                return;
+            }
+            if (self.maxModelBytes && file.size > self.maxModelBytes) {  // said now, not after the upload
+                self.uploadError(format(gettext("{name} is {size} MB, larger than the editor takes ({limit} MB; Settings → Magnetophoretic → Limits: Largest model)."),
+                                        {name: file.name, size: (file.size / 1e6).toFixed(1), limit: (self.maxModelBytes / 1e6).toFixed(1)}));
                 return;
             }
             self.uploading(true);
@@ -655,6 +663,7 @@ $(function () {
                 self.gauge = response.gauge;
                 self.needleOd = response.needle_od;
                 self.slicerReady(!!response.slicer_ready);
+                self.maxModelBytes = response.max_model_bytes || 0;
                 if (!self.fields().length) {
                     self.makeFields(response.parameters, response.shown, response.choice_text);
                     self.watchUp();
