@@ -166,3 +166,23 @@ def test_cura_5_files_read_as_cura_4(curaengine, panel, tmp_path):
     made.write_text(text, encoding="utf-8")
     got, _ = process(str(made), panel, tmp_path)
     assert _plan_of(got) == _plan_of(want) and got["totals"]["cells_injected"] == 49
+
+
+def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, panel, tmp_path):
+    """The wait between two blocks (the purge scaled by idle time) comes from the slicer's clock at
+    each layer's end: PrusaSlicer's M73 remaining minutes (its `remaining_times`, which the plugin's
+    PrusaSlicer profile turns on), Cura's ;TIME_ELAPSED. Without M73 lines there is no clock."""
+    src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), layer_height=0.1,
+                                   remaining_times=True)
+    text = open(src, encoding="utf-8").read()
+    total = int(re.search(r"^M73 P0 R(\d+)", text, re.M).group(1))
+    clocks = [layer.clock for layer in scan.scan_file(src).layers]
+    assert None not in clocks and clocks == sorted(clocks), clocks[:10]
+    assert clocks[0] >= -60.0 * total and clocks[-1] >= -60.0 and clocks[-1] > clocks[0]
+    plain = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "q.gcode"), layer_height=0.1)
+    assert all(layer.clock is None for layer in scan.scan_file(plain).layers)
+    cura = curaengine.slice_models([body_path(panel)], str(tmp_path / "c.gcode"))
+    elapsed = [float(v) for v in re.findall(r"^;TIME_ELAPSED:([\d.]+)", open(cura, encoding="utf-8").read(), re.M)]
+    layers = scan.scan_file(cura).layers
+    assert [layer.clock for layer in layers] == pytest.approx(elapsed[-len(layers):])
+    assert layers[-1].clock == pytest.approx(elapsed[-1])
