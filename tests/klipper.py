@@ -56,6 +56,22 @@ def warm(timeout=1800):
     _warm = True
 
 
+def _run_shifted(path, attempt, timeout):
+    """klippy-check's output for `path` behind a leading comment line of `attempt`-dependent length."""
+    import tempfile
+
+    folder = tempfile.mkdtemp(prefix="klippy-retry-")
+    copy = os.path.join(folder, os.path.basename(path))
+    try:
+        with open(path, "rb") as src, open(copy, "wb") as dst:
+            dst.write(b"; klippy-check retry %d %s\n" % (attempt, b"x" * (37 * attempt)))
+            shutil.copyfileobj(src, dst, 1 << 20)
+        return subprocess.run([CHECK, copy], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              timeout=timeout).stdout.decode("utf-8", "replace")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def problems_of(paths, timeout=1800):
     """`problems` of each file, the klippy runs side by side (each is one busy process)."""
     warm(timeout)
@@ -63,19 +79,27 @@ def problems_of(paths, timeout=1800):
     out = []
     for path, proc in zip(paths, procs):
         text = proc.communicate(timeout=timeout)[0].decode("utf-8", "replace")
-        for _ in range(RETRIES):
+        for attempt in range(RETRIES):
             if not CRASH.search(text):
                 break
-            # klippy itself crashed (a segfault, "munmap_chunk(): invalid pointer": seen before
-            # `warm` built the cache alone): another run of that file alone, whose answer counts
-            text = subprocess.run([CHECK, path], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  timeout=timeout).stdout.decode("utf-8", "replace")
-        if "klippy exit 0" not in text and "accepts every command" not in text:
-            raise RuntimeError("klippy-check failed: %s" % text[-2000:])
-        found = {}
-        for line in text.splitlines():
-            m = _PROBLEM.match(line)
-            if m and not line.startswith("klippy"):
-                found[m.group(2)] = int(m.group(1))
-        out.append(found)
+            # klippy itself crashed: its C helper corrupts the heap on some files ("munmap_chunk():
+            # invalid pointer", "double free or corruption", a segfault), the same bytes every
+            # time, while the same commands behind one more comment line replay cleanly (seen on a
+            # fresh PrusaSlicer slice of the bunny: the crash went with the file's first 6 000
+            # lines and came and went with our 6-line header comment). So: the same file behind a
+            # comment of another length, alone; its answer counts (the commands are unchanged)
+            text = _run_shifted(path, attempt + 1, timeout)
+        out.append(verdict(text))
     return out
+
+
+def verdict(text):
+    """{problem: count} of klippy-check's output; RuntimeError when klippy did not finish."""
+    if "klippy exit 0" not in text and "accepts every command" not in text:
+        raise RuntimeError("klippy-check failed: %s" % text[-2000:])
+    found = {}
+    for line in text.splitlines():
+        m = _PROBLEM.match(line)
+        if m and not line.startswith("klippy"):
+            found[m.group(2)] = int(m.group(1))
+    return found

@@ -90,6 +90,16 @@ def test_the_bunny_runs_on_klipper(prusaslicer, klippy, bunny, tmp_path):
     _assert_flavors(found, report["totals"]["blocks"])
 
 
+def test_the_retry_after_a_klippy_crash_gives_the_same_verdict(klippy, tmp_path):
+    """After klippy's own crash the file is replayed behind one more comment line: the same
+    commands, the same problems (here Marlin's M302 and M92, which Klipper does not know)."""
+    path = tmp_path / "few.gcode"
+    path.write_text("G28\nM302 P1\nG1 X10 Y10 Z5 F3000\nM92 T1 E100\nG1 X20 F3000\n")
+    plain = klippy.problems(str(path))
+    assert plain == {'Unknown command:"M302"': 1, 'Unknown command:"M92"': 1}
+    assert klippy.verdict(klippy._run_shifted(str(path), 2, 300)) == plain
+
+
 def test_the_injector_panel_commands_run_on_klipper(klippy, tmp_path):
     """What the panel and the print start / stop send, in the Klipper flavor, after homing."""
     s = KLIPPER
