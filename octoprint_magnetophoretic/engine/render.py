@@ -141,17 +141,15 @@ def write_block(w, block, state, plan, settings):
     # shorter than brush.skip_below_s left the retracted nozzle too little time to ooze: the
     # filament goes back where the slicer left it, no trip to the brush
     w.phase = "wipe"
-    if w.seconds < s["brush.skip_below_s"]:
-        w.move(z=max(z_up, w.z), speed=zs, why="rise")
-        w.phase = "return"
-        w.move(x=state.x, y=state.y, speed=travel, why="return")
-        filament.unretract(w, s)
-    else:
+    skip_brush = w.seconds < s["brush.skip_below_s"]
+    if not skip_brush:
         brush.wipe(w, s)
         filament.as_left(w, s, state)
     w.move(z=max(z_up, w.z), speed=zs, why="rise from brush")
     w.phase = "return"
     w.move(x=state.x, y=state.y, speed=travel, why="return")
+    if skip_brush:
+        filament.unretract(w, s)  # over the print, before the nozzle goes down to it
     w.move(z=state.z, speed=zs, why="return")
     w.phase = "other"
     if not state.absolute_xyz:
