@@ -11,6 +11,14 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "-
          "--disable-component-update", "--disable-sync", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"]
 
 
+def open_settings(page):
+    """OctoPrint's settings dialog, on the plugin's page."""
+    page.click("#navbar_settings")
+    page.wait_for_selector("#settings_dialog", state="visible", timeout=30000)
+    page.click("#settings_plugin_magnetophoretic_link a")
+    page.wait_for_selector("#magnetophoretic_settings", state="visible", timeout=30000)
+
+
 @contextlib.contextmanager
 def logged_in_page(browser, server, user="admin", viewport=(1400, 1000)):
     os.makedirs(ARTIFACTS, exist_ok=True)

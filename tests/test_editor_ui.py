@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from browser import ARTIFACTS, logged_in_page
+from browser import ARTIFACTS, logged_in_page, open_settings
 from octoprint_magnetophoretic.engine import mark
 from conftest import MODELS
 
@@ -532,9 +532,7 @@ def test_the_editor_keeps_its_state_over_a_reload_with_undo_and_defaults(page, s
     page.click("#mag-editor-undo")
     assert page.input_value("#mag-param-cell_size") == "5.5"
     # and from the settings' table of designs
-    page.click("#navbar_settings")
-    page.wait_for_selector("#settings_dialog", state="visible", timeout=30000)
-    page.click("#settings_plugin_magnetophoretic_link a")
+    open_settings(page)
     page.click("#mag-open-in-editor-stanford-bunny")
     page.wait_for_selector("#settings_dialog", state="hidden", timeout=30000)
     page.wait_for_function("() => document.getElementById('mag-param-cell_size').value === '4'", timeout=30000)

@@ -5,7 +5,7 @@ import time
 
 import pytest
 
-from browser import ARTIFACTS, logged_in_page
+from browser import ARTIFACTS, logged_in_page, open_settings
 
 
 @pytest.fixture(scope="module")
@@ -14,15 +14,8 @@ def page(browser, server):
         yield page
 
 
-def _open_settings(page):
-    page.click("#navbar_settings")
-    page.wait_for_selector("#settings_dialog", state="visible", timeout=30000)
-    page.click("#settings_plugin_magnetophoretic_link a")
-    page.wait_for_selector("#magnetophoretic_settings", state="visible", timeout=30000)
-
-
 def test_settings_tab_renders_edits_and_saves(page, server):
-    _open_settings(page)
+    open_settings(page)
     # the profile problem is shown where the user looks, with the fix
     page.wait_for_selector("#magnetophoretic_fix_profile", state="visible", timeout=30000)
     page.screenshot(path=os.path.join(ARTIFACTS, "settings-profile-problem.png"), full_page=False)
@@ -141,7 +134,7 @@ def test_german_is_selectable(page, server):
     page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
     page.wait_for_selector("#magnetophoretic_injector", state="visible", timeout=30000)
     assert "Injektormodus" in page.inner_text("#magnetophoretic_injector")
-    _open_settings(page)
+    open_settings(page)
     text = page.inner_text("#magnetophoretic_settings")
     assert "Spritzenschritte pro ml" in text and "Motorschritte, die 1 ml abgeben" in text
     page.screenshot(path=os.path.join(ARTIFACTS, "settings-tab-de.png"), full_page=False)

@@ -638,7 +638,6 @@ DE = {
     'or open a stored design': 'oder ein gespeichertes Design öffnen',
     'pick the stop with the slider in step 5': 'den Stopp mit dem Schieber in Schritt 5 wählen',
     'the fewest stops': 'die wenigsten Stopps',
-    '{value} is out of range: {lo}–{hi}.': '{value} liegt außerhalb des Bereichs: {lo}–{hi}.',
     "'idle': the purge grows with the time since the block before (the needle's liquid settles as it waits), the full purge after a refill, for the first block and from the full-purge time on; 'fixed': the full purge before every block (the paper's).": "'idle': Die Spülmenge wächst mit der Zeit seit dem vorigen Block (die Flüssigkeit in der Nadel setzt sich beim Warten ab), die volle Spülung nach einem Nachfüllen, beim ersten Block und ab der Zeit für die volle Spülung; 'fixed': vor jedem Block die volle Spülung (wie im Paper).",
     'Full purge after': 'Volle Spülung nach',
     'Liquid over-purged into the dump area at the start of a block (the full purge).': 'Flüssigkeit, die zu Beginn eines Blocks in den Abladebereich gespült wird (die volle Spülung).',

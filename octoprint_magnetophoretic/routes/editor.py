@@ -98,10 +98,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     @replies
     def editor_session_put(self):
         state = self._checked_session(json_object(), strict=True)
-        try:
-            self._sessions.write(user_name(), state)
-        except ValueError as exc:
-            raise BadRequest(str(exc)) from None
+        self._keep_session(state)
         return flask.jsonify(state)
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/open", methods=["POST"])
@@ -123,14 +120,18 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         wanted = params.get("model")
         state = self._checked_session({"params": params, "name": design_id,
                                        "model": self._find_model(wanted) if isinstance(wanted, str) else None})
-        try:
-            self._sessions.write(user_name(), state)
-        except ValueError as exc:
-            raise BadRequest(str(exc)) from None
+        self._keep_session(state)
         missing = None
         if "model" not in state:
             missing = os.path.basename(wanted) if isinstance(wanted, str) and wanted else None
         return flask.jsonify(dict(state, design=design_id, model_missing=missing))
+
+    def _keep_session(self, state):
+        """`state` kept as this user's editor state (too large a state: 400)."""
+        try:
+            self._sessions.write(user_name(), state)
+        except ValueError as exc:
+            raise BadRequest(str(exc)) from None
 
     def _find_model(self, wanted):
         """The storage path of the uploaded model `wanted` names: that path if it is a model here,

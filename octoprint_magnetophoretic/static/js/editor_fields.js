@@ -29,12 +29,8 @@
             /* This field's own range error, beside it while typing (no request needed). */
             f.error = ko.pureComputed(function () {
                 if (kind !== "number") return "";
-                var v = parseFloat(f.value());
-                if ((f.key === "fine_size" || f.key === "model_size") && v === 0) return "";
-                if (isFinite(v) && v >= f.lo() - 1e-9 && v <= f.hi() + 1e-9) return "";
-                return (String(f.value()).trim() === "" || !isFinite(v) ? gettext("Enter a number.") :
-                        format(gettext("{value} {unit} is out of range: {lo}–{hi} {unit}."),
-                               {value: f.value(), unit: f.unit || "", lo: f.lo(), hi: f.hi()}));
+                if ((f.key === "fine_size" || f.key === "model_size") && parseFloat(f.value()) === 0) return "";
+                return window.MagnetophoreticEditor.rangeError(f.value(), f.lo(), f.hi(), f.unit);
             });
             return f;
         };

@@ -19,6 +19,17 @@
         });
     }
 
+    /* What is wrong with a number typed into a field of range [lo, hi] (`unit` beside it), or "". */
+    function rangeError(value, lo, hi, unit) {
+        var x = typeof value === "number" ? value : parseFloat(value);
+        if (String(value === undefined || value === null ? "" : value).trim() === "" || !isFinite(x)) {
+            return gettext("Enter a number.");
+        }
+        if (x >= lo - 1e-9 && x <= hi + 1e-9) return "";
+        return format(gettext("{value} {unit} is out of range: {lo}–{hi} {unit}."),
+                      {value: value, unit: unit || "", lo: lo, hi: hi});
+    }
+
     var threeLoading = null;
     function loadThree() {
         if (window.MagnetophoreticTHREE) return $.Deferred().resolve(window.MagnetophoreticTHREE).promise();
@@ -215,6 +226,6 @@
     };
 
     window.MagnetophoreticEditor = $.extend(window.MagnetophoreticEditor || {}, {
-        View: View, loadThree: loadThree, decode: decode, format: format, COLOURS: COLOURS
+        View: View, loadThree: loadThree, decode: decode, format: format, rangeError: rangeError, COLOURS: COLOURS
     });
 })();

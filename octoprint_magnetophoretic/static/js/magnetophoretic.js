@@ -21,7 +21,11 @@ $(function () {
         self.volumeProblem = ko.observable(null);
         self.firmwareProblem = ko.observable(null);
         self.designs = ko.observableArray([]);
-        self.errors = ko.observableArray([]);
+        /* The settings' problems, from the server's last check: {message, keys} */
+        self.problems = ko.observableArray([]);
+        self.errors = ko.pureComputed(function () {
+            return self.problems().map(function (p) { return p.message; });
+        });
         self.canInject = ko.observable(false);
         self.canEditHardware = ko.observable(false);
         self.volume = ko.observable(50);
@@ -173,32 +177,22 @@ $(function () {
         /* The settings checked as a whole (cross checks: the syringe's fill against its
          * capacity, ...) by the server, in the page's words, each beside the fields it names;
          * while the dialog is open, again a moment after each change. */
-        self.problems = ko.observableArray([]);
         self.validate = function () {
             var data = ko.mapping.toJS(self.settings());
             return self.command("validate_settings", {settings: data}).done(function (response) {
-                var problems = response.problems || (response.errors || []).map(function (e) { return {message: e, keys: []}; });
-                self.problems(problems);
-                self.errors(problems.map(function (p) { return p.message; }));
+                self.problems(response.problems || []);
             });
         };
         /* What is wrong with one field: a number outside [lo, hi] at once, as typed; else the
          * server's last problem naming it. */
-        self.fieldProblem = function (key, value, lo, hi) {
-            var v = ko.unwrap(value);
+        self.fieldProblem = function (key, value, lo, hi, unit) {
             if (lo !== undefined && hi !== undefined) {
-                var x = typeof v === "number" ? v : parseFloat(v);
-                if (String(v === undefined || v === null ? "" : v).trim() === "" || !isFinite(x)) return gettext("Enter a number.");
-                if (x < lo - 1e-9 || x > hi + 1e-9) {
-                    return format(gettext("{value} is out of range: {lo}–{hi}."), {value: v, lo: lo, hi: hi});
-                }
+                var out = window.MagnetophoreticEditor.rangeError(ko.unwrap(value), lo, hi, unit);
+                if (out) return out;
             }
             var found = self.problems().filter(function (p) { return (p.keys || []).indexOf(key) >= 0; })[0];
             return found ? found.message : "";
         };
-        function format(text, values) {
-            return text.replace(/\{(\w+)\}/g, function (m, k) { return values[k] !== undefined ? values[k] : m; });
-        }
         self.dialogOpen = ko.observable(false);
         ko.computed(function () {
             if (!self.dialogOpen()) return;
@@ -229,7 +223,6 @@ $(function () {
         self.onBeforeBinding = self.requestStatus;
         self.onUserLoggedIn = self.requestStatus;
         self.onSettingsShown = function () {
-            self.errors([]);
             self.problems([]);
             self.requestStatus();
             self.dialogOpen(true);
