@@ -4,8 +4,14 @@ The 60 mm Stanford bunny (z up, base on the bed) with 4 mm hexagons, 1 mm gap, 4
 0.6 mm screens, and two more shared models: wall time per stage and in total, peak RSS, cells,
 cells shrunk or dropped, the injectable share with a 14 Ga needle on 0.2 mm layers, the worst
 offset deviation, pairs closer than the minimum wall, and the body's triangle count and STL size.
-Targets (issue): <= 10 s and <= 600 MB for the bunny, worst screen >= 0.55 mm, <= 200k triangles.
+Targets (issue #30): the bunny's design (load to body) <= 0.1x the time CuraEngine takes to slice
+its body (0.2 mm, its defaults otherwise) on the same machine, printed beside it by `--baseline`,
+and <= 300 MB peak; the preview <= 0.5 s. Earlier (issue #14): worst screen >= 0.55 mm, <= 200k
+triangles.
 
+    .venv/bin/python bench/design.py [--baseline] [--one-core] [--numpy] [model ...]
+
+`--one-core` pins the run (and the slice) to one core, the stand-in for a Raspberry Pi's budget;
 `--numpy` measures the fallback used where geometry._bvh (C) was not built.
 """
 
@@ -51,7 +57,25 @@ class StagePeaks:
         return ", ".join("%s %.0f MB" % kv for kv in self.peaks.items())
 
 
-def run(name, up, size):
+def slice_seconds(body):
+    """Wall time (s) of the real CuraEngine slicing `body` (trimesh.Trimesh) at 0.2 mm, or None."""
+    import tempfile
+
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    import cura
+
+    if not cura.available():
+        print("(no CuraEngine or Cura definitions here: no baseline)")
+        return None
+    work = tempfile.mkdtemp(prefix="mag-bench-design-")
+    stl = os.path.join(work, "body.stl")
+    body.export(stl)
+    t = time.perf_counter()
+    cura.slice_models([stl], os.path.join(work, "body.gcode"), cache=False, layer_height=0.2)
+    return time.perf_counter() - t
+
+
+def run(name, up, size, baseline=False):
     from scipy.spatial import cKDTree
 
     from geometry import needle
@@ -98,6 +122,11 @@ def run(name, up, size):
                                                        info["shell"]["screens"]["inner"]))
     print("%18s volume check %.2g mm3; body %d triangles, %.1f MB STL"
           % ("", info["checks"]["volume_error_mm3"], len(body.faces), len(stl.getvalue()) / 1e6))
+    if baseline:
+        sliced = slice_seconds(body)
+        if sliced:
+            print("%18s CuraEngine slices the body (0.2 mm) in %.1f s: the design takes %.3fx that (target <= 0.1x)"
+                  % ("", sliced, total / sliced))
 
 
 def preview_time():
@@ -112,8 +141,13 @@ def preview_time():
 
 
 def main():
+    if "--one-core" in sys.argv[1:]:
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # inherited by CuraEngine
     import geometry.sdf
+    from geometry.memory import return_freed_memory
 
+    return_freed_memory()  # as the command line and the editor's worker do
+    print("cores: %d" % len(os.sched_getaffinity(0)))
     if "--numpy" in sys.argv[1:]:
         geometry.sdf._bvh = None
     print("closest points: %s; CPU time is printed beside wall time (this VM's wall time moves with "
@@ -122,7 +156,7 @@ def main():
     only = [a for a in sys.argv[1:] if not a.startswith("--")]
     for name, up, size in CASES:
         if not only or any(name.startswith(o) for o in only):
-            run(name, up, size)
+            run(name, up, size, baseline="--baseline" in sys.argv[1:] and name == CASES[0][0])
 
 
 if __name__ == "__main__":

@@ -82,40 +82,51 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     ends = np.array([c + n * depth for c, n, _, _, _ in placed])
     shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface,
                        cells=(ends, largest + 2.0 * grid))
+    del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     say("cells")
     model = to_manifold(mesh)
     why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}
     if shell.overlap:
-        placed = _unburied(placed, surface, depth, why)
+        placed = _unburied(placed, mesh, depth, why)
     candidates = _cut(placed, depth, shell.outer - model, why)  # the layer between M and M'
     kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
     wall, kept = _with_access(shell, model, access, kept, why)
+    # (the solids of M, M' and the wall as it was: 60 MB on the bunny, not needed from here on)
+    model, shell.outer, shell.wall = None, None, None
     say("body")
-    body, cells, checks, shift, model_bounds = _body(m3, wall, [k.solid for k in kept])
-    dump = None
+    placement = _on_bed(wall)
+    model_bounds, dump, tray = placement[1], None, None
     if dump_tray:
         from .panel import TRAY_GAP, TRAY_SIZE, tray
 
-        t, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE,
-                       float(model_bounds[1][2]))
-        body = body + t
-    out = [(i, to_trimesh(cell), tuple(float(v) for v in k.axis)) for i, (k, cell) in enumerate(zip(kept, cells))]
+        tray, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE,
+                          float(model_bounds[1][2]))
+    body, checks = _body(m3, wall, [k.solid for k in kept], placement, tray)
+    del wall
+    shift = placement[0]
+    out = [(i, _moved(to_trimesh(k.solid), shift), tuple(float(v) for v in k.axis)) for i, k in enumerate(kept)]
     info = {"shell": shell.deviation, "fixes": len(shrunk), "tapered": sum(1 for s in shrunk.values() if s[0] == 1.0),
             "adjusted": [i for i, k in enumerate(kept) if k.adjusted], "dropped": sum(why.values()),
             "dropped_why": why, "checks": checks, "grid": grid,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
             "shift": shift}
-    return to_trimesh(body), out, info
+    return _moved(to_trimesh(body), shift), out, info
 
 
-def _unburied(placed, surface, depth, why):
+def _moved(mesh, shift):
+    mesh.apply_translation(shift)
+    return mesh
+
+
+def _unburied(placed, mesh, depth, why):
     """The placed cells whose foot lies outside the model: where parts of the model overlap, a cell
     on a face buried in another part would be a pocket inside the print."""
     from .winding import point_winding
 
     feet = np.array([c + n * min(0.3, depth / 4.0) for c, n, _, _, _ in placed])
-    buried = point_winding(surface.v, surface.f, feet) > 0
+    buried = point_winding(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64),
+                           feet) > 0
     why["buried"] = int(buried.sum())
     placed = [p for p, b in zip(placed, buried) if not b]
     if not placed:
@@ -195,18 +206,25 @@ def _with_access(shell, model, access, kept, why):
     return wall, kept
 
 
-def _body(m3, wall, cells):
-    """The wall minus the cells, stood on the bed (the outer screen reaches below the model): the
-    body, the cells moved with it, the volume check, the move and the body's bounds on the bed
-    ((2, 3), mm)."""
+def _on_bed(wall):
+    """(the move (3,) that stands the body on the bed, its bounds there (2, 3)), mm: the wall's
+    (the outer screen reaches below the model, and the cells lie inside the wall)."""
+    bb = wall.bounding_box()
+    shift = [0.0, 0.0, -bb[2]]
+    return shift, np.array([bb[:3], bb[3:]]) + np.array(shift)
+
+
+def _body(m3, wall, cells, placement, tray=None):
+    """The wall minus the cells (plus the dump `tray`, placed on the bed), and the volume check.
+    The body stays where the wall is: it is moved onto the bed (`placement`, `_on_bed`) as a
+    triangle mesh, so no copy of the solid is made to move it."""
     body = m3.Manifold.batch_boolean([wall] + cells, m3.OpType.Subtract)
     expected = wall.volume() - sum(c.volume() for c in cells)
     checks = {"volume_error_mm3": float(body.volume() - expected), "status": body.status().name,
               "cavities": len(cells)}
-    bb = body.bounding_box()
-    shift = [0.0, 0.0, -bb[2]]
-    bounds = np.array([bb[:3], bb[3:]]) + np.array(shift)
-    return body.translate(shift), [c.translate(shift) for c in cells], checks, shift, bounds
+    if tray is not None:
+        body = body + tray.translate([-v for v in placement[0]])
+    return body, checks
 
 
 def _warnings(shell, screen, why):

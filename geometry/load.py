@@ -93,7 +93,8 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
     if place_on_bed:
         lo, hi = mesh.bounds
         mesh.apply_translation([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
-    return mesh, repairs
+    # without what the repairs cached (edges, adjacency: 19 MB on the bunny, the whole design long)
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, process=False, metadata=mesh.metadata), repairs
 
 
 #: A face lies flat on a base when its normal is within about 10° of straight down.

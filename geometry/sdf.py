@@ -30,7 +30,7 @@ CHUNK = 12_500  # points per batch: k candidates each keep ~20 float arrays aliv
 RECHECK = 0.02
 #: Batches worked on at once: `_bvh` and numpy let go of the interpreter, so two batches run on
 #: two cores.
-THREADS = max(1, min(4, os.cpu_count() or 1))
+THREADS = max(1, min(4, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1))
 
 
 def _each(count, work, step=CHUNK):

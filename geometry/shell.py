@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from .levelset import level_set
-from .meshes import _require_manifold, parts, to_manifold, to_trimesh
+from .meshes import _require_manifold, to_manifold, to_trimesh
 from .sdf import SignedDistance
 from .winding import grid_winding
 
@@ -158,12 +158,18 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     outer, outer_at = _offset(mesh, sd, g, -depth, where=near)
     outer_screen, screen_at = _offset(mesh, sd, g, -(depth + screen), refine=False)
     inner, inner_at = _offset(mesh, sd, g, screen)
-    wall = outer_screen - inner
-    for name, solid in (("outer offset", outer), ("wall", wall)):
-        if solid.status() != m3.Error.NoError or solid.is_empty():
-            raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
+    _check(m3, "outer offset", outer)
+    # measured before the wall is made, so the two are not held at once (memory)
     dev = _deviation(sd, depth, screen, (outer, outer_at), (outer_screen, screen_at), inner_at, near)
+    wall = _check(m3, "wall", outer_screen - inner)
+    del outer_screen, inner
     return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
+
+
+def _check(m3, name, solid):
+    if solid.status() != m3.Error.NoError or solid.is_empty():
+        raise ValueError("the %s did not come out as a closed solid (%s)" % (name, solid.status().name))
+    return solid
 
 
 def _offset(mesh, sd, g, level, refine=True, where=None):
@@ -185,6 +191,7 @@ def _offset(mesh, sd, g, level, refine=True, where=None):
     # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
     # within a fiftieth of the spacing (about half the triangles go)
     mesh_gl = solid.simplify(SIMPLIFY * grid).to_mesh()
+    del solid  # (three times the simplified one)
     # an offset farther than a lattice step lies wholly on its side of the model; nearer
     # ones take each point's side from its closest face
     side = np.sign(level) if abs(level) > grid else None
@@ -195,7 +202,7 @@ def _offset(mesh, sd, g, level, refine=True, where=None):
         verts, faces, dirs = refine_creases(verts, faces, dirs, level,
                                             lambda x: sd.project(x, level, directions=True, side=side),
                                             where=where)
-    return _clean(to_manifold((verts, faces))), _measured(verts, faces, dirs)
+    return _clean(verts, faces), _measured(verts, faces, dirs)
 
 
 def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
@@ -316,18 +323,28 @@ def _split_faces(faces, mids):
     return np.vstack(out)
 
 
-def _clean(solid, crumb=0.01):
-    """Keep the solid parts of `solid` (volume above `crumb` of the largest); drop voids."""
-    m3 = _require_manifold()
-    pieces = parts(solid)  # connected surfaces: a void's has negative volume
-    solids = [p for p in pieces if p.volume() > 0]
-    if not solids:
-        return solid
-    largest = max(p.volume() for p in solids)
-    keep = [p for p in solids if p.volume() >= crumb * largest]
-    if len(keep) == len(pieces):
-        return solid  # nothing to drop
-    return m3.Manifold.batch_boolean(keep, m3.OpType.Add) if len(keep) > 1 else keep[0]
+def _clean(verts, faces, crumb=0.01):
+    """The closed surface (verts (n, 3), faces (m, 3)) as a Manifold of its solid parts (volume
+    above `crumb` of the largest), its voids dropped. The parts are found on the arrays, so a clean
+    offset (one part, the usual case) becomes a Manifold once."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(len(verts),) * 2)
+    count, label = connected_components(graph, directed=False)
+    face_label = label[faces[:, 0]]
+    tri = verts[faces]
+    # a part's volume from its faces' signed tetrahedra: a void's surface has a negative one
+    volume = np.bincount(face_label, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
+                         minlength=count)
+    solid = volume > 0
+    if solid.any():
+        keep = solid & (volume >= crumb * volume[solid].max())
+        if not keep[np.unique(face_label)].all():
+            used, faces = np.unique(faces[keep[face_label]], return_inverse=True)
+            verts, faces = verts[used], faces.reshape(-1, 3)
+    return to_manifold((verts, faces))
 
 
 def _measured(verts, faces, dirs, count=MEASURED):

@@ -71,6 +71,9 @@ def main(argv=None):
     sub.add_parser("settings", help="print every setting with its default")
 
     args = parser.parse_args(argv)
+    from geometry.memory import return_freed_memory
+
+    return_freed_memory()  # a design's freed arrays go back at once: a lower peak
     try:
         return {"inject": _inject, "draw": _draw, "design": _design, "panel": _panel,
                 "settings": _settings}[args.command](args)

@@ -216,3 +216,26 @@ def test_reported_screens_are_the_thinnest_over_all_faces():
     assert min(inner, outer) >= 0.55
     assert shell.deviation["screens"]["inner"] == pytest.approx(inner, abs=2e-3)
     assert shell.deviation["screens"]["outer"] <= outer + 2e-3
+
+
+def test_an_offset_keeps_its_solid_parts_and_drops_voids_and_crumbs():
+    """An inner offset can come out with a void (a closed surface facing inward) and crumbs (tiny
+    separate solids in a crease): the shell keeps only the solid parts worth printing."""
+    from geometry.shell import _clean
+
+    big = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    void = trimesh.creation.icosphere(subdivisions=2, radius=4.0)
+    void.invert()  # its faces point inward: a hollow inside the big sphere
+    crumb = trimesh.creation.icosphere(subdivisions=1, radius=0.3)
+    second = trimesh.creation.icosphere(subdivisions=2, radius=5.0)
+    crumb.apply_translation([30.0, 0.0, 0.0])
+    second.apply_translation([-30.0, 0.0, 0.0])
+    parts = [big, void, crumb, second]
+    verts = np.vstack([p.vertices for p in parts])
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    faces = np.vstack([p.faces + o for p, o in zip(parts, offsets)])
+    solid = _clean(verts, faces)
+    assert solid.volume() == pytest.approx(big.volume + second.volume, rel=1e-6)
+    assert len(solid.decompose()) == 2  # the big sphere (solid, no void) and the second one
+    # a clean surface comes through whole
+    assert _clean(big.vertices, big.faces).volume() == pytest.approx(big.volume, rel=1e-6)

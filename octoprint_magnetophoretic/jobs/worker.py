@@ -164,6 +164,9 @@ def one_shot(name):
 
 
 def main(argv):
+    from geometry.memory import return_freed_memory
+
+    return_freed_memory()  # a design's freed arrays go back at once: a lower peak under the child's limit
     name = argv[1] if len(argv) > 1 else ""
     if name == "serve":
         from .editor import serve
