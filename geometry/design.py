@@ -88,12 +88,14 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}
     if shell.overlap:
         placed = _unburied(placed, mesh, depth, why)
-    candidates = _cut(placed, depth, shell.outer - model, why)  # the layer between M and M'
+    layer, shell.outer = shell.outer - model, None  # the layer between M and M' (M' no longer needed)
+    candidates = _cut(placed, depth, layer, why)
+    del layer
     kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
     wall, kept = _with_access(shell, model, access, kept, why)
-    # (the solids of M, M' and the wall as it was: 60 MB on the bunny, not needed from here on)
-    model, shell.outer, shell.wall = None, None, None
+    # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
+    model, shell.wall = None, None
     say("body")
     placement = _on_bed(wall)
     model_bounds, dump, tray = placement[1], None, None
