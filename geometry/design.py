@@ -46,9 +46,10 @@ class _Kept(NamedTuple):
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None, layer_height=0.2, layout="spread"):
+                fine=None, layer_height=0.2, layout="spread", eraser=None):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
+    `eraser` (erase.Eraser): which cells its magnet reaches from inside is checked (info['erase']).
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
     (see `place_cells`); the shell covers the whole model either way. A cell too close to a
     neighbour is tapered at its outer end, then shrunk, but only into a shape that stays injectable
@@ -93,7 +94,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     del layer
     kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
-    wall, kept = _with_access(shell, model, access, kept, why)
+    wall, kept, opening = _with_access(shell, model, access, kept, why)
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
     model, shell.wall = None, None
     say("body")
@@ -112,8 +113,15 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             "adjusted": [i for i, k in enumerate(kept) if k.adjusted], "dropped": sum(why.values()),
             "dropped_why": why, "checks": checks, "grid": grid,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
-            "shift": shift}
-    return _moved(to_trimesh(body), shift), out, info
+            "shift": shift, "opening": None if opening is None else dict(
+                opening, z=[float(v) + shift[2] for v in opening["z"]])}
+    body = _moved(to_trimesh(body), shift)
+    if eraser is not None:
+        from . import erase
+
+        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
+        info["erase"] = dict(erase.summary(reasons), cells=reasons)
+    return body, out, info
 
 
 def _moved(mesh, shift):
@@ -196,16 +204,18 @@ def _spaced(candidates, spacing, min_wall, depth, injectable, why):
 
 def _with_access(shell, model, access, kept, why):
     """The wall with an opening of `access` mm through the base into the hollow, for the erasing
-    magnet (none when 0 or where it does not fit), and the cells it does not cut."""
-    wall = shell.wall
+    magnet (none when 0 or where it does not fit), the cells it does not cut, and the opening
+    ({"centre": (x, y), "radius", "z": (bottom, top)}, mm) or None."""
+    wall, opening = shell.wall, None
     if access > 0:
         hole = _access_hole(shell, model, access)
         if hole is not None:
+            hole, opening = hole
             wall = wall - hole
             before = len(kept)
             kept = [k for k in kept if (k.solid ^ hole).volume() <= 1e-9]
             why["access opening"] += before - len(kept)
-    return wall, kept
+    return wall, kept, opening
 
 
 def _on_bed(wall):
@@ -253,7 +263,7 @@ def _warnings(shell, screen, why):
 
 def _access_hole(shell, model, diameter):
     """A vertical cylinder from below the body into the model's inside, at the widest point of the
-    model's footprint, or None when the model has no room for it."""
+    model's footprint, and its place (see `_with_access`); None when the model has no room for it."""
     from .injection import inscribed_circle
     from .meshes import section_polygons
 
@@ -271,7 +281,8 @@ def _access_hole(shell, model, diameter):
     if r < 1.0:
         return None
     low = shell.wall.bounding_box()[2] - 1.0
-    return m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low])
+    return (m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low]),
+            {"centre": [float(cx), float(cy)], "radius": float(r), "z": [float(low), float(bb[2] + 2.0)]})
 
 
 def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):

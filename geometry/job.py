@@ -46,6 +46,13 @@ PARAMETERS = (
           label=N_("Screens"), hint=N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
     Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)",
           label=N_("Access opening"), hint=N_("Opening through the base for the erasing magnet (0: none)")),
+    Param("eraser", 3.0, 1.0, 20.0, 0.5, "mm", "diameter of the erasing magnet, whose reach from inside is checked "
+          "(0: no check)", off=0.0),
+    Param("stick", "straight", choices=("straight", "flexible"),
+          help="the eraser's stick: straight (from below the opening, in a line) or flexible (any way the magnet fits)"),
+    Param("stick_length", 150.0, 10.0, 1000.0, 5.0, "mm", "length of the eraser's stick, from the body's underside"),
+    Param("stick_diameter", 3.0, 0.5, 20.0, 0.5, "mm", "thickness of the eraser's stick"),
+    Param("erase_reach", 1.0, 0.0, 5.0, 0.1, "mm", "how close the magnet must come to a cell's inner screen to erase it"),
     Param("region", "all", choices=("all",) + tuple(DIRECTIONS), kind="direction",
           help="cells everywhere or on surfaces facing one way",
           label=N_("Region"), hint=N_("Cells everywhere, or only on surfaces facing one way")),
@@ -155,11 +162,11 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
-                                    region=region, fine=fine, layout=params["layout"])
+                                    region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params))
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],
-                  placed_shift=[float(v) for v in info["shift"]])
+                  placed_shift=[float(v) for v in info["shift"]], opening=info["opening"], erase=info.get("erase"))
     if progress:
         progress("writing")
     path = write_design(out_dir, name, body, cells, parameters=record, dump=info["dump"],
@@ -167,5 +174,16 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
     summary = {"cells": len(cells), "adjusted": info["fixes"], "dropped": info["dropped"],
                "liquid_ml": round(sum(float(m.volume) for _, m, _ in cells) / 1000.0, 3),
                "triangles": int(len(body.faces)), "deviation_mm": round(info["shell"]["wall"]["max"], 3),
-               "warnings": info["warnings"], "repairs": list(repairs), "shift": [float(v) for v in info["shift"]]}
+               "warnings": info["warnings"], "repairs": list(repairs), "shift": [float(v) for v in info["shift"]],
+               "erase": {k: v for k, v in info["erase"].items() if k != "cells"} if info.get("erase") else None}
     return path, summary
+
+
+def eraser_of(params):
+    """The erase.Eraser the checked `params` describe, or None when the check is off."""
+    from .erase import Eraser
+
+    if not params["eraser"]:
+        return None
+    return Eraser(magnet=params["eraser"], stick=params["stick"], length=params["stick_length"],
+                  stick_diameter=params["stick_diameter"], reach=params["erase_reach"])

@@ -56,7 +56,11 @@ def main(argv=None):
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--name", help="base name of the files (default: the model's)")
     for flag, key in DESIGN_OPTIONS:
-        _option(p, flag, key)
+        # (the eraser check is on unless --eraser 0 turns it off)
+        _option(p, flag, key, *(("schema",) if key != "eraser" else (_field(key).default,)))
+    p.add_argument("--stick", metavar="straight|flexible[:LENGTH]", default="straight",
+                   help="the eraser's stick: straight (in a line from below the opening) or flexible, and its "
+                        "length in mm (default %g)" % _field("stick_length").default)
     _option(p, "--needle-gauge", "injector.needle_gauge")
     p.add_argument("--no-dump-tray", action="store_true", help="do not print the tray for the needle's purges")
 
@@ -92,6 +96,7 @@ DESIGN_OPTIONS = (
     ("--region-box", "region_box"), ("--region-dir", "region"), ("--region-angle", "region_angle"),
     ("--fine-box", "fine_box"), ("--fine-dir", "fine_region"), ("--fine-angle", "fine_angle"),
     ("--fine-size", "fine_size"), ("--fine-shape", "fine_shape"),
+    ("--eraser", "eraser"), ("--stick-diameter", "stick_diameter"), ("--erase-reach", "erase_reach"),
 )
 
 
@@ -221,6 +226,9 @@ def _design(args):
         raw[key] = field.off if value is None and field.off != "never" else value
     raw["region"] = raw["region"] or "all"
     raw["dump_tray"] = not args.no_dump_tray
+    raw["stick"], _, length = args.stick.partition(":")
+    if length:
+        raw["stick_length"] = length
     params = job.check_parameters(raw, needle_gauge=args.injector_needle_gauge)
     say("loading %s" % args.model)
     mesh, repairs = job.load(args.model, params)
@@ -235,6 +243,12 @@ def _design(args):
     print("%d cells (%d shrunk, %d dropped); body %d triangles; worst offset deviation %.2f mm; design %s"
           % (summary["cells"], summary["adjusted"], summary["dropped"], summary["triangles"],
              summary["deviation_mm"], path))
+    erase = summary.get("erase")
+    if erase:
+        why = "; ".join("%d %s" % (count, reason) for reason, count in sorted(erase["why"].items()))
+        print("erasable from inside: %d of %d cells (%.0f %%)%s" % (erase["erasable"], summary["cells"],
+                                                                     100.0 * erase["share"],
+                                                                     ": not " + why if why else ""))
     return 0
 
 

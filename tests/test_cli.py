@@ -84,6 +84,18 @@ def test_design_command_writes_a_bundle_from_a_model(tmp_path):
     assert names == ["tube.body.stl", "tube.cells.3mf", "tube.design.json"]
     design = json.loads((tmp_path / "out" / "tube.design.json").read_text())
     assert design["counts"]["cells"] > 20 and design["dump"] is not None
+    # the eraser's reach from inside, per cell in the bundle and as a share on the command line
+    erase = design["parameters"]["erase"]
+    assert len(erase["cells"]) == design["counts"]["cells"]
+    assert "erasable from inside: %d of %d cells" % (erase["erasable"], design["counts"]["cells"]) in p.stdout
+    flexible = run("design", str(model), "-o", str(tmp_path / "flex"), "--shape", "circle", "--cell-size", "4",
+                   "--depth", "3", "--stick", "flexible:200")
+    bent = json.loads((tmp_path / "flex" / "tube.design.json").read_text())["parameters"]
+    assert bent["stick"] == "flexible" and bent["stick_length"] == 200.0
+    assert bent["erase"]["erasable"] >= erase["erasable"]
+    off = run("design", str(model), "-o", str(tmp_path / "off"), "--shape", "circle", "--cell-size", "4",
+              "--depth", "3", "--eraser", "0")
+    assert off.returncode == 0 and "erasable" not in off.stdout
     p = run("design", str(tmp_path / "missing.stl"), "-o", str(tmp_path / "x"))
     assert p.returncode == 2 and "cannot read" in p.stderr
 

@@ -1,0 +1,114 @@
+"""Which cells the erasing magnet reaches from inside: shapes with known answers, and an
+independent check of the straight stick's answers with the boxes' distances worked out by hand
+(not the signed distance and lattice the analysis uses)."""
+
+import numpy as np
+import trimesh
+
+from geometry import erase
+from geometry.erase import Eraser, erasability, summary
+from geometry.meshes import to_manifold, to_trimesh
+
+SCREEN = 0.6
+OPENING = {"centre": (0.0, 0.0), "radius": 5.0, "z": (-1.6, 2.0)}
+
+
+def box(x=40.0, y=40.0, z=40.0):
+    mesh = trimesh.creation.box((x, y, z))
+    mesh.apply_translation([0.0, 0.0, z / 2.0])
+    return mesh
+
+
+def top_cells(mesh, xs):
+    """Cells on the top face at (x, 0): their feet and (upward) axes."""
+    top = mesh.bounds[1][2]
+    feet = np.array([[x, 0.0, top] for x in xs])
+    return feet, np.tile([0.0, 0.0, 1.0], (len(xs), 1))
+
+
+#: The shelf: x from -20 to 15 (open beyond), all y, z 19-21 (inside the 40 mm box).
+SHELF = (np.array([-20.0, -20.0, 19.0]), np.array([15.0, 20.0, 21.0]))
+
+
+def with_baffle(mesh):
+    """The box with a solid shelf across its inside (`SHELF`), open only beyond x = 15: a flexible
+    stick goes round it, a straight one from the opening does not."""
+    lo, hi = SHELF
+    shelf = to_manifold(trimesh.creation.box(hi - lo)).translate((lo + hi) / 2.0)
+    return to_trimesh(to_manifold(mesh) - shelf)
+
+
+def _sphere(r, count=160):
+    """(count, 3) points spread over a sphere of radius r about the origin (a Fibonacci lattice)."""
+    k = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * k / count
+    phi = np.pi * (1.0 + 5 ** 0.5) * k
+    return r * np.column_stack([np.sqrt(1.0 - z * z) * np.cos(phi), np.sqrt(1.0 - z * z) * np.sin(phi), z])
+
+
+def _in_free_space(points, shelf):
+    """Whether each point lies in the 40 mm box's hollow (the box, base on z = 0, shrunk by the
+    screen; minus the shelf) or in the opening (a cylinder up from below)."""
+    lo, hi = np.array([-20.0, -20.0, 0.0]) + SCREEN, np.array([20.0, 20.0, 40.0]) - SCREEN
+    hollow = np.all((points >= lo) & (points <= hi), axis=1)
+    if shelf:
+        s_lo, s_hi = SHELF[0] - SCREEN, SHELF[1] + SCREEN
+        hollow &= ~np.all((points > s_lo) & (points < s_hi), axis=1)
+    hole = (np.hypot(points[:, 0] - OPENING["centre"][0], points[:, 1] - OPENING["centre"][1]) <= OPENING["radius"]) \
+        & (points[:, 2] <= OPENING["z"][1])
+    return hollow | hole
+
+
+def independent_straight(foot, axis, eraser, shelf=False):
+    """True if the magnet, led in on a straight stick from below the opening's centre, reaches
+    within `reach` of the cell's back with the whole magnet in free space all along (worked out
+    by hand: points on the magnet's sphere tested against the box, the shelf and the opening)."""
+    r = eraser.magnet / 2.0
+    back = foot - axis * SCREEN
+    target = back - axis * (r + 0.5 * eraser.reach)
+    start = np.array([OPENING["centre"][0], OPENING["centre"][1], OPENING["z"][0] - 2.0])
+    line = start + (target - start) * np.linspace(0.0, 1.0, 300)[:, None]
+    ball = (line[:, None, :] + _sphere(r * 0.98)[None, :, :]).reshape(-1, 3)
+    return bool(_in_free_space(ball, shelf).all())
+
+
+def test_a_hollow_box_is_erasable_everywhere_by_a_straight_stick():
+    mesh = box()
+    feet, axes = top_cells(mesh, np.linspace(-15.0, 15.0, 7))
+    reasons = erasability(mesh, feet, axes, SCREEN, OPENING)
+    assert reasons == [None] * 7
+    assert all(independent_straight(f, a, Eraser()) for f, a in zip(feet, axes))
+    assert summary(reasons) == {"erasable": 7, "share": 1.0, "why": {}}
+    # a stick too short for the box's height reaches none
+    short = erasability(mesh, feet, axes, SCREEN, OPENING, Eraser(length=20.0))
+    assert short == [erase.TOO_FAR] * 7
+
+
+def test_a_baffle_hides_cells_from_a_straight_stick_but_not_a_flexible_one():
+    mesh = with_baffle(box())
+    xs = np.array([-15.0, -5.0, 5.0])  # above the shelf, away from its gap (x > 15)
+    feet, axes = top_cells(mesh, xs)
+    straight = erasability(mesh, feet, axes, SCREEN, OPENING)
+    flexible = erasability(mesh, feet, axes, SCREEN, OPENING, Eraser(stick="flexible"))
+    assert straight == [erase.OUT_OF_LINE] * 3
+    assert flexible == [None] * 3
+    # the independent check agrees: the shelf is in every straight line to them
+    assert not any(independent_straight(f, a, Eraser(), shelf=True) for f, a in zip(feet, axes))
+
+
+def test_no_room_behind_the_cells_of_a_thin_wall():
+    slab = box(60.0, 60.0, 4.0)  # 4 mm: the magnet needs 2 x (0.6 + 1.5) = 4.2 mm of hollow
+    feet, axes = top_cells(slab, [-20.0, 12.0, 25.0])  # away from the opening (which the magnet enters)
+    assert erasability(slab, feet, axes, SCREEN, OPENING, Eraser(stick="flexible")) == [erase.NO_ROOM] * 3
+    # a magnet of 2 mm on a 2 mm stick finds room (2 x (0.6 + 1.0) = 3.2 mm); on the 3 mm stick, not
+    small = Eraser(magnet=2.0, stick_diameter=2.0, stick="flexible")
+    assert erasability(slab, feet, axes, SCREEN, OPENING, small) == [None] * 3
+    assert erasability(slab, feet, axes, SCREEN, OPENING, Eraser(magnet=2.0, stick="flexible")) == [erase.NO_ROOM] * 3
+
+
+def test_without_an_opening_or_through_a_narrow_one_nothing_is_erasable():
+    mesh = box()
+    feet, axes = top_cells(mesh, [0.0])
+    assert erasability(mesh, feet, axes, SCREEN, None) == [erase.NO_OPENING]
+    narrow = dict(OPENING, radius=1.0)
+    assert erasability(mesh, feet, axes, SCREEN, narrow) == [erase.NARROW_OPENING]
