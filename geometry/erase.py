@@ -44,7 +44,8 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     screen : the inner screen's thickness, mm
     opening : {"centre": (x, y), "radius": r, "z": (bottom, top)}: the vertical access opening
       through the base (a cylinder), mm, or None
-    spacing : the lattice's spacing, mm (default: a quarter of the magnet, within 0.5-1 mm)
+    spacing : the lattice's spacing, mm (default: a quarter of the magnet, within 0.5-1 mm:
+      a passage the magnet just fits through, 0.8 mm to spare, stays open)
 
     Returns a list of n reasons (None: erasable), one of this module's NO_..., NOT_..., ... texts.
     """
@@ -64,12 +65,14 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     h = float(spacing or np.clip(eraser.magnet / 4.0, 0.5, 1.0))
     lo = np.asarray(mesh.bounds[0], dtype=np.float64) - 2.0 * h
     lo[2] = min(lo[2], float(opening["z"][0]) - h)  # the lattice's lowest layer lies below the opening
+    centre = np.asarray(opening["centre"], dtype=np.float64)
+    lo[:2] = centre - h * np.ceil((centre - lo[:2]) / h)  # a lattice column on the opening's axis
     counts = np.ceil((np.asarray(mesh.bounds[1]) + 2.0 * h - lo) / h).astype(int) + 1
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
     pts = np.stack(np.meshgrid(*axes_pts, indexing="ij"), axis=-1).reshape(-1, 3)
     depth_in = SignedDistance(mesh)(pts).reshape(tuple(counts))  # positive inside M
     clear = max(r, eraser.stick_diameter / 2.0)
-    centre, radius = np.asarray(opening["centre"], dtype=np.float64), float(opening["radius"])
+    radius = float(opening["radius"])
     # in the opening the magnet is free up to a radius above its top (which lies in the hollow)
     column = (np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) <= radius - clear).reshape(tuple(counts)) \
         & (axes_pts[2] <= float(opening["z"][1]) + clear)[None, None, :]
