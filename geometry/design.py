@@ -46,10 +46,11 @@ class _Kept(NamedTuple):
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None, layer_height=0.2, layout="spread", eraser=None):
+                fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn"):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
-    `eraser` (erase.Eraser): which cells its magnet reaches from inside is checked (info['erase']).
+    `eraser` (erase.Eraser): which cells its magnet reaches from inside is checked (info['erase']);
+    those it cannot reach are warned of (`unerasable` "warn") or left out ("drop").
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
     (see `place_cells`); the shell covers the whole model either way. A cell too close to a
     neighbour is tapered at its outer end, then shrunk, but only into a shape that stays injectable
@@ -86,7 +87,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     say("cells")
     model = to_manifold(mesh)
-    why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0}
+    why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0, "not erasable": 0}
     if shell.overlap:
         placed = _unburied(placed, mesh, depth, why)
     layer, shell.outer = shell.outer - model, None  # the layer between M and M' (M' no longer needed)
@@ -97,6 +98,20 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     wall, kept, opening = _with_access(shell, model, access, kept, why)
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
     model, shell.wall = None, None
+    erased = None
+    if eraser is not None and kept:
+        from . import erase
+
+        say("erasing")
+        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
+        if unerasable == "drop":
+            why["not erasable"] = sum(r is not None for r in reasons)
+            kept = [k for k, r in zip(kept, reasons) if r is None]
+            reasons = [None] * len(kept)
+            if not kept:
+                raise cellgeom.CellBoundsError("the eraser reaches no cell from inside: keep them (unerasable: warn), "
+                                               "use a flexible stick or a smaller magnet")
+        erased = dict(erase.summary(reasons), cells=reasons)
     say("body")
     placement = _on_bed(wall)
     model_bounds, dump, tray = placement[1], None, None
@@ -115,13 +130,13 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
             "shift": shift, "opening": None if opening is None else dict(
                 opening, z=[float(v) + shift[2] for v in opening["z"]])}
-    body = _moved(to_trimesh(body), shift)
-    if eraser is not None:
-        from . import erase
-
-        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
-        info["erase"] = dict(erase.summary(reasons), cells=reasons)
-    return body, out, info
+    if erased is not None:
+        info["erase"] = erased
+        if erased["why"]:
+            info["warnings"].append("%d of %d cells cannot be erased from inside (%s)" % (
+                len(kept) - erased["erasable"], len(kept),
+                "; ".join("%d %s" % (n, reason) for reason, n in sorted(erased["why"].items()))))
+    return _moved(to_trimesh(body), shift), out, info
 
 
 def _moved(mesh, shift):

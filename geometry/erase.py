@@ -36,7 +36,7 @@ class Eraser:
     reach: float = 1.0           # the magnet's surface must come this close to a cell's back, mm
 
 
-def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None):
+def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None, surface=None):
     """Why each cell cannot be erased, or None where it can.
 
     mesh : the model M (trimesh.Trimesh, closed), mm, in the frame of the cells
@@ -44,6 +44,7 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     screen : the inner screen's thickness, mm
     opening : {"centre": (x, y), "radius": r, "z": (bottom, top)}: the vertical access opening
       through the base (a cylinder), mm, or None
+    surface : the SignedDistance of `mesh`, if the caller has one
     spacing : the lattice's spacing, mm (default: a quarter of the magnet, within 0.5-1 mm:
       a passage the magnet just fits through, 0.8 mm to spare, stays open)
 
@@ -53,6 +54,7 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     from scipy.spatial import cKDTree
 
     from .sdf import SignedDistance
+    from .shell import banded_distance
 
     feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
     axes = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
@@ -70,8 +72,9 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     counts = np.ceil((np.asarray(mesh.bounds[1]) + 2.0 * h - lo) / h).astype(int) + 1
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
     pts = np.stack(np.meshgrid(*axes_pts, indexing="ij"), axis=-1).reshape(-1, 3)
-    depth_in = SignedDistance(mesh)(pts).reshape(tuple(counts))  # positive inside M
     clear = max(r, eraser.stick_diameter / 2.0)
+    # exact only near the surface: deeper than the magnet needs is all it must know elsewhere
+    depth_in, _ = banded_distance(surface or SignedDistance(mesh), axes_pts, screen + clear + 2.0 * h)
     radius = float(opening["radius"])
     # in the opening the magnet is free up to a radius above its top (which lies in the hollow)
     column = (np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) <= radius - clear).reshape(tuple(counts)) \

@@ -53,6 +53,8 @@ PARAMETERS = (
     Param("stick_length", 150.0, 10.0, 1000.0, 5.0, "mm", "length of the eraser's stick, from the body's underside"),
     Param("stick_diameter", 3.0, 0.5, 20.0, 0.5, "mm", "thickness of the eraser's stick"),
     Param("erase_reach", 1.0, 0.0, 5.0, 0.1, "mm", "how close the magnet must come to a cell's inner screen to erase it"),
+    Param("unerasable", "warn", choices=("warn", "drop"),
+          help="cells the eraser cannot reach from inside: kept with a warning, or left out"),
     Param("region", "all", choices=("all",) + tuple(DIRECTIONS), kind="direction",
           help="cells everywhere or on surfaces facing one way",
           label=N_("Region"), hint=N_("Cells everywhere, or only on surfaces facing one way")),
@@ -162,7 +164,8 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
-                                    region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params))
+                                    region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params),
+                                    unerasable=params["unerasable"])
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],

@@ -53,15 +53,9 @@ class _Grid:
         self.overlap = 0  # lattice nodes inside more than one part of a self-overlapping model
         for kind in (0, 1):
             axes = [self.lo[k] + (np.arange(n + 1 + kind) - 0.5 * kind) * self.h for k, n in enumerate(self.counts)]
-            shape = tuple(len(a) for a in axes)
-            pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            winding, unsure = grid_winding(sd.v, sd.f, *axes)
-            self.overlap += int(np.count_nonzero((winding > 1) & ~unsure[:, :, None]))
-            inside = (winding > 0).ravel()
-            unsure = np.broadcast_to(unsure[:, :, None], shape).ravel()
-            if unsure.any():  # a ray through an edge: these columns take the closest face's side
-                inside[unsure] = sd(pts[unsure]) > 0
-            self.values.append(_band_sdf(sd, pts, shape, inside, band, inner_band).reshape(shape).astype(np.float32))
+            values, overlap = banded_distance(sd, axes, band, inner_band)
+            self.values.append(values)
+            self.overlap += overlap
 
     def level_set(self, level, box=None):
         """(vertices (k, 3), faces (m, 3)) of the closed surface where the distance is `level`
@@ -74,6 +68,23 @@ class _Grid:
         a = a[tuple(slice(l, u + 1) for l, u in zip(lo_i, hi_i))]
         b = b[tuple(slice(l, u + 2) for l, u in zip(lo_i, hi_i))]
         return level_set(a, b, self.lo + lo_i * self.h, self.h, level)
+
+
+def banded_distance(sd, axes, band, inner_band=None):
+    """The signed distance (mm, positive inside, float32) at the nodes of the lattice with
+    coordinates `axes` (three (k,) arrays, equal steps), exact within `band` of the surface outside
+    and `inner_band` inside (default: the same), +-band beyond; and how many nodes lie inside two
+    parts of the model at once (its surface passes through itself). Sides from winding numbers.
+    `sd`: the model's SignedDistance."""
+    shape = tuple(len(a) for a in axes)
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    winding, unsure = grid_winding(sd.v, sd.f, *axes)
+    overlap = int(np.count_nonzero((winding > 1) & ~unsure[:, :, None]))
+    inside = (winding > 0).ravel()
+    unsure = np.broadcast_to(unsure[:, :, None], shape).ravel()
+    if unsure.any():  # a ray through an edge: these columns take the closest face's side
+        inside[unsure] = sd(pts[unsure]) > 0
+    return _band_sdf(sd, pts, shape, inside, band, inner_band).reshape(shape).astype(np.float32), overlap
 
 
 def _band_sdf(sd, pts, shape, inside, band, inner_band=None):

@@ -184,3 +184,26 @@ def test_a_model_stored_in_metres_is_refused_with_the_reason(tmp_path):
     tiny.apply_translation([0, 0, 0.08])
     with pytest.raises(CellBoundsError, match="too small for cells of 4 mm: scale it up"):
         make_design(tiny, shape="hexagon", size=4.0)
+
+
+def test_cells_the_eraser_cannot_reach_are_warned_of_or_left_out(tmp_path):
+    """A tall narrow box: a straight stick through the base reaches the cells on the top, not those
+    low on the sides (the opening's wall keeps it steep); the design warns of them or drops them."""
+    from geometry import erase
+    from geometry.erase import Eraser
+
+    mesh = trimesh.creation.box((24.0, 24.0, 40.0))
+    mesh.apply_translation([0, 0, 20])
+    kw = dict(shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6, grid=1.0, eraser=Eraser())
+    _, cells, info = make_design(mesh, **kw)
+    answers = info["erase"]["cells"]
+    assert len(answers) == len(cells) and 0 < info["erase"]["erasable"] < len(cells)
+    assert set(answers) - {None} <= {erase.OUT_OF_LINE, erase.NO_ROOM, erase.NOT_CONNECTED, erase.TOO_FAR}
+    assert any("cannot be erased from inside" in w for w in info["warnings"])
+    # the ones reached: on the top; the ones not: lower down the sides
+    high = [c.bounds[0][2] > 30.0 for _, c, _ in cells]
+    reached = [a is None for a in answers]
+    assert np.mean([r for r, h in zip(reached, high) if h]) > np.mean([r for r, h in zip(reached, high) if not h])
+    _, kept, dropped = make_design(mesh, unerasable="drop", **kw)
+    assert len(kept) == info["erase"]["erasable"] and dropped["erase"]["cells"] == [None] * len(kept)
+    assert dropped["dropped_why"]["not erasable"] == len(cells) - len(kept)
