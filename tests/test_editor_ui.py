@@ -155,6 +155,27 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     assert "generated cells" in page.inner_text("#mag-view-title")
     assert not page.is_visible("#mag-legend-cells >> text=too close")
     assert _steps(page)["generate"] == "done" and _steps(page)["slice"] == "current"
+    # coloured by the eraser's reach from inside: the legend and the figures say what the design found
+    answers = [c["erase"] for c in server.get("/plugin/magnetophoretic/editor/job").json()["job"]["result"]["cells"]]
+    assert len(answers) == made
+    reached = sum(a is None for a in answers)
+    assert "%d erasable from inside" % reached in page.inner_text("#mag-figure-cells")
+    pixels = "() => { const c = document.querySelector('#mag-editor-view canvas');" \
+             " const g = c.getContext('webgl2') || c.getContext('webgl'); const px = new Uint8Array(4 * c.width * c.height);" \
+             " g.readPixels(0, 0, c.width, c.height, g.RGBA, g.UNSIGNED_BYTE, px); let n = 0;" \
+             " for (let i = 0; i < px.length; i += 4) if (px[i] > px[i + 1] + 60 && px[i + 2] > px[i + 1] + 20) n++;" \
+             " return n; }"  # magenta-ish pixels: cells the eraser cannot reach
+    before = page.evaluate(pixels)
+    page.click("#mag-colour-erase")
+    page.wait_for_selector("#mag-legend-erasable", state="visible", timeout=10000)
+    assert int(page.inner_text("#mag-legend-erasable")) == reached
+    assert int(page.inner_text("#mag-legend-not-erasable")) == made - reached
+    assert "eraser" in page.inner_text("#mag-legend-cells")
+    if made - reached:
+        page.wait_for_function("(n) => (%s)() > n + 50" % pixels, arg=before, timeout=10000)
+    _shot(page, "#magnetophoretic_editor", "editor-erasable.png")
+    page.click("#mag-colour-inject")
+    page.wait_for_selector("#mag-legend-erasable", state="detached", timeout=10000)
     # 4. slice with CuraEngine: the G-code comes back processed; print it
     started = time.time()
     # slicing shows CuraEngine's progress and the time so far, and Cancel stops it

@@ -382,3 +382,25 @@ def test_fork_map_splits_work_survives_failing_children_and_plans_alike():
     proc = subprocess.run([sys.executable, "-c", FORK_CHECK % {"root": root}], stdout=subprocess.PIPE,
                           stderr=subprocess.PIPE, text=True, timeout=300)
     assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr[-3000:]
+
+
+def test_the_shake_to_erase_mixture_is_weighed_out_at_its_own_ratio():
+    """`syringe.mixture: shake` weighs out the paper's 20:20:40:1 (thinner: the powder spreads
+    again when shaken) instead of 25:35:40:1, in the editor's figures as in a processed file's."""
+    from octoprint_magnetophoretic.engine import mixture
+    from octoprint_magnetophoretic.engine.estimate import figures
+
+    hold, shake = mixture.grams(10.0), mixture.grams(10.0, "shake")
+    assert hold["talc"] / hold["mineral_oil"] == pytest.approx(35 / 25)
+    assert shake["talc"] / shake["mineral_oil"] == pytest.approx(1.0)
+    assert shake["iron_powder"] / shake["dye"] == pytest.approx(40.0)
+    # a larger share of iron by weight: a ml of the thinner liquid weighs more
+    assert shake["total"] > hold["total"]
+    tops, volumes = [1.0, 1.0, 3.0], [50.0, 60.0, 70.0]
+    default = figures(tops, volumes, 0.2, Settings())
+    thin = figures(tops, volumes, 0.2, Settings.from_mapping({"syringe.mixture": "shake"}))
+    assert (default["mixture"], default["mixture_ratio"]) == ("hold", "25:35:40:1")
+    assert (thin["mixture"], thin["mixture_ratio"]) == ("shake", "20:20:40:1")
+    assert thin["mixture_g"]["talc"] == pytest.approx(thin["mixture_g"]["mineral_oil"], abs=0.15)
+    with pytest.raises(SettingsError):
+        Settings.from_mapping({"syringe.mixture": "water"})

@@ -73,10 +73,12 @@ def figures(tops, volumes_ul, layer_height, settings, xy=None):
     blocks = len(groups(tops, layer_height))
     cell_ml = float(sum(volumes_ul)) / 1000.0
     purge_ml = blocks * settings["syringe.purge_ul"] / 1000.0
+    liquid = settings["syringe.mixture"]
     # without the slicer's clock the purge scaled by idle time is not known: the full purge is its bound
     return {"blocks": blocks, "cell_ml": round(cell_ml, 2), "purge_ml": round(purge_ml, 2),
             "purge_at_most": settings["syringe.purge_mode"] != "fixed",
-            "mixture_g": {k: round(v, 1) for k, v in mixture.grams(cell_ml + purge_ml).items()},
+            "mixture_g": {k: round(v, 1) for k, v in mixture.grams(cell_ml + purge_ml, liquid).items()},
+            "mixture": liquid, "mixture_ratio": mixture.ratio_text(liquid),
             "added_time_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy), 1)}
 
 

@@ -55,7 +55,7 @@ def inject_file(gcode_path, design, settings, out_path, progress=None):
                               "refill": block.refill, "seconds": round(seconds, 1),
                               "purge_ul": round(block.purge_ul(settings), 2),
                               "phases": {k: round(v, 2) for k, v in phases.items()}})
-    grams = mixture.grams(plan.liquid_ul / 1000.0)
+    grams = mixture.grams(plan.liquid_ul / 1000.0, settings["syringe.mixture"])
     header = _encode(render_header(plan, design, settings, added, grams), scan.line_ending)
     report_progress(0.8)
     # the header is the first insert: in the output, it begins where it is inserted in the input
@@ -145,5 +145,6 @@ def _report(gcode_path, design, settings, scan, plan, blocks, added, grams):
             "refills": sum(1 for b in plan.blocks if b.refill),
             "added_time_s": round(added, 1),
             "mixture_g": {k: round(v, 3) for k, v in grams.items()},
+            "mixture_ratio": mixture.ratio_text(settings["syringe.mixture"]),
         },
     }

@@ -80,6 +80,10 @@ _ROWS = (
         "Smallest purge in 'idle' mode, however short the wait.")),
     Setting("syringe.purge_full_after_s", 900.0, "float", 1.0, 86400, "s", N_(
         "Wait after which 'idle' mode purges the full amount.")),
+    Setting("syringe.mixture", "hold", "choice", choices=("hold", "shake"), help=N_(
+        "The liquid to weigh out: 'hold', the paper's 25:35:40:1 (oil, talc, iron powder, dye), keeps a "
+        "picture; 'shake', 20:20:40:1, lets the powder spread again when the display is shaken (for cells "
+        "the eraser cannot reach from inside), but the picture fades within about 5 minutes.")),
     Setting("syringe.dwell_ms", 500, "int", 0, 60000, "ms", N_(
         "Pause after each injection so the pressure settles before the retraction.")),
     Setting("syringe.refill_command", "@pause", "choice", choices=("@pause", "M0", "M600"), help=N_(
@@ -210,6 +214,7 @@ LABELS = {
     "syringe.retract_speed": N_("Retraction flow"),
     "syringe.purge_ul": N_("Liquid purge"),
     "syringe.purge_mode": N_("Purge amount"),
+    "syringe.mixture": N_("Mixture"),
     "syringe.purge_min_ul": N_("Smallest purge"),
     "syringe.purge_full_after_s": N_("Full purge after"),
     "syringe.dwell_ms": N_("Dwell after injection"),
@@ -278,6 +283,8 @@ CHOICE_TEXT = {
                                "M600": N_("the printer's filament change")},
     "dump.source": {"design": N_("the tray printed with the design"), "fixed": N_("a fixed container")},
     "syringe.purge_mode": {"idle": N_("as long as the needle waited"), "fixed": N_("always the full purge (the paper's)")},
+    "syringe.mixture": {"hold": N_("25:35:40:1, keeps a picture (the paper's)"),
+                        "shake": N_("20:20:40:1, shake to erase (fades within 5 min)")},
     "planning.strategy": {"highest": N_("each cell at its highest layer (the paper's rule)"),
                           "fewest_stops": N_("as few stops as possible")},
     "machine.origin": {"lower_left": N_("front left corner"), "center": N_("centre of the bed")},

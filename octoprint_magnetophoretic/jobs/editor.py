@@ -26,7 +26,8 @@ from ..designs import proved
 MODEL_BYTES_PER_FACE = 200
 
 #: Share of the generation time each stage takes on the bunny (for the progress bar).
-STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("body", 0.85), ("writing", 0.92), ("check", 0.96))
+STAGES = (("load", 0.0), ("shell", 0.1), ("cells", 0.55), ("erasing", 0.8), ("body", 0.85), ("writing", 0.92),
+          ("check", 0.96))
 
 
 def b64(array, dtype):
@@ -175,6 +176,9 @@ def outlook(design, summary, layer_height, gauge, settings):
     shift = np.asarray(summary["shift"], dtype=float)
     cells, windows = [], {}
     min_fill = settings["planning.min_fill"]
+    erased = (design.parameters.get("erase") or {}).get("cells")
+    if erased is not None and len(erased) != len(design.cells):
+        erased = None
     for c, found in zip(design.cells, injection_windows([solids[c["id"]] for c in design.cells], layers, od, min_fill)):
         ok = isinstance(found, list)
         if ok:
@@ -182,6 +186,8 @@ def outlook(design, summary, layer_height, gauge, settings):
         cells.append({"id": c["id"], "status": "not_injectable" if not ok else
                       "adjusted" if c["id"] in adjusted else "ok", "volume": round(c["volume"], 2),
                       "reason": None if ok else found.reason})
+        if erased is not None:
+            cells[-1]["erase"] = erased[c["id"]]  # why the eraser cannot reach it, or None
     summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
     plans = {"highest": {cid: w[0] for cid, w in windows.items()}, "fewest_stops": fewest_stops(windows)}
     summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in plans.items()}
@@ -191,6 +197,8 @@ def outlook(design, summary, layer_height, gauge, settings):
         estimate([i.z for i in picks], [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks]),
         cells=len(cells), injectable=summary["injectable"], strategy=settings["planning.strategy"],
         counts={k: sum(1 for c in cells if c["status"] == k) for k in ("ok", "adjusted", "not_injectable")})
+    if erased is not None:
+        summary["figures"]["erasable"] = sum(1 for c in cells if c["erase"] is None)
     flat, counts = cell_triangles(design, solids, shift)
     return cells, flat, counts
 

@@ -17,6 +17,7 @@ $(function () {
             load: gettext("loading and repairing the model"),
             shell: gettext("offsetting the shell"),
             cellstage: gettext("placing the cells and resolving overlaps"),
+            erasing: gettext("checking the eraser's reach from inside"),
             body: gettext("subtracting the cells from the shell"),
             writing: gettext("writing the files"),
             check: gettext("checking injection points"),
@@ -136,8 +137,25 @@ $(function () {
                 format(gettext("Figures of the generated design {name} ({strategy})."), {name: src.name, strategy: src.strategy}) :
                 format(gettext("Estimates for the preview of {model} with these parameters (not generated yet)."), {model: src.name});
         });
+        /* the generated design's cells coloured by injection (status) or by the eraser's reach */
+        self.colourBy = ko.observable("inject");  // inject | erase
+        self.eraseStatus = ko.observableArray([]);  // per cell: erasable | not_erasable (none: not checked)
+        self.eraseCount = function (kind) {
+            return self.eraseStatus().filter(function (s) { return s === kind; }).length;
+        };
+        self.showDesignCells = function () {
+            if (!self.cellData || !self.view || !self.view.ready) return;
+            var byErase = self.colourBy() === "erase" && self.eraseStatus().length;
+            self.view.setCells(self.cellData.triangles, self.cellData.counts,
+                               byErase ? self.eraseStatus() : self.cellData.status);
+            self.viewMode("design");
+        };
+        self.colourBy.subscribe(function () { if (self.viewMode() === "design") self.showDesignCells(); });
         self.legendNote = ko.pureComputed(function () {
             var mode = self.viewMode();
+            if (mode === "design" && self.colourBy() === "erase") {
+                return gettext("reached by the eraser's magnet from inside, through the access opening, or not");
+            }
             if (mode === "design") return gettext("injectable with the needle at 0.2 mm layers or not");
             if (mode === "plan") return gettext("pick the stop with the slider in step 5");
             return "";
@@ -346,6 +364,7 @@ $(function () {
             self.figures(null);
             self.figuresSource(null);
             self.status([]);
+            self.eraseStatus([]);
             self.cellData = null;
             if (self.view && self.view.ready) {
                 self.view.clear("outlines");
@@ -438,14 +457,15 @@ $(function () {
                     self.status(status);
                     self.cellIds = r.cells.map(function (c) { return c.id; });
                     self.cellData = {triangles: decode(r.triangles, Float32Array), counts: r.counts, status: status};
+                    self.eraseStatus(r.cells.every(function (c) { return c.erase !== undefined; }) ?
+                        r.cells.map(function (c) { return c.erase === null ? "erasable" : "not_erasable"; }) : []);
                     if (r.summary.figures) {
                         self.figures(r.summary.figures);
                         self.figuresSource({kind: "design", name: r.design_id,
                                             strategy: self.strategyText(r.summary.figures.strategy)});
                     }
                     if (self.view && self.view.ready) {
-                        self.view.setCells(self.cellData.triangles, r.counts, status);
-                        self.viewMode("design");
+                        self.showDesignCells();
                         self.viewNote(self.msg("cells") + ": " + status.length);
                     }
                     self.refreshModels();
@@ -646,10 +666,7 @@ $(function () {
             self.view = new View(document.getElementById("mag-editor-view"));
             M.loadThree().done(function (THREE) {
                 self.view.init(THREE);
-                if (self.cellData) {
-                    self.view.setCells(self.cellData.triangles, self.cellData.counts, self.cellData.status);
-                    self.viewMode("design");
-                }
+                if (self.cellData) self.showDesignCells();
                 self.schedulePreview();
             }).fail(function () {
                 self.error(gettext("The 3D view could not be loaded."));

@@ -4,6 +4,8 @@
  */
 (function () {
     var COLOURS = {ok: 0x2e9b4f, adjusted: 0xe0a100, not_injectable: 0xd9342b, too_close: 0x9b3bd1,
+                   // the generated design coloured by the eraser's reach from inside
+                   erasable: 0x2e9b4f, not_erasable: 0xc2185b,
                    // the Draw step: what each cell will show after the magnet's drawing
                    dark: 0x222222, light: 0xe6e8eb, unreachable_dark: 0xd9342b, unreachable: 0xe0a100};
 
