@@ -44,6 +44,10 @@ class _Kept(NamedTuple):
     adjusted: bool
 
 
+#: Heights (mm) above the model's lowest point where the access opening's footprint is looked for.
+ACCESS_HEIGHTS = (0.3, 1.0, 2.0, 3.0, 4.0)
+
+
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
                 fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn"):
@@ -95,7 +99,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     del layer
     kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
-    wall, kept, opening = _with_access(shell, model, access, kept, why)
+    wall, kept, opening = _with_access(shell, model, access, kept, why, screen)
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
     model, shell.wall = None, None
     erased = None
@@ -217,13 +221,13 @@ def _spaced(candidates, spacing, min_wall, depth, injectable, why):
     return [_Kept(x.foot, x.axis, kept[i], i in shrunk) for i, x in enumerate(candidates) if i in kept], shrunk
 
 
-def _with_access(shell, model, access, kept, why):
+def _with_access(shell, model, access, kept, why, screen):
     """The wall with an opening of `access` mm through the base into the hollow, for the erasing
     magnet (none when 0 or where it does not fit), the cells it does not cut, and the opening
     ({"centre": (x, y), "radius", "z": (bottom, top)}, mm) or None."""
     wall, opening = shell.wall, None
     if access > 0:
-        hole = _access_hole(shell, model, access)
+        hole = _access_hole(shell, model, access, screen)
         if hole is not None:
             hole, opening = hole
             wall = wall - hole
@@ -276,28 +280,40 @@ def _warnings(shell, screen, why):
     return warnings
 
 
-def _access_hole(shell, model, diameter):
+def _access_hole(shell, model, diameter, screen):
     """A vertical cylinder from below the body into the model's inside, at the widest point of the
-    model's footprint, and its place (see `_with_access`); None when the model has no room for it."""
+    model's footprint, and its place (see `_with_access`); None when the model has no room for it.
+
+    The footprint is the model's section at the lowest of `ACCESS_HEIGHTS` that takes the whole
+    opening (else the widest of them): a scan's base is often uneven, so its first tenths of a
+    millimetre hold only scraps (the bunny's, 0.3 mm up, took a 3.7 mm opening; 3 mm up, 10 mm). The
+    cylinder reaches a screen and a millimetre above that section, into the hollow."""
     from .injection import inscribed_circle
     from .meshes import section_polygons
 
     m3 = _require_manifold()
     bb = model.bounding_box()
-    section = section_polygons(model, bb[2] + 0.3)
-    if section.is_empty:
+    best = None
+    for rise in ACCESS_HEIGHTS:
+        section = section_polygons(model, bb[2] + rise)
+        inner = section.buffer(-(shell.grid + 1.0)) if not section.is_empty else section  # clear of the screen
+        if inner.is_empty:
+            continue
+        centre, r = inscribed_circle(inner if inner.geom_type == "Polygon" else max(inner.geoms, key=lambda g: g.area),
+                                     0.05)
+        if best is None or r > best[2]:
+            best = (rise, centre, r)
+        if r >= diameter / 2.0:
+            break
+    if best is None:
         return None
-    inner = section.buffer(-(shell.grid + 1.0))  # stay clear of the screen
-    if inner.is_empty:
-        return None
-    (cx, cy), r = inscribed_circle(inner if inner.geom_type == "Polygon" else max(inner.geoms, key=lambda g: g.area),
-                                   0.05)
+    rise, (cx, cy), r = best
     r = min(diameter / 2.0, r)
     if r < 1.0:
         return None
-    low = shell.wall.bounding_box()[2] - 1.0
-    return (m3.Manifold.cylinder(bb[2] + 2.0 - low, r, r, 48).translate([cx, cy, low]),
-            {"centre": [float(cx), float(cy)], "radius": float(r), "z": [float(low), float(bb[2] + 2.0)]})
+    low, top = shell.wall.bounding_box()[2] - 1.0, bb[2] + rise + screen + 1.0
+    return (m3.Manifold.cylinder(top - low, r, r, 48).translate([cx, cy, low]),
+            {"centre": [float(cx), float(cy)], "radius": float(r), "z": [float(low), float(top)]})
 
 
 def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):

@@ -207,3 +207,19 @@ def test_cells_the_eraser_cannot_reach_are_warned_of_or_left_out(tmp_path):
     _, kept, dropped = make_design(mesh, unerasable="drop", **kw)
     assert len(kept) == info["erase"]["erasable"] and dropped["erase"]["cells"] == [None] * len(kept)
     assert dropped["dropped_why"]["not erasable"] == len(cells) - len(kept)
+
+
+def test_a_round_bottom_gets_its_whole_access_opening_into_the_hollow():
+    """A ball touches the bed at a point: its first tenth of a millimetre holds no room for an
+    opening, so the opening's footprint is looked for higher up; it still leads into the hollow
+    (the eraser on a straight stick reaches the cells on top through it)."""
+    from geometry.erase import Eraser
+
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=15.0)
+    ball.apply_translation([0, 0, 15.0])
+    _, cells, info = make_design(ball, shape="hexagon", size=4.0, gap=1.0, depth=3.0, screen=0.6, grid=1.0,
+                                 access=10.0, eraser=Eraser())
+    opening = info["opening"]
+    assert opening is not None and opening["radius"] == pytest.approx(5.0)
+    top = [a is None for (_, c, _), a in zip(cells, info["erase"]["cells"]) if c.bounds[0][2] > 25.0]
+    assert top and all(top)
