@@ -54,7 +54,7 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     from scipy.spatial import cKDTree
 
     from .sdf import SignedDistance
-    from .shell import banded_distance
+    from .shell import deeper_than
 
     feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
     axes = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
@@ -73,13 +73,12 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
     pts = np.stack(np.meshgrid(*axes_pts, indexing="ij"), axis=-1).reshape(-1, 3)
     clear = max(r, eraser.stick_diameter / 2.0)
-    # exact only near the surface: deeper than the magnet needs is all it must know elsewhere
-    depth_in, _ = banded_distance(surface or SignedDistance(mesh), axes_pts, screen + clear + 2.0 * h)
+    roomy = deeper_than(surface or SignedDistance(mesh), axes_pts, screen + clear)
     radius = float(opening["radius"])
     # in the opening the magnet is free up to a radius above its top (which lies in the hollow)
     column = (np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) <= radius - clear).reshape(tuple(counts)) \
         & (axes_pts[2] <= float(opening["z"][1]) + clear)[None, None, :]
-    free = (depth_in >= screen + clear) | column  # where the magnet (and the stick behind it) fits
+    free = roomy | column  # where the magnet (and the stick behind it) fits
     backs = feet - axes * screen
     ids = np.flatnonzero(free.ravel())
     tree = cKDTree(pts[ids])
@@ -116,7 +115,9 @@ def _straight(pts, places, back, free, lo, h, centre, radius, bottom, length):
     targets = pts[places]
     seg = targets[:, None, :] - entries[None, :, :]
     inside_len = np.linalg.norm(seg, axis=2)  # the stick's length counts from the body's underside
-    steps = int(np.ceil(np.linalg.norm(seg, axis=2).max() / (0.5 * h))) + 1
+    # (one sample per node: the free space is eroded by the magnet's radius, so what blocks it is
+    # at least a magnet thick)
+    steps = int(np.ceil(np.linalg.norm(seg, axis=2).max() / h)) + 1
     t = np.linspace(0.0, 1.0, steps)
     samples = entries[None, :, None, :] + seg[:, :, None, :] * t[None, None, :, None]
     idx = np.clip(np.rint((samples - lo) / h).astype(np.int64), 0, np.array(free.shape) - 1)

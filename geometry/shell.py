@@ -76,6 +76,25 @@ def banded_distance(sd, axes, band, inner_band=None):
     and `inner_band` inside (default: the same), +-band beyond; and how many nodes lie inside two
     parts of the model at once (its surface passes through itself). Sides from winding numbers.
     `sd`: the model's SignedDistance."""
+    shape, pts, inside, overlap = _sides(sd, axes)
+    return _band_sdf(sd, pts, shape, inside, band, inner_band).reshape(shape).astype(np.float32), overlap
+
+
+def deeper_than(sd, axes, depth):
+    """(shape) bool: the nodes of the lattice with coordinates `axes` that lie inside the model
+    more than `depth` mm from its surface. Exact distances only where the cheap estimate
+    (`_approx_distance`) cannot tell, within a node and a half of `depth`."""
+    shape, pts, inside, _ = _sides(sd, axes)
+    h = float(axes[2][1] - axes[2][0])
+    approx = _approx_distance(sd, pts[0], h, shape)
+    out = inside & (approx > depth)
+    unsure = np.flatnonzero(inside & (np.abs(approx - depth) <= 1.5 * h))
+    out[unsure] = sd.unsigned(pts[unsure]) > depth
+    return out.reshape(shape)
+
+
+def _sides(sd, axes):
+    """(shape, (n, 3) nodes, (n,) inside, nodes inside two parts) of the lattice on `axes`."""
     shape = tuple(len(a) for a in axes)
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     winding, unsure = grid_winding(sd.v, sd.f, *axes)
@@ -84,7 +103,18 @@ def banded_distance(sd, axes, band, inner_band=None):
     unsure = np.broadcast_to(unsure[:, :, None], shape).ravel()
     if unsure.any():  # a ray through an edge: these columns take the closest face's side
         inside[unsure] = sd(pts[unsure]) > 0
-    return _band_sdf(sd, pts, shape, inside, band, inner_band).reshape(shape).astype(np.float32), overlap
+    return shape, pts, inside, overlap
+
+
+def _approx_distance(sd, origin, h, shape):
+    """(n,) about how far (mm) each lattice node (spacing `h`, first node `origin`) lies from the
+    surface: a Euclidean distance transform of the nodes that hold surface samples (within a node
+    of the truth)."""
+    marks = np.zeros(shape, dtype=bool)
+    idx = np.round((sd.samples - origin) / h).astype(np.int64)
+    ok = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
+    marks[tuple(idx[ok].T)] = True
+    return (ndimage.distance_transform_edt(~marks) * h).ravel()
 
 
 def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
@@ -92,19 +122,13 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     same); elsewhere only the side, as +-band. The side of each point is `inside` ((n,) bool, from
     winding numbers: right where parts of the model overlap), the distance the exact one.
 
-    Which points are near comes from a Euclidean distance transform of the grid nodes that hold
-    surface samples (cheap, within a node of the truth). Near points get exact distances from the
+    Which points are near comes from `_approx_distance`. Near points get exact distances from the
     closest-point search; farther outside ones, out to `band`, exact distances to the closest faces
     of the nearest near points (the offsets inside the model go no deeper than `inner_band`).
     """
     inner_band = band if inner_band is None else min(inner_band, band)
-    origin = pts[0]
     h = float(np.max(np.abs(pts[1] - pts[0])))  # the last axis varies fastest: its step is the spacing
-    marks = np.zeros(shape, dtype=bool)
-    idx = np.round((sd.samples - origin) / h).astype(np.int64)
-    ok = np.all((idx >= 0) & (idx < np.array(shape)), axis=1)
-    marks[tuple(idx[ok].T)] = True
-    approx = (ndimage.distance_transform_edt(~marks) * h).ravel()
+    approx = _approx_distance(sd, pts[0], h, shape)
     core = approx <= inner_band + 1.5 * h
     side = np.where(inside, 1.0, -1.0)
     out = side * band
