@@ -23,3 +23,23 @@ def test_the_bunny_from_prusaslicer_fills_every_injectable_cell(bunny, bunny_pru
     assert totals["cells_injected"] >= 0.95 * totals["cells"] and totals["blocks"] > 10
     fills = [c["fill"] for c in report["cells"]]
     assert min(fills) >= 0.8 - 1e-6
+
+
+def test_the_bunny_s_ears_leave_no_room_for_the_eraser(bunny):
+    """The paper's named limit of erasing from inside: where the space behind a cell is smaller than
+    the 3 mm magnet. On the 60 mm bunny that is mostly its ears (the top of the body; a few more
+    lie in the thin rim of its base); the design records
+    each cell's answer, and the straight stick reaches fewer cells than there is room behind."""
+    from geometry import erase
+    from geometry.bundle import load_design
+
+    design = load_design(bunny)
+    answers = design.parameters["erase"]["cells"]
+    assert len(answers) == len(design.cells)
+    top = design.body_bounds[1][2]
+    no_room = [c["centre"][2] for c, a in zip(design.cells, answers) if a == erase.NO_ROOM]
+    assert len(no_room) >= 5 and sum(z > top - 25.0 for z in no_room) >= 0.6 * len(no_room)
+    low = [a for c, a in zip(design.cells, answers) if c["centre"][2] < top / 2.0]
+    assert sum(a == erase.NO_ROOM for a in low) <= 0.1 * len(low)
+    reached = design.parameters["erase"]["erasable"]
+    assert 0 < reached == sum(a is None for a in answers) < len(answers) - len(no_room)
