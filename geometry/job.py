@@ -47,14 +47,20 @@ PARAMETERS = (
     Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)",
           label=N_("Access opening"), hint=N_("Opening through the base for the erasing magnet (0: none)")),
     Param("eraser", 3.0, 1.0, 20.0, 0.5, "mm", "diameter of the erasing magnet, whose reach from inside is checked "
-          "(0: no check)", off=0.0),
+          "(0: no check)", off=0.0, label=N_("Eraser magnet"),
+          hint=N_("Diameter of the magnet that erases from inside, through the access opening; the design says "
+                  "which cells it reaches (0: no check)")),
     Param("stick", "straight", choices=("straight", "flexible"),
-          help="the eraser's stick: straight (from below the opening, in a line) or flexible (any way the magnet fits)"),
-    Param("stick_length", 150.0, 10.0, 1000.0, 5.0, "mm", "length of the eraser's stick, from the body's underside"),
+          help="the eraser's stick: straight (from below the opening, in a line) or flexible (any way the magnet fits)",
+          label=N_("Eraser stick"), hint=N_("Straight: in a line through the access opening; flexible: any way the "
+                                            "magnet fits")),
+    Param("stick_length", 150.0, 10.0, 1000.0, 5.0, "mm", "length of the eraser's stick, from the body's underside",
+          label=N_("Stick length"), hint=N_("From the body's underside to the magnet")),
     Param("stick_diameter", 3.0, 0.5, 20.0, 0.5, "mm", "thickness of the eraser's stick"),
     Param("erase_reach", 1.0, 0.0, 5.0, 0.1, "mm", "how close the magnet must come to a cell's inner screen to erase it"),
     Param("unerasable", "warn", choices=("warn", "drop"),
-          help="cells the eraser cannot reach from inside: kept with a warning, or left out"),
+          help="cells the eraser cannot reach from inside: kept with a warning, or left out",
+          label=N_("Cells out of the eraser's reach"), hint=N_("Kept with a warning, or left out of the design")),
     Param("region", "all", choices=("all",) + tuple(DIRECTIONS), kind="direction",
           help="cells everywhere or on surfaces facing one way",
           label=N_("Region"), hint=N_("Cells everywhere, or only on surfaces facing one way")),
@@ -79,7 +85,8 @@ CHOICE_TEXT = {
     "hexagon": N_("hexagon"), "square": N_("square"), "circle": N_("circle"), "z": N_("Z is up"),
     "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
     "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
-    "+z": N_("facing up"), "-z": N_("facing down"),
+    "+z": N_("facing up"), "-z": N_("facing down"), "straight": N_("straight"), "flexible": N_("flexible"),
+    "warn": N_("kept, with a warning"), "drop": N_("left out"),
 }
 #: The parameters the editor shows, in its order (those with a label).
 SHOWN = tuple(p.key for p in PARAMETERS if p.label)

@@ -43,7 +43,7 @@
                 var f = self.makeField(byKey[key], {id: "mag-param-", slider: "mag-slider-", group: "mag-field-"},
                                        choiceText);
                 if (key === "fine_region") f.value("+z");
-                if (key === "fine_size") f.lo(0);
+                if (key === "fine_size" || key === "eraser") f.lo(0);  // (0: off)
                 f.initial = f.value();
                 return f;
             });
