@@ -288,6 +288,8 @@ def _access_hole(shell, model, diameter, screen):
     opening (else the widest of them): a scan's base is often uneven, so its first tenths of a
     millimetre hold only scraps (the bunny's, 0.3 mm up, took a 3.7 mm opening; 3 mm up, 10 mm). The
     cylinder reaches a screen and a millimetre above that section, into the hollow."""
+    from shapely.geometry import Point
+
     from .injection import inscribed_circle
     from .meshes import section_polygons
 
@@ -301,6 +303,10 @@ def _access_hole(shell, model, diameter, screen):
             continue
         centre, r = inscribed_circle(inner if inner.geom_type == "Polygon" else max(inner.geoms, key=lambda g: g.area),
                                      0.05)
+        # the opening ends inside the model, a screen below its top there (never through a thin base)
+        above = section_polygons(model, bb[2] + rise + 2.0 * screen + 1.0)
+        if above.is_empty or not above.contains(Point(centre).buffer(min(r, diameter / 2.0))):
+            continue
         if best is None or r > best[2]:
             best = (rise, centre, r)
         if r >= diameter / 2.0:

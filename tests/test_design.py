@@ -223,3 +223,16 @@ def test_a_round_bottom_gets_its_whole_access_opening_into_the_hollow():
     assert opening is not None and opening["radius"] == pytest.approx(5.0)
     top = [a is None for (_, c, _), a in zip(cells, info["erase"]["cells"]) if c.bounds[0][2] > 25.0]
     assert top and all(top)
+
+
+def test_the_access_opening_never_pierces_a_thin_base():
+    """A 2 mm plate: the opening would reach through the plate's top (it did: 2 mm up from the
+    bottom); the design leaves it out rather than cut a hole through the display."""
+    plate = trimesh.creation.box((40.0, 40.0, 2.0))
+    plate.apply_translation([0, 0, 1.0])
+    _, _, info = make_design(plate, shape="square", size=4.0, gap=1.0, depth=2.0, screen=0.6, grid=1.0, access=10.0)
+    assert info["opening"] is None
+    thick = trimesh.creation.box((40.0, 40.0, 8.0))
+    thick.apply_translation([0, 0, 4.0])
+    _, _, info = make_design(thick, shape="square", size=4.0, gap=1.0, depth=2.0, screen=0.6, grid=1.0, access=10.0)
+    assert info["opening"] is not None and info["opening"]["radius"] == pytest.approx(5.0)
