@@ -86,7 +86,8 @@ def run(name, up, size, baseline=False):
 
     cpu = time.process_time()
     marks = [("start", time.perf_counter())]
-    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "body": "body boolean+tray"}
+    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "erasing": "erasability",
+             "body": "body boolean+tray"}
     peaks = StagePeaks()
 
     def say(stage):
@@ -95,8 +96,15 @@ def run(name, up, size, baseline=False):
 
     mesh, _ = load_model(os.path.join(MODELS, name), size=size, up=up)
     say("shell")
+    import inspect
+
+    extra = {}
+    if "eraser" in inspect.signature(make_design).parameters:  # the erasability check, as the CLI runs it
+        from geometry.erase import Eraser
+
+        extra = {"eraser": Eraser()}
     body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
-                                    progress=lambda stage: None if stage == "shell" else say(stage))
+                                    progress=lambda stage: None if stage == "shell" else say(stage), **extra)
     say("end")
     cpu = time.process_time() - cpu
     stage_peaks = peaks.stop()
@@ -122,6 +130,9 @@ def run(name, up, size, baseline=False):
                                                        info["shell"]["screens"]["inner"]))
     print("%18s volume check %.2g mm3; body %d triangles, %.1f MB STL"
           % ("", info["checks"]["volume_error_mm3"], len(body.faces), len(stl.getvalue()) / 1e6))
+    if info.get("erase"):
+        print("%18s erasable from inside by a straight stick with a 3 mm magnet: %d of %d cells"
+              % ("", info["erase"]["erasable"], len(cells)))
     if baseline:
         sliced = slice_seconds(body)
         if sliced:

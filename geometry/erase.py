@@ -54,7 +54,7 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     from scipy.spatial import cKDTree
 
     from .sdf import SignedDistance
-    from .shell import deeper_than
+    from .shell import Nodes, deeper_than
 
     feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
     axes = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
@@ -71,13 +71,13 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     lo[:2] = centre - h * np.ceil((centre - lo[:2]) / h)  # a lattice column on the opening's axis
     counts = np.ceil((np.asarray(mesh.bounds[1]) + 2.0 * h - lo) / h).astype(int) + 1
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
-    pts = np.stack(np.meshgrid(*axes_pts, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = Nodes(axes_pts)
     clear = max(r, eraser.stick_diameter / 2.0)
     roomy = deeper_than(surface or SignedDistance(mesh), axes_pts, screen + clear)
     radius = float(opening["radius"])
     # in the opening the magnet is free up to a radius above its top (which lies in the hollow)
-    column = (np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) <= radius - clear).reshape(tuple(counts)) \
-        & (axes_pts[2] <= float(opening["z"][1]) + clear)[None, None, :]
+    across = np.hypot(axes_pts[0][:, None] - centre[0], axes_pts[1][None, :] - centre[1])
+    column = (across <= radius - clear)[:, :, None] & (axes_pts[2] <= float(opening["z"][1]) + clear)[None, None, :]
     free = roomy | column  # where the magnet (and the stick behind it) fits
     backs = feet - axes * screen
     ids = np.flatnonzero(free.ravel())

@@ -85,18 +85,39 @@ def deeper_than(sd, axes, depth):
     more than `depth` mm from its surface. Exact distances only where the cheap estimate
     (`_approx_distance`) cannot tell, within a node and a half of `depth`."""
     shape, pts, inside, _ = _sides(sd, axes)
-    h = float(axes[2][1] - axes[2][0])
-    approx = _approx_distance(sd, pts[0], h, shape)
+    approx = _approx_distance(sd, pts.origin, pts.h, shape)
+    h = pts.h
     out = inside & (approx > depth)
     unsure = np.flatnonzero(inside & (np.abs(approx - depth) <= 1.5 * h))
     out[unsure] = sd.unsigned(pts[unsure]) > depth
     return out.reshape(shape)
 
 
+class Nodes:
+    """The coordinates (mm) of a lattice's nodes (the lattice on `axes`, in C order), computed for
+    the nodes asked: `nodes[mask or flat indices]` -> (k, 3). (A full array of them was 8-13 MB per
+    lattice, and three times that while it was made.)"""
+
+    def __init__(self, axes):
+        self.axes = [np.asarray(a, dtype=np.float64) for a in axes]
+        self.shape = tuple(len(a) for a in self.axes)
+        self.origin = np.array([a[0] for a in self.axes])
+        self.h = float(self.axes[2][1] - self.axes[2][0])
+
+    def __len__(self):
+        return int(np.prod(self.shape))
+
+    def __getitem__(self, which):
+        which = np.asarray(which)
+        idx = np.flatnonzero(which) if which.dtype == bool else which.reshape(-1)
+        i, j, k = np.unravel_index(idx, self.shape)
+        return np.column_stack([self.axes[0][i], self.axes[1][j], self.axes[2][k]])
+
+
 def _sides(sd, axes):
-    """(shape, (n, 3) nodes, (n,) inside, nodes inside two parts) of the lattice on `axes`."""
-    shape = tuple(len(a) for a in axes)
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    """(shape, `Nodes`, (n,) inside, nodes inside two parts) of the lattice on `axes`."""
+    pts = Nodes(axes)
+    shape = pts.shape
     winding, unsure = grid_winding(sd.v, sd.f, *axes)
     overlap = int(np.count_nonzero((winding > 1) & ~unsure[:, :, None]))
     inside = (winding > 0).ravel()
@@ -118,6 +139,7 @@ def _approx_distance(sd, origin, h, shape):
 
 
 def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
+    # (pts: the lattice's `Nodes`)
     """Signed distance within `band` of the surface outside and `inner_band` inside (default: the
     same); elsewhere only the side, as +-band. The side of each point is `inside` ((n,) bool, from
     winding numbers: right where parts of the model overlap), the distance the exact one.
@@ -127,8 +149,8 @@ def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
     of the nearest near points (the offsets inside the model go no deeper than `inner_band`).
     """
     inner_band = band if inner_band is None else min(inner_band, band)
-    h = float(np.max(np.abs(pts[1] - pts[0])))  # the last axis varies fastest: its step is the spacing
-    approx = _approx_distance(sd, pts[0], h, shape)
+    h = pts.h
+    approx = _approx_distance(sd, pts.origin, h, shape)
     core = approx <= inner_band + 1.5 * h
     side = np.where(inside, 1.0, -1.0)
     out = side * band

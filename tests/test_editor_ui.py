@@ -173,7 +173,7 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     assert "eraser" in page.inner_text("#mag-legend-cells")
     if made - reached:
         page.wait_for_function("(n) => (%s)() > n + 50" % pixels, arg=before, timeout=10000)
-    _shot(page, "#magnetophoretic_editor", "editor-erasable.png")
+    _shot(page, "#mag-workspace-top", "editor-erasable.png")
     page.click("#mag-colour-inject")
     page.wait_for_selector("#mag-legend-erasable", state="detached", timeout=10000)
     # 4. slice with CuraEngine: the G-code comes back processed; print it
