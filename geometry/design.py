@@ -12,7 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import cells as cellgeom
-from .meshes import _require_manifold, parts, to_manifold, to_trimesh
+from .meshes import _require_manifold, part_boxes, parts, to_manifold, to_trimesh
 from .placement import _frame, place_cells
 from .sdf import SignedDistance
 from .shell import make_shell
@@ -357,10 +357,10 @@ def _cells(placed, depth, layer):
     union = m3.Manifold.batch_boolean(hulls, m3.OpType.Add)
     # a hull that touches no other is a part of the union of its own, with its own box and volume
     alone = np.zeros(len(hulls), dtype=bool)
-    for part in parts(union):
+    for box, volume in zip(*part_boxes(union)):
         # (to within float32, in which the union's vertices come back)
-        match = np.nonzero(np.all(np.abs(boxes - np.array(part.bounding_box())) < 1e-3, axis=1))[0]
-        if len(match) == 1 and abs(part.volume() - hulls[match[0]].volume()) < 1e-4 * part.volume():
+        match = np.nonzero(np.all(np.abs(boxes - box) < 1e-3, axis=1))[0]
+        if len(match) == 1 and abs(volume - hulls[match[0]].volume()) < 1e-4 * volume:
             alone[match[0]] = True
     pieces = {}
     if alone.any():

@@ -154,6 +154,42 @@ def section_polygons(solid, z):
     return result
 
 
+def _components(solid):
+    """(verts (n, 3) float32, tris (m, 3), component count, face labels (m,)) of a Manifold's
+    connected surfaces (vertices split for properties merged)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    mesh = solid.to_mesh()
+    verts = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3]
+    tris = np.asarray(mesh.tri_verts, dtype=np.int64)
+    if not len(tris):
+        return verts, tris, 0, np.zeros(0, dtype=np.int64)
+    canon = np.arange(len(verts))
+    canon[np.asarray(mesh.merge_from_vert, dtype=np.int64)] = np.asarray(mesh.merge_to_vert, dtype=np.int64)
+    tris = canon[tris]
+    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
+    count, label = connected_components(graph, directed=False)
+    return verts, tris, count, label[tris[:, 0]]
+
+
+def part_boxes(solid):
+    """((k, 6) bounding boxes (min xyz, max xyz), (k,) volumes) of the connected surfaces of a
+    Manifold, as `parts` would give them, without making a Manifold of each."""
+    verts, tris, count, face_label = _components(solid)
+    used = np.unique(face_label)
+    tri = verts[tris].astype(np.float64)
+    volume = np.bincount(face_label, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
+                         minlength=count)[used]
+    lo = np.full((count, 3), np.inf)
+    hi = np.full((count, 3), -np.inf)
+    for k in range(3):
+        np.minimum.at(lo, face_label, tri[:, k])
+        np.maximum.at(hi, face_label, tri[:, k])
+    return np.hstack([lo[used], hi[used]]), volume
+
+
 def parts(solid):
     """The connected surfaces of a manifold3d.Manifold, each a Manifold; a void's surface comes
     back on its own, with negative volume.
@@ -162,22 +198,10 @@ def parts(solid):
     solid around it), in time linear in the triangles (decompose took seconds for a few hundred
     cells clipped together); one meaning whatever manifold3d is installed."""
     m3 = _require_manifold()
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    mesh = solid.to_mesh()
-    verts = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3]
-    tris = np.asarray(mesh.tri_verts, dtype=np.int64)
+    # (vertices split for properties are one point: merged before finding the parts)
+    verts, tris, count, face_label = _components(solid)
     if not len(tris):
         return []
-    # vertices split for properties are one point: merge them before finding the parts
-    canon = np.arange(len(verts))
-    canon[np.asarray(mesh.merge_from_vert, dtype=np.int64)] = np.asarray(mesh.merge_to_vert, dtype=np.int64)
-    tris = canon[tris]
-    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]]])
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
-    count, label = connected_components(graph, directed=False)
-    face_label = label[tris[:, 0]]
     order = np.argsort(face_label, kind="stable")
     bounds = np.searchsorted(face_label[order], np.arange(count + 1))
     out = []
