@@ -42,6 +42,8 @@ setup(
         "networkx>=2.8,<4",
         # pictures for the magnet to draw (PNG, JPEG, ...)
         "Pillow>=9.5,<14",
+        # own cell outlines from SVG files (pure Python: viewBox, units, transforms, arcs and curves)
+        "svgelements>=1.9.6,<2",
     ],
     extras_require={
         # the plugin itself; the engine and the CLI run without it

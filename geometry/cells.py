@@ -1,11 +1,14 @@
 """Cell cross-sections and the paper's bounds on cell geometry.
 
-Sizes, mm: a circle's diameter, a square's side, a regular hexagon's width across corners.
-The *opening* of a cell is the diameter of the largest circle inside its cross-section.
+Sizes, mm: a circle's diameter, a square's side, a regular hexagon's width across corners, an own
+outline's (`Outline`) smallest enclosing circle's diameter. The *opening* of a cell is the diameter
+of the largest circle inside its cross-section.
 """
 
 import math
+from dataclasses import dataclass, field
 
+import numpy as np
 import shapely
 
 from . import needle
@@ -25,8 +28,62 @@ class CellBoundsError(ValueError):
     """Cell parameters outside what the paper found printable."""
 
 
+#: Most corners an own outline may have (after its curves are flattened).
+MAX_OUTLINE_POINTS = 2000
+
+
+@dataclass(frozen=True)
+class Outline:
+    """An own cell cross-section (a houndstooth, a star): a simple polygon of unit size, its
+    smallest enclosing circle of diameter 1 centred on the origin, counter-clockwise. It stands in
+    for a shape's name wherever one is taken; `size` then is that circle's diameter in mm."""
+    points: tuple                      # ((x, y), ...), unit size
+    opening_per_size: float = field(default=0.0, compare=False)  # inscribed diameter at size 1
+
+    @classmethod
+    def from_points(cls, points, name="the outline"):
+        """The Outline of (k, 2) points (any scale and place, either winding), or CellBoundsError
+        saying why they are no cell outline (too few or too many corners, crossing itself, no area)."""
+        from shapely.geometry.polygon import orient
+        from shapely.validation import explain_validity
+
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
+            raise CellBoundsError("%s must be a list of finite (x, y) points" % name)
+        if len(pts) > 1 and np.allclose(pts[0], pts[-1]):
+            pts = pts[:-1]
+        if not 3 <= len(pts) <= MAX_OUTLINE_POINTS:
+            raise CellBoundsError("%s has %d corners: an outline takes 3 to %d" % (name, len(pts), MAX_OUTLINE_POINTS))
+        poly = shapely.Polygon(pts)
+        if not poly.is_valid:
+            raise CellBoundsError("%s is not a simple outline (%s): draw it without crossing itself"
+                                  % (name, explain_validity(poly)))
+        if poly.area <= 0:
+            raise CellBoundsError("%s encloses no area" % name)
+        circle = shapely.minimum_bounding_circle(poly)
+        centre = np.asarray(circle.centroid.coords[0])
+        radius = shapely.minimum_bounding_radius(poly)
+        unit = orient(shapely.Polygon((pts - centre) / (2.0 * radius)), 1.0)
+        coords = tuple((round(float(x), 6), round(float(y), 6)) for x, y in np.asarray(unit.exterior.coords)[:-1])
+        from .injection import inscribed_circle
+
+        return cls(coords, 2.0 * inscribed_circle(shapely.Polygon(coords), 0.002)[1])
+
+    def polygon(self, size, centre=(0.0, 0.0), angle=0.0):
+        """shapely Polygon at `size` mm, centred at `centre`, rotated by `angle` (radians)."""
+        pts = np.asarray(self.points) * float(size)
+        c, s = math.cos(angle), math.sin(angle)
+        pts = pts @ np.array([[c, s], [-s, c]]) + np.asarray(centre, dtype=np.float64)
+        return shapely.Polygon(pts)
+
+    def __str__(self):
+        return "custom outline"
+
+
 def opening(shape, size):
     """Inscribed diameter (mm) of a cell cross-section of `shape` and `size` (mm)."""
+    if isinstance(shape, Outline):
+        return shape.opening_per_size * float(size)
     if shape == "circle" or shape == "square":
         return float(size)
     if shape == "hexagon":
@@ -36,6 +93,8 @@ def opening(shape, size):
 
 def outline(shape, size, centre=(0.0, 0.0), angle=0.0, segments=48):
     """shapely Polygon of the cross-section, centred at `centre`, rotated by `angle` (radians)."""
+    if isinstance(shape, Outline):
+        return shape.polygon(size, centre, angle)
     cx, cy = centre
     if shape == "circle":
         r = size / 2.0

@@ -329,10 +329,23 @@ def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):
     m3 = _require_manifold()
     outline = np.asarray(cellgeom.outline(shape, size, (0.0, 0.0), segments=24).exterior.coords)[:-1]
     u, v = _frame(n) if u is None else (u, np.cross(n, u))
+    if isinstance(shape, cellgeom.Outline):
+        return _prism(m3, outline, c, n, u, v, depth, outer_scale)
     ring = outline[:, :1] * u + outline[:, 1:2] * v
     outer = c + n * (depth + 0.5) + ring * outer_scale
     inner = c - n * 0.5 + ring * TAPER
     return m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
+
+
+def _prism(m3, outline, c, n, u, v, depth, outer_scale):
+    """`_hull` for an own outline, which may be concave (a star, a houndstooth): its cross-section
+    extruded along `n` from 0.5 mm inside M (at TAPER) to 0.5 mm past M' (at `outer_scale`)."""
+    section = m3.CrossSection([(outline * TAPER).tolist()])
+    height = depth + 1.0
+    prism = m3.Manifold.extrude(section, height, scale_top=(outer_scale / TAPER, outer_scale / TAPER))
+    base = c - n * 0.5
+    frame = np.column_stack([u, v, n, base])  # local x, y, z -> u, v, n; the origin onto `base`
+    return prism.transform(frame.astype(np.float64))
 
 
 def _clip(hull, solid):

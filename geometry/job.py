@@ -30,6 +30,9 @@ PARAMETERS = (
     Param("rotate", None, kind="vector", unit="°", help="rotation about X, Y, Z"),
     Param("shape", "hexagon", choices=cellgeom.SHAPES, help="cross-section of the cells",
           label=N_("Cell shape"), hint=N_("Cross-section of the cells")),
+    Param("outline", None, kind="outline",
+          help="an own cell cross-section in place of the shape: its points (the command line reads them from an "
+               "SVG file, --outline), scaled so the cell size is its smallest enclosing circle's diameter"),
     Param("layout", "spread", choices=("spread", "grid"),
           help="an even spread over the whole model, or a lattice whose rows follow the surface",
           label=N_("Layout"), hint=N_("An even spread over the whole model, or a lattice whose rows follow the "
@@ -112,7 +115,7 @@ def check_parameters(raw, needle_gauge=14):
     if unknown:
         raise cellgeom.CellBoundsError("unknown design parameter %s" % ", ".join(map(repr, unknown)))
     out = {p.key: _value(p, raw.get(p.key, p.default)) for p in PARAMETERS}
-    cellgeom.check_bounds(out["shape"], out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
+    cellgeom.check_bounds(shape_of(out), out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
     if out["fine_size"]:
         if out["fine_region"] is None and out["fine_box"] is None:
             raise cellgeom.CellBoundsError("fine_size needs a fine region: fine_region (a direction) or fine_box")
@@ -125,6 +128,11 @@ def check_parameters(raw, needle_gauge=14):
         raise cellgeom.CellBoundsError("a fine region (fine_region / fine_box) needs fine_size (--fine-size)")
     out["needle_gauge"] = int(needle_gauge)
     return out
+
+
+def shape_of(params):
+    """The cells' cross-section the checked `params` ask for: a shape's name, or a cells.Outline."""
+    return cellgeom.Outline.from_points(params["outline"]) if params.get("outline") else params["shape"]
 
 
 def _value(p, value):
@@ -167,7 +175,7 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
     from .design import make_design
 
     region, fine = selections(params)
-    body, cells, info = make_design(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"],
+    body, cells, info = make_design(mesh, shape=shape_of(params), size=params["cell_size"], gap=params["gap"],
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,

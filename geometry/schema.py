@@ -63,6 +63,8 @@ def coerce(field, value, error=ValueError):
         raise error("%s must be one of %s, not %s" % (field.key, names, _shown(value)))
     if kind in ("vector", "box", "direction"):
         return _vector(field, value, error)
+    if kind == "outline":
+        return _outline(field, value, error)
     try:
         value = _primitive(kind, value)
     except (TypeError, ValueError):
@@ -135,6 +137,24 @@ def _primitive(kind, value):
     if not math.isfinite(value):
         raise ValueError(value)
     return value
+
+
+def _outline(field, value, error):
+    """An own cell outline's points (cells.Outline.from_points checks them), or None."""
+    if value is None:
+        return None
+    from .cells import MAX_OUTLINE_POINTS, Outline
+
+    if not isinstance(value, (list, tuple)) or len(value) > MAX_OUTLINE_POINTS + 1:
+        raise error("%s must be a list of at most %d (x, y) points" % (field.key, MAX_OUTLINE_POINTS))
+    try:
+        pts = [(float(x), float(y)) for x, y in value]
+    except (TypeError, ValueError):
+        raise error("%s must be a list of (x, y) points, not %s" % (field.key, _shown(value))) from None
+    try:
+        return Outline.from_points(pts, field.key).points
+    except ValueError as exc:
+        raise error(str(exc)) from None
 
 
 def _vector(field, value, error):

@@ -58,6 +58,9 @@ def main(argv=None):
     for flag, key in DESIGN_OPTIONS:
         # (the eraser check is on unless --eraser 0 turns it off)
         _option(p, flag, key, *(("schema",) if key != "eraser" else (_field(key).default,)))
+    p.add_argument("--outline", metavar="FILE.svg",
+                   help="an own cell cross-section from an SVG file (its first closed shape) in place of --shape; "
+                        "--cell-size is then its enclosing circle's diameter (samples/outlines: star, houndstooth)")
     p.add_argument("--stick", metavar="straight|flexible[:LENGTH]", default="straight",
                    help="the eraser's stick: straight (in a line from below the opening) or flexible, and its "
                         "length in mm (default %g)" % _field("stick_length").default)
@@ -227,6 +230,11 @@ def _design(args):
         raw[key] = field.off if value is None and field.off != "never" else value
     raw["region"] = raw["region"] or "all"
     raw["dump_tray"] = not args.no_dump_tray
+    if args.outline:
+        from geometry.outline import read_svg
+
+        with open(args.outline, "rb") as handle:
+            raw["outline"] = [list(p) for p in read_svg(handle.read(), os.path.basename(args.outline)).points]
     raw["stick"], _, length = args.stick.partition(":")
     if length:
         raw["stick_length"] = length

@@ -6,7 +6,7 @@ from importlib import metadata
 
 # setup.py bounds each of these
 REPORTED = ("manifold3d", "trimesh", "numpy", "scipy", "shapely", "OctoPrint", "pydantic", "pyserial", "PyYAML",
-            "lxml", "networkx", "Pillow")
+            "lxml", "networkx", "Pillow", "svgelements")
 
 
 def report():

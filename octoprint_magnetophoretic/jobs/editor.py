@@ -116,7 +116,7 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     region, fine = job.selections(params)
     s = Settings.from_mapping(settings or {})
     od = needle.outer_diameter(params["needle_gauge"]) + 2.0 * s["injector.xy_tolerance"]  # as the planner asks
-    p = outlines(mesh, shape=params["shape"], size=params["cell_size"], gap=params["gap"], region=region,
+    p = outlines(mesh, shape=job.shape_of(params), size=params["cell_size"], gap=params["gap"], region=region,
                  fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface)
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
