@@ -76,6 +76,12 @@ class Outline:
         pts = pts @ np.array([[c, s], [-s, c]]) + np.asarray(centre, dtype=np.float64)
         return shapely.Polygon(pts)
 
+    def turned(self, angle):
+        """The same outline turned by `angle` (radians) about its centre."""
+        c, s = math.cos(angle), math.sin(angle)
+        pts = np.asarray(self.points) @ np.array([[c, s], [-s, c]])
+        return Outline(tuple((round(float(x), 6), round(float(y), 6)) for x, y in pts), self.opening_per_size)
+
     def __str__(self):
         return "custom outline"
 

@@ -337,6 +337,38 @@ def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):
     return m3.Manifold.hull_points(np.vstack([outer, inner]).astype(np.float64))
 
 
+#: Turns (degrees) of an own outline tried for cells whose axis lies level.
+TURNS = tuple(range(0, 360, 15))
+
+
+def upright(outline, size, depth, needle_gauge=14, layer_height=0.2):
+    """`outline` (cells.Outline) turned about its centre so the needle fits best into cells of
+    `size` and `depth` mm whose axis lies level, the outline's +y up (as the spread placement
+    orients them): a concave cross-section narrows somewhere (a star's points, a houndstooth's
+    hooks), and a narrow part on top leaves the needle only a layer with too little of the cell
+    below. Each turn's level cell is tried with the injection search; the one with the most liquid
+    below its injection wins, the outline as drawn on a tie (within 2 %)."""
+    from . import needle
+    from .injection import Injection, find_injection, printed_layers
+
+    m3 = _require_manifold()
+    od = needle.outer_diameter(needle_gauge)
+    n, c = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, size])
+    u, v = _frame(n)
+    layers = printed_layers(0.0, 2.0 * size, layer_height)
+    box = m3.Manifold.cube([depth, 2.0 * size, 2.0 * size]).translate([0.0, -size, 0.0])
+    best, chosen = -1.0, outline
+    for turn in TURNS:
+        shape = outline.turned(np.radians(turn))
+        ring = np.asarray(shape.polygon(size).exterior.coords)[:-1]
+        cell = _prism(m3, ring, c, n, u, v, depth, 1.0) ^ box  # from M to M' on a flat wall
+        found = find_injection(cell, layers, od)
+        fill = found.fill if isinstance(found, Injection) else 0.0
+        if fill > best * 1.02:
+            best, chosen = fill, shape
+    return chosen
+
+
 def _prism(m3, outline, c, n, u, v, depth, outer_scale):
     """`_hull` for an own outline, which may be concave (a star, a houndstooth): its cross-section
     extruded along `n` from 0.5 mm inside M (at TAPER) to 0.5 mm past M' (at `outer_scale`)."""

@@ -115,7 +115,8 @@ def check_parameters(raw, needle_gauge=14):
     if unknown:
         raise cellgeom.CellBoundsError("unknown design parameter %s" % ", ".join(map(repr, unknown)))
     out = {p.key: _value(p, raw.get(p.key, p.default)) for p in PARAMETERS}
-    cellgeom.check_bounds(shape_of(out), out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
+    shape = cellgeom.Outline.from_points(out["outline"]) if out["outline"] else out["shape"]
+    cellgeom.check_bounds(shape, out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
     if out["fine_size"]:
         if out["fine_region"] is None and out["fine_box"] is None:
             raise cellgeom.CellBoundsError("fine_size needs a fine region: fine_region (a direction) or fine_box")
@@ -130,9 +131,15 @@ def check_parameters(raw, needle_gauge=14):
     return out
 
 
-def shape_of(params):
-    """The cells' cross-section the checked `params` ask for: a shape's name, or a cells.Outline."""
-    return cellgeom.Outline.from_points(params["outline"]) if params.get("outline") else params["shape"]
+def shape_of(params, layer_height=0.2):
+    """The cells' cross-section the checked `params` ask for: a shape's name, or a cells.Outline
+    (turned so the needle fits it best: design.upright)."""
+    if not params.get("outline"):
+        return params["shape"]
+    from .design import upright
+
+    return upright(cellgeom.Outline.from_points(params["outline"]), params["cell_size"], params["depth"],
+                   params.get("needle_gauge", 14), layer_height)
 
 
 def _value(p, value):

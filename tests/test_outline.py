@@ -12,7 +12,7 @@ import trimesh
 from verify import verify_processed
 from geometry.bundle import load_design, write_design
 from geometry.cells import CellBoundsError, Outline
-from geometry.design import make_design
+from geometry.design import make_design, upright
 from geometry.outline import MAX_BYTES, OutlineError, read_svg
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -81,6 +81,30 @@ def test_hostile_and_broken_files_are_refused_with_the_reason(tmp_path):
     assert len(outline.points) == 4 and os.stat(secret).st_atime == 0
 
 
+def test_an_outline_is_turned_so_the_needle_fits_its_cells():
+    """The houndstooth as drawn has a hook on top of cells whose axis lies level: the needle fits
+    only where too little of the cell lies below. The design turns it; on a ball its cells then all
+    take the needle, against 70 % as drawn."""
+    from geometry import needle
+    from geometry.injection import Injection, find_injection
+    from geometry.meshes import to_manifold
+
+    drawn = sample("houndstooth")
+    turned = upright(drawn, 8.0, 3.0)
+    assert turned.points != drawn.points and turned.opening_per_size == drawn.opening_per_size
+    assert shapely.Polygon(turned.points).area == pytest.approx(shapely.Polygon(drawn.points).area, rel=1e-4)
+    ball = trimesh.creation.icosphere(subdivisions=4, radius=18.0)
+    ball.apply_translation([0, 0, 18.0])
+    shares = []
+    for outline in (drawn, turned):
+        body, cells, _ = make_design(ball, shape=outline, size=8.0, gap=1.0, depth=3.0, screen=0.6, dump_tray=False)
+        tops = 0.3 + 0.2 * np.arange(int(body.bounds[1][2] / 0.2) + 2)
+        layers = np.column_stack([tops, np.r_[0.3, np.full(len(tops) - 1, 0.2)]])
+        shares.append(np.mean([isinstance(find_injection(to_manifold(c), layers, needle.outer_diameter(14), 0.8),
+                                          Injection) for _, c, _ in cells]))
+    assert shares[0] < 0.85 and shares[1] >= 0.95
+
+
 def test_outline_points_from_a_request_are_checked():
     from geometry import job
 
@@ -99,7 +123,7 @@ def test_outline_points_from_a_request_are_checked():
 def houndstooth_ball(tmp_path_factory):
     ball = trimesh.creation.icosphere(subdivisions=4, radius=18.0)
     ball.apply_translation([0, 0, 18.0])
-    outline = sample("houndstooth")
+    outline = upright(sample("houndstooth"), 8.0, 3.0)  # turned as a design job turns it
     body, cells, info = make_design(ball, shape=outline, size=8.0, gap=1.0, depth=3.0, screen=0.6)
     folder = tmp_path_factory.mktemp("houndstooth")
     path = write_design(str(folder), "ball", body, cells, dump=info["dump"], model_bounds=info["model_bounds"])
@@ -125,9 +149,7 @@ def test_concave_cells_are_closed_apart_and_injectable(houndstooth_ball):
     tops = 0.3 + 0.2 * np.arange(int(body.bounds[1][2] / 0.2) + 2)
     layers = np.column_stack([tops, np.r_[0.3, np.full(len(tops) - 1, 0.2)]])
     found = [isinstance(find_injection(s, layers, needle.outer_diameter(14), 0.8), Injection) for s in solids]
-    # (a concave cross-section narrows somewhere: on cells whose narrow part faces up the needle
-    # fits only lower down, below the share of the volume the paper asks; those are reported)
-    assert np.mean(found) >= 0.6
+    assert np.mean(found) >= 0.95
 
 
 def test_concave_cells_are_injected_end_to_end(curaengine, houndstooth_ball, tmp_path):
@@ -140,7 +162,7 @@ def test_concave_cells_are_injected_end_to_end(curaengine, houndstooth_ball, tmp
     out = str(tmp_path / "ball.mag.gcode")
     settings = Settings()
     report = inject_file(src, d, settings, out)
-    assert report["totals"]["cells_injected"] >= 0.6 * len(cells)
+    assert report["totals"]["cells_injected"] >= 0.9 * len(cells)
     verify_processed(src, out, path, settings, report)
 
 
