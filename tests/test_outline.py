@@ -9,8 +9,8 @@ import pytest
 import shapely
 import trimesh
 
-from verify import verify_processed
-from geometry.bundle import load_design, write_design
+from verify import body_path, process
+from geometry.bundle import write_design
 from geometry.cells import CellBoundsError, Outline
 from geometry.design import make_design, upright
 from geometry.outline import MAX_BYTES, OutlineError, read_svg
@@ -153,17 +153,10 @@ def test_concave_cells_are_closed_apart_and_injectable(houndstooth_ball):
 
 
 def test_concave_cells_are_injected_end_to_end(curaengine, houndstooth_ball, tmp_path):
-    from octoprint_magnetophoretic.engine import inject_file
-    from octoprint_magnetophoretic.engine.settings import Settings
-
     _, cells, _, path, _ = houndstooth_ball
-    d = load_design(path)
-    src = curaengine.slice_models([os.path.join(d.folder, d.body_file)], str(tmp_path / "ball.gcode"))
-    out = str(tmp_path / "ball.mag.gcode")
-    settings = Settings()
-    report = inject_file(src, d, settings, out)
+    src = curaengine.slice_models([body_path(path)], str(tmp_path / "ball.gcode"))
+    report, _ = process(src, path, tmp_path)  # with every invariant of verify.verify_processed
     assert report["totals"]["cells_injected"] >= 0.9 * len(cells)
-    verify_processed(src, out, path, settings, report)
 
 
 def test_a_design_records_its_outline(tmp_path):
