@@ -50,9 +50,11 @@ ACCESS_HEIGHTS = (0.3, 1.0, 2.0, 3.0, 4.0)
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn"):
+                fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn", access_at=None):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
+    `access_at` ((3,) mm): the access opening goes in at the surface point nearest it, along the
+    surface's normal (default: up through the base).
     `eraser` (erase.Eraser): which cells its magnet reaches from inside is checked (info['erase']);
     those it cannot reach are warned of (`unerasable` "warn") or left out ("drop").
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
@@ -88,6 +90,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     ends = np.array([c + n * depth for c, n, _, _, _ in placed])
     shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface,
                        cells=(ends, largest + 2.0 * grid))
+    side = _side_opening(surface, access_at, access, depth, screen) if access_at is not None and access > 0 else None
     del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     say("cells")
     model = to_manifold(mesh)
@@ -99,7 +102,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     del layer
     kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
-    wall, kept, opening = _with_access(shell, model, access, kept, why, screen)
+    wall, kept, opening = _with_access(shell, model, access, kept, why, screen, side)
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
     model, shell.wall = None, None
     erased = None
@@ -132,8 +135,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             "adjusted": [i for i, k in enumerate(kept) if k.adjusted], "dropped": sum(why.values()),
             "dropped_why": why, "checks": checks, "grid": grid,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
-            "shift": shift, "opening": None if opening is None else dict(
-                opening, z=[float(v) + shift[2] for v in opening["z"]])}
+            "shift": shift, "opening": _opening_moved(opening, shift)}
     if erased is not None:
         info["erase"] = erased
         if erased["why"]:
@@ -221,13 +223,14 @@ def _spaced(candidates, spacing, min_wall, depth, injectable, why):
     return [_Kept(x.foot, x.axis, kept[i], i in shrunk) for i, x in enumerate(candidates) if i in kept], shrunk
 
 
-def _with_access(shell, model, access, kept, why, screen):
-    """The wall with an opening of `access` mm through the base into the hollow, for the erasing
-    magnet (none when 0 or where it does not fit), the cells it does not cut, and the opening
-    ({"centre": (x, y), "radius", "z": (bottom, top)}, mm) or None."""
+def _with_access(shell, model, access, kept, why, screen, side=None):
+    """The wall with an opening of `access` mm into the hollow, for the erasing magnet (none when 0
+    or where it does not fit): through the base, or `side` (`_side_opening`); the cells it does not
+    cut; and the opening ({"centre": (x, y), "radius", "z": (bottom, top)} through the base, else
+    {"start", "axis" (inward), "length", "radius"}, mm) or None."""
     wall, opening = shell.wall, None
     if access > 0:
-        hole = _access_hole(shell, model, access, screen)
+        hole = side if side is not None else _access_hole(shell, model, access, screen)
         if hole is not None:
             hole, opening = hole
             wall = wall - hole
@@ -235,6 +238,43 @@ def _with_access(shell, model, access, kept, why, screen):
             kept = [k for k in kept if (k.solid ^ hole).volume() <= 1e-9]
             why["access opening"] += before - len(kept)
     return wall, kept, opening
+
+
+def _side_opening(surface, point, diameter, depth, screen):
+    """A cylinder into the hollow at the surface point of M nearest `point` ((3,) mm), along its
+    inward normal, from outside the wall to a millimetre into the hollow, and its place (see
+    `_with_access`); its radius shrinks (to 1 mm at least, else None) until its inner end lies
+    inside the model, a screen deep."""
+    m3 = _require_manifold()
+    q, face = surface.closest(np.asarray(point, dtype=np.float64).reshape(1, 3))
+    q, n = q[0], surface.fn[face[0]]
+    outer, inner = q + n * (depth + 2.0 * screen + 1.0), q - n * (screen + 1.0)
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    ring = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    r = diameter / 2.0
+    while r >= 1.0:
+        rim = inner + r * (np.outer(np.cos(ring), e1) + np.outer(np.sin(ring), e2))
+        if np.all(surface(rim) >= screen):
+            break
+        r *= 0.8
+    else:
+        return None
+    length = float(np.linalg.norm(outer - inner))
+    frame = np.column_stack([e1, -e2, -n, outer])  # the cylinder's +z inward, from the outer end
+    hole = m3.Manifold.cylinder(length, r, r, 48).transform(frame.astype(np.float64))
+    return hole, {"start": [float(v) for v in outer], "axis": [float(v) for v in -n], "length": length,
+                  "radius": float(r)}
+
+
+def _opening_moved(opening, shift):
+    """The opening's place (see `_with_access`) moved by `shift` (3,) mm, or None."""
+    if opening is None:
+        return None
+    if "axis" in opening:
+        return dict(opening, start=[float(a + b) for a, b in zip(opening["start"], shift)])
+    return dict(opening, z=[float(v) + shift[2] for v in opening["z"]])
 
 
 def _on_bed(wall):

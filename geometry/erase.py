@@ -64,27 +64,36 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     r = eraser.magnet / 2.0
     if opening["radius"] < r:
         return [NARROW_OPENING] * n
+    start, way, depth = _axis(opening)
     h = float(spacing or np.clip(eraser.magnet / 4.0, 0.5, 1.0))
-    lo = np.asarray(mesh.bounds[0], dtype=np.float64) - 2.0 * h
-    lo[2] = min(lo[2], float(opening["z"][0]) - h)  # the lattice's lowest layer lies below the opening
-    centre = np.asarray(opening["centre"], dtype=np.float64)
-    lo[:2] = centre - h * np.ceil((centre - lo[:2]) / h)  # a lattice column on the opening's axis
-    counts = np.ceil((np.asarray(mesh.bounds[1]) + 2.0 * h - lo) / h).astype(int) + 1
+    lo = np.minimum(np.asarray(mesh.bounds[0], dtype=np.float64), start) - 2.0 * h
+    hi = np.maximum(np.asarray(mesh.bounds[1], dtype=np.float64), start) + 2.0 * h
+    # a lattice line on the opening's axis where it runs along one (a narrow opening is never
+    # missed between nodes)
+    along = int(np.argmax(np.abs(way)))
+    if abs(way[along]) > 1.0 - 1e-9:
+        for k in range(3):
+            if k != along:
+                lo[k] = start[k] - h * np.ceil((start[k] - lo[k]) / h)
+    counts = np.ceil((hi - lo) / h).astype(int) + 1
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
     pts = Nodes(axes_pts)
     clear = max(r, eraser.stick_diameter / 2.0)
     roomy = deeper_than(surface or SignedDistance(mesh), axes_pts, screen + clear)
     radius = float(opening["radius"])
-    # in the opening the magnet is free up to a radius above its top (which lies in the hollow)
-    across = np.hypot(axes_pts[0][:, None] - centre[0], axes_pts[1][None, :] - centre[1])
-    column = (across <= radius - clear)[:, :, None] & (axes_pts[2] <= float(opening["z"][1]) + clear)[None, None, :]
+    # the opening's column: within its radius of the axis, up to a magnet's radius past its inner
+    # end (which lies in the hollow); beyond its outer end (t < 0) it is open air
+    rel = [axes_pts[k] - start[k] for k in range(3)]
+    t = rel[0][:, None, None] * way[0] + rel[1][None, :, None] * way[1] + rel[2][None, None, :] * way[2]
+    dist2 = rel[0][:, None, None] ** 2 + rel[1][None, :, None] ** 2 + rel[2][None, None, :] ** 2 - t ** 2
+    column = (dist2 <= max(radius - clear, 0.0) ** 2) & (t <= depth + clear)
     free = roomy | column  # where the magnet (and the stick behind it) fits
     backs = feet - axes * screen
     ids = np.flatnonzero(free.ravel())
     tree = cKDTree(pts[ids])
     near = tree.query_ball_point(backs, r + eraser.reach + 0.5 * h)  # (to within the lattice)
     labels, _ = ndimage.label(free)
-    entry = np.unique(labels[:, :, 0][column[:, :, 0]])  # the lowest layer: outside, below the opening
+    entry = np.unique(labels[column & (t < 0)])  # outside, beyond the opening's outer end
     connected = np.isin(labels, entry[entry > 0]).ravel()
     reasons = []
     for i in range(n):
@@ -99,22 +108,34 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
         if eraser.stick == "flexible":
             reasons.append(None)
             continue
-        reasons.append(_straight(pts, places, backs[i], free, lo, h, centre, radius - clear,
-                                 float(opening["z"][0]), eraser.length))
+        reasons.append(_straight(pts, places, backs[i], free, lo, h, start, way, radius - clear, eraser.length))
     return reasons
 
 
-def _straight(pts, places, back, free, lo, h, centre, radius, bottom, length):
-    """None if a straight stick through the opening (entering its bottom, at `bottom` mm, within
-    `radius` of its `centre`; below is open air) reaches one of `places` (lattice node numbers near
-    the cell's `back`) with room all along it, else why not."""
+def _axis(opening):
+    """(outer end (3,), inward unit axis (3,), length mm) of an opening: a vertical one from its
+    "centre" and "z", or any other from its "start", "axis" and "length"."""
+    if "axis" in opening:
+        way = np.asarray(opening["axis"], dtype=np.float64)
+        return np.asarray(opening["start"], dtype=np.float64), way / np.linalg.norm(way), float(opening["length"])
+    (cx, cy), (bottom, top) = opening["centre"], opening["z"]
+    return np.array([cx, cy, bottom], dtype=np.float64), np.array([0.0, 0.0, 1.0]), float(top) - float(bottom)
+
+
+def _straight(pts, places, back, free, lo, h, start, way, radius, length):
+    """None if a straight stick through the opening (entering at its outer end `start` within
+    `radius` of its axis `way`; beyond is open air) reaches one of `places` (lattice node numbers
+    near the cell's `back`) with room all along it, else why not."""
     places = places[np.argsort(np.linalg.norm(pts[places] - back, axis=1))][:CANDIDATES]
     ring = np.linspace(0.0, 2.0 * np.pi, (ENTRIES - 1) // 2, endpoint=False)
-    offsets = np.vstack([[0.0, 0.0]] + [np.column_stack([np.cos(ring), np.sin(ring)]) * radius * f for f in (0.5, 1.0)])
-    entries = np.column_stack([centre + offsets, np.full(len(offsets), bottom)])
+    e1 = np.cross(way, [1.0, 0.0, 0.0] if abs(way[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(way, e1)
+    disk = [np.zeros(3)] + [(np.outer(np.cos(ring), e1) + np.outer(np.sin(ring), e2)) * radius * f for f in (0.5, 1.0)]
+    entries = start + np.vstack(disk)
     targets = pts[places]
     seg = targets[:, None, :] - entries[None, :, :]
-    inside_len = np.linalg.norm(seg, axis=2)  # the stick's length counts from the body's underside
+    inside_len = np.linalg.norm(seg, axis=2)  # the stick's length counts from the opening's outer end
     # (one sample per node: the free space is eroded by the magnet's radius, so what blocks it is
     # at least a magnet thick)
     steps = int(np.ceil(np.linalg.norm(seg, axis=2).max() / h)) + 1

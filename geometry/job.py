@@ -49,6 +49,9 @@ PARAMETERS = (
           label=N_("Screens"), hint=N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
     Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)",
           label=N_("Access opening"), hint=N_("Opening through the base for the erasing magnet (0: none)")),
+    Param("access_at", None, kind="vector", unit="mm",
+          help="put the access opening at the surface point nearest this point of the placed model, along the "
+               "surface's normal (default: up through the base)"),
     Param("eraser", 3.0, 1.0, 20.0, 0.5, "mm", "diameter of the erasing magnet, whose reach from inside is checked "
           "(0: no check)", off=0.0, label=N_("Eraser magnet"),
           hint=N_("Diameter of the magnet that erases from inside, through the access opening; the design says "
@@ -187,7 +190,7 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
                                     region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params),
-                                    unerasable=params["unerasable"])
+                                    unerasable=params["unerasable"], access_at=params["access_at"])
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],

@@ -94,8 +94,11 @@ def test_design_command_writes_a_bundle_from_a_model(tmp_path):
     assert bent["stick"] == "flexible" and bent["stick_length"] == 200.0
     assert bent["erase"]["erasable"] >= erase["erasable"]
     off = run("design", str(model), "-o", str(tmp_path / "off"), "--shape", "circle", "--cell-size", "4",
-              "--depth", "3", "--eraser", "0")
+              "--depth", "3", "--eraser", "0", "--access-at", "0", "-10", "7")
     assert off.returncode == 0 and "erasable" not in off.stdout
+    # the opening where --access-at asked: in the tube's side facing -y, pointing in
+    opening = json.loads((tmp_path / "off" / "tube.design.json").read_text())["parameters"]["opening"]
+    assert opening["axis"][1] > 0.99
     p = run("design", str(tmp_path / "missing.stl"), "-o", str(tmp_path / "x"))
     assert p.returncode == 2 and "cannot read" in p.stderr
 

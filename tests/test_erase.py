@@ -112,3 +112,26 @@ def test_without_an_opening_or_through_a_narrow_one_nothing_is_erasable():
     assert erasability(mesh, feet, axes, SCREEN, None) == [erase.NO_OPENING]
     narrow = dict(OPENING, radius=1.0)
     assert erasability(mesh, feet, axes, SCREEN, narrow) == [erase.NARROW_OPENING]
+
+
+def test_an_opening_in_a_side_reaches_what_the_base_cannot():
+    """A tall box: a straight stick up through the base cannot reach cells low on a side wall; an
+    opening put in the opposite wall (`access_at`) looks straight at them."""
+    from geometry.design import make_design
+
+    mesh = box(30.0, 30.0, 50.0)
+    kw = dict(shape="square", size=4.0, gap=1.0, depth=3.0, screen=0.6, grid=1.0, eraser=Eraser(), dump_tray=False)
+    _, cells, base = make_design(mesh, **kw)
+    _, side_cells, side = make_design(mesh, access_at=(-15.0, 0.0, 12.0), **kw)
+    opening = side["opening"]
+    assert opening is not None and np.allclose(opening["axis"], [1.0, 0.0, 0.0], atol=1e-6)
+    assert opening["radius"] == np.float64(5.0)
+
+    def low_on_plus_x(cell_list, answers):
+        return [a for (_, c, axis), a in zip(cell_list, answers) if axis[0] > 0.9 and c.centroid[2] < 20.0]
+
+    through_base = low_on_plus_x(cells, base["erase"]["cells"])
+    through_side = low_on_plus_x(side_cells, side["erase"]["cells"])
+    assert through_base and through_side
+    assert sum(a is None for a in through_side) / len(through_side) > \
+        sum(a is None for a in through_base) / len(through_base) + 0.3
