@@ -49,6 +49,11 @@ PARAMETERS = (
           label=N_("Screens"), hint=N_("Outer and inner screen: 2-3 layers seal the cells and stay clear")),
     Param("access", 10.0, 0.0, 40.0, 1.0, "mm", "opening through the base for the erasing magnet (0: none)",
           label=N_("Access opening"), hint=N_("Opening through the base for the erasing magnet (0: none)")),
+    Param("access_side", "base", choices=("base",) + tuple(DIRECTIONS),
+          help="where the access opening goes: up through the base, or into the side facing one way (access_at "
+               "picks a point instead)",
+          label=N_("Opening at"), hint=N_("Where the eraser goes in: the base, or the side facing one way (a "
+                                          "straight stick reaches what lies in line with it)")),
     Param("access_at", None, kind="vector", unit="mm",
           help="put the access opening at the surface point nearest this point of the placed model, along the "
                "surface's normal (default: up through the base)"),
@@ -92,7 +97,7 @@ CHOICE_TEXT = {
     "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
     "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
     "+z": N_("facing up"), "-z": N_("facing down"), "straight": N_("straight"), "flexible": N_("flexible"),
-    "warn": N_("kept, with a warning"), "drop": N_("left out"),
+    "warn": N_("kept, with a warning"), "drop": N_("left out"), "base": N_("the base"),
 }
 #: The parameters the editor shows, in its order (those with a label).
 SHOWN = tuple(p.key for p in PARAMETERS if p.label)
@@ -190,7 +195,7 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
                                     region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params),
-                                    unerasable=params["unerasable"], access_at=params["access_at"])
+                                    unerasable=params["unerasable"], access_at=access_point(params, mesh))
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],
@@ -205,6 +210,22 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                "warnings": info["warnings"], "repairs": list(repairs), "shift": [float(v) for v in info["shift"]],
                "erase": {k: v for k, v in info["erase"].items() if k != "cells"} if info.get("erase") else None}
     return path, summary
+
+
+def access_point(params, mesh):
+    """Where the checked `params` put the access opening ((3,) mm in the placed model's frame, for
+    design.make_design's `access_at`), or None for the base: `access_at` as given, else for an
+    `access_side` the point far out that way from the model's centre (the opening goes in at the
+    surface point nearest it)."""
+    if params.get("access_at") is not None:
+        return params["access_at"]
+    side = params.get("access_side", "base")
+    if side in (None, "base"):
+        return None
+    import numpy as np
+
+    lo, hi = np.asarray(mesh.bounds, dtype=np.float64)
+    return ((lo + hi) / 2.0 + np.asarray(DIRECTIONS[side], dtype=np.float64) * 2.0 * float(np.max(hi - lo))).tolist()
 
 
 def eraser_of(params):

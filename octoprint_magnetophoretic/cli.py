@@ -95,7 +95,8 @@ def main(argv=None):
 DESIGN_OPTIONS = (
     ("--scale", "scale"), ("--size", "model_size"), ("--up", "up"), ("--rotate", "rotate"), ("--shape", "shape"),
     ("--cell-size", "cell_size"), ("--gap", "gap"), ("--depth", "depth"), ("--screen", "screen"),
-    ("--layout", "layout"), ("--grid", "grid"), ("--access", "access"), ("--access-at", "access_at"),
+    ("--layout", "layout"), ("--grid", "grid"), ("--access", "access"),
+    ("--access-side", "access_side"), ("--access-at", "access_at"),
     ("--region-box", "region_box"), ("--region-dir", "region"), ("--region-angle", "region_angle"),
     ("--fine-box", "fine_box"), ("--fine-dir", "fine_region"), ("--fine-angle", "fine_angle"),
     ("--fine-size", "fine_size"), ("--fine-shape", "fine_shape"),

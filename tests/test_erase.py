@@ -135,3 +135,23 @@ def test_an_opening_in_a_side_reaches_what_the_base_cannot():
     assert through_base and through_side
     assert sum(a is None for a in through_side) / len(through_side) > \
         sum(a is None for a in through_base) / len(through_base) + 0.3
+
+
+def test_an_opening_on_a_side_chosen_by_its_direction(tmp_path):
+    """The editor's "Opening at" choice: the side facing -x of a box gets the opening, pointing in."""
+    import json
+
+    from geometry import job
+
+    mesh = box(30.0, 30.0, 50.0)
+    params = job.check_parameters({"access_side": "-x"})
+    point = job.access_point(params, mesh)
+    assert point[0] < -30.0 and abs(point[1]) < 1e-9  # far out on -x, level with the centre
+    assert job.access_point(job.check_parameters({}), mesh) is None  # the base
+    assert job.access_point(job.check_parameters({"access_side": "-x", "access_at": [1, 2, 3]}), mesh) == [1, 2, 3]
+    params = job.check_parameters({"access_side": "-x", "shape": "square", "cell_size": 5, "depth": 3,
+                                   "model_size": 0, "dump_tray": False})
+    path, _ = job.run(mesh, params, str(tmp_path), "box")
+    with open(path) as handle:
+        opening = json.load(handle)["parameters"]["opening"]
+    assert np.allclose(opening["axis"], [1.0, 0.0, 0.0], atol=1e-6) and opening["start"][0] < -15.0

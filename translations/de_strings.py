@@ -687,4 +687,7 @@ DE = {
     'flexible': 'biegsam',
     'kept, with a warning': 'behalten, mit Warnung',
     'left out': 'weggelassen',
+    'Opening at': 'Öffnung an',
+    'Where the eraser goes in: the base, or the side facing one way (a straight stick reaches what lies in line with it)': 'Wo der Radierer hineingeht: die Unterseite oder die Seite, die in eine Richtung zeigt (ein gerader Stab erreicht, was in seiner Linie liegt)',
+    'the base': 'die Unterseite',
 }
