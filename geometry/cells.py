@@ -69,18 +69,19 @@ class Outline:
 
         return cls(coords, 2.0 * inscribed_circle(shapely.Polygon(coords), 0.002)[1])
 
+    def corners(self, size=1.0, angle=0.0):
+        """(k, 2) corners at `size` mm, turned by `angle` (radians) about the centre."""
+        c, s = math.cos(angle), math.sin(angle)
+        return np.asarray(self.points) * float(size) @ np.array([[c, s], [-s, c]])
+
     def polygon(self, size, centre=(0.0, 0.0), angle=0.0):
         """shapely Polygon at `size` mm, centred at `centre`, rotated by `angle` (radians)."""
-        pts = np.asarray(self.points) * float(size)
-        c, s = math.cos(angle), math.sin(angle)
-        pts = pts @ np.array([[c, s], [-s, c]]) + np.asarray(centre, dtype=np.float64)
-        return shapely.Polygon(pts)
+        return shapely.Polygon(self.corners(size, angle) + np.asarray(centre, dtype=np.float64))
 
     def turned(self, angle):
         """The same outline turned by `angle` (radians) about its centre."""
-        c, s = math.cos(angle), math.sin(angle)
-        pts = np.asarray(self.points) @ np.array([[c, s], [-s, c]])
-        return Outline(tuple((round(float(x), 6), round(float(y), 6)) for x, y in pts), self.opening_per_size)
+        return Outline(tuple((round(float(x), 6), round(float(y), 6)) for x, y in self.corners(angle=angle)),
+                       self.opening_per_size)
 
     def __str__(self):
         return "custom outline"

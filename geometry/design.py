@@ -226,8 +226,8 @@ def _spaced(candidates, spacing, min_wall, depth, injectable, why):
 def _with_access(shell, model, access, kept, why, screen, side=None):
     """The wall with an opening of `access` mm into the hollow, for the erasing magnet (none when 0
     or where it does not fit): through the base, or `side` (`_side_opening`); the cells it does not
-    cut; and the opening ({"centre": (x, y), "radius", "z": (bottom, top)} through the base, else
-    {"start", "axis" (inward), "length", "radius"}, mm) or None."""
+    cut; and the opening ({"start": its outer end (3,), "axis": inward (3,), "length", "radius"},
+    mm) or None."""
     wall, opening = shell.wall, None
     if access > 0:
         hole = side if side is not None else _access_hole(shell, model, access, screen)
@@ -249,9 +249,7 @@ def _side_opening(surface, point, diameter, depth, screen):
     q, face = surface.closest(np.asarray(point, dtype=np.float64).reshape(1, 3))
     q, n = q[0], surface.fn[face[0]]
     outer, inner = q + n * (depth + 2.0 * screen + 1.0), q - n * (screen + 1.0)
-    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = _frame(n)
     ring = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
     r = diameter / 2.0
     while r >= 1.0:
@@ -272,9 +270,7 @@ def _opening_moved(opening, shift):
     """The opening's place (see `_with_access`) moved by `shift` (3,) mm, or None."""
     if opening is None:
         return None
-    if "axis" in opening:
-        return dict(opening, start=[float(a + b) for a, b in zip(opening["start"], shift)])
-    return dict(opening, z=[float(v) + shift[2] for v in opening["z"]])
+    return dict(opening, start=[float(a + b) for a, b in zip(opening["start"], shift)])
 
 
 def _on_bed(wall):
@@ -359,7 +355,8 @@ def _access_hole(shell, model, diameter, screen):
         return None
     low, top = shell.wall.bounding_box()[2] - 1.0, bb[2] + rise + screen + 1.0
     return (m3.Manifold.cylinder(top - low, r, r, 48).translate([cx, cy, low]),
-            {"centre": [float(cx), float(cy)], "radius": float(r), "z": [float(low), float(top)]})
+            {"start": [float(cx), float(cy), float(low)], "axis": [0.0, 0.0, 1.0], "length": float(top - low),
+             "radius": float(r)})
 
 
 def _hull(shape, size, c, n, depth, outer_scale=1.0, u=None):

@@ -7,13 +7,15 @@ the inner screen) is sampled on a lattice with M's exact signed distance; the ma
 be where the hollow has room for it (its radius from the hollow's surface) or inside the opening.
 A cell is erasable when such a place within `reach` of its back (the hollow's side of its inner
 screen) is reached: for a flexible stick, through free space connected to the opening; for a
-straight one, along a straight line from below the opening, no longer than the stick, with room
+straight one, along a straight line in through the opening, no longer than the stick, with room
 for the magnet all along it (the magnet leads the stick in).
 """
 
 from dataclasses import dataclass
 
 import numpy as np
+
+from .placement import _frame
 
 #: Why a cell cannot be erased, as the report and the editor say it.
 NO_OPENING = "no access opening"
@@ -31,7 +33,7 @@ ENTRIES = 13
 class Eraser:
     magnet: float = 3.0          # magnet diameter, mm
     stick: str = "straight"      # "straight" or "flexible"
-    length: float = 150.0        # stick length, mm: from the body's underside to the magnet
+    length: float = 150.0        # stick length, mm: from the opening's outer end to the magnet
     stick_diameter: float = 3.0  # mm; the magnet leads it, so only a thicker stick needs more room
     reach: float = 1.0           # the magnet's surface must come this close to a cell's back, mm
 
@@ -42,8 +44,8 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     mesh : the model M (trimesh.Trimesh, closed), mm, in the frame of the cells
     feet, axes : (n, 3) each: where each cell's inner end lies on M and its outward unit axis
     screen : the inner screen's thickness, mm
-    opening : {"centre": (x, y), "radius": r, "z": (bottom, top)}: the vertical access opening
-      through the base (a cylinder), mm, or None
+    opening : {"start": its outer end (3,), "axis": inward (3,), "length", "radius"}: the access
+      opening (a cylinder; `design.make_design` records it), mm, or None
     surface : the SignedDistance of `mesh`, if the caller has one
     spacing : the lattice's spacing, mm (default: a quarter of the magnet, within 0.5-1 mm:
       a passage the magnet just fits through, 0.8 mm to spare, stays open)
@@ -64,7 +66,9 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     r = eraser.magnet / 2.0
     if opening["radius"] < r:
         return [NARROW_OPENING] * n
-    start, way, depth = _axis(opening)
+    start = np.asarray(opening["start"], dtype=np.float64)
+    way = np.asarray(opening["axis"], dtype=np.float64) / np.linalg.norm(opening["axis"])
+    depth = float(opening["length"])
     h = float(spacing or np.clip(eraser.magnet / 4.0, 0.5, 1.0))
     lo = np.minimum(np.asarray(mesh.bounds[0], dtype=np.float64), start) - 2.0 * h
     hi = np.maximum(np.asarray(mesh.bounds[1], dtype=np.float64), start) + 2.0 * h
@@ -112,25 +116,13 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     return reasons
 
 
-def _axis(opening):
-    """(outer end (3,), inward unit axis (3,), length mm) of an opening: a vertical one from its
-    "centre" and "z", or any other from its "start", "axis" and "length"."""
-    if "axis" in opening:
-        way = np.asarray(opening["axis"], dtype=np.float64)
-        return np.asarray(opening["start"], dtype=np.float64), way / np.linalg.norm(way), float(opening["length"])
-    (cx, cy), (bottom, top) = opening["centre"], opening["z"]
-    return np.array([cx, cy, bottom], dtype=np.float64), np.array([0.0, 0.0, 1.0]), float(top) - float(bottom)
-
-
 def _straight(pts, places, back, free, lo, h, start, way, radius, length):
     """None if a straight stick through the opening (entering at its outer end `start` within
     `radius` of its axis `way`; beyond is open air) reaches one of `places` (lattice node numbers
     near the cell's `back`) with room all along it, else why not."""
     places = places[np.argsort(np.linalg.norm(pts[places] - back, axis=1))][:CANDIDATES]
     ring = np.linspace(0.0, 2.0 * np.pi, (ENTRIES - 1) // 2, endpoint=False)
-    e1 = np.cross(way, [1.0, 0.0, 0.0] if abs(way[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(way, e1)
+    e1, e2 = _frame(way)
     disk = [np.zeros(3)] + [(np.outer(np.cos(ring), e1) + np.outer(np.sin(ring), e2)) * radius * f for f in (0.5, 1.0)]
     entries = start + np.vstack(disk)
     targets = pts[places]

@@ -154,40 +154,48 @@ def section_polygons(solid, z):
     return result
 
 
-def _components(solid):
-    """(verts (n, 3) float32, tris (m, 3), component count, face labels (m,)) of a Manifold's
-    connected surfaces (vertices split for properties merged)."""
+def face_parts(verts, tris):
+    """(count, (m,) face labels, (count,) signed volumes) of the connected surfaces of the triangle
+    mesh verts (n, 3), tris (m, 3); a void's surface has a negative volume."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
+    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]]])
+    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(len(verts),) * 2)
+    count, label = connected_components(graph, directed=False)
+    face_label = label[tris[:, 0]]
+    tri = np.asarray(verts, dtype=np.float64)[tris]
+    volume = np.bincount(face_label, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
+                         minlength=count)
+    return count, face_label, volume
+
+
+def _components(solid):
+    """(verts (n, 3) float32, tris (m, 3), count, face labels (m,), volumes (count,)) of a
+    Manifold's connected surfaces (`face_parts`; vertices split for properties merged)."""
     mesh = solid.to_mesh()
     verts = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3]
     tris = np.asarray(mesh.tri_verts, dtype=np.int64)
     if not len(tris):
-        return verts, tris, 0, np.zeros(0, dtype=np.int64)
+        return verts, tris, 0, np.zeros(0, dtype=np.int64), np.zeros(0)
     canon = np.arange(len(verts))
     canon[np.asarray(mesh.merge_from_vert, dtype=np.int64)] = np.asarray(mesh.merge_to_vert, dtype=np.int64)
     tris = canon[tris]
-    edges = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]]])
-    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(len(verts), len(verts)))
-    count, label = connected_components(graph, directed=False)
-    return verts, tris, count, label[tris[:, 0]]
+    return (verts, tris) + face_parts(verts, tris)
 
 
 def part_boxes(solid):
     """((k, 6) bounding boxes (min xyz, max xyz), (k,) volumes) of the connected surfaces of a
     Manifold, as `parts` would give them, without making a Manifold of each."""
-    verts, tris, count, face_label = _components(solid)
+    verts, tris, count, face_label, volume = _components(solid)
     used = np.unique(face_label)
     tri = verts[tris].astype(np.float64)
-    volume = np.bincount(face_label, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
-                         minlength=count)[used]
     lo = np.full((count, 3), np.inf)
     hi = np.full((count, 3), -np.inf)
     for k in range(3):
         np.minimum.at(lo, face_label, tri[:, k])
         np.maximum.at(hi, face_label, tri[:, k])
-    return np.hstack([lo[used], hi[used]]), volume
+    return np.hstack([lo[used], hi[used]]), volume[used]
 
 
 def parts(solid):
@@ -199,7 +207,7 @@ def parts(solid):
     cells clipped together); one meaning whatever manifold3d is installed."""
     m3 = _require_manifold()
     # (vertices split for properties are one point: merged before finding the parts)
-    verts, tris, count, face_label = _components(solid)
+    verts, tris, count, face_label, _ = _components(solid)
     if not len(tris):
         return []
     order = np.argsort(face_label, kind="stable")

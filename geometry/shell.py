@@ -14,7 +14,7 @@ import numpy as np
 from scipy import ndimage
 
 from .levelset import level_set
-from .meshes import _require_manifold, to_manifold, to_trimesh
+from .meshes import _require_manifold, face_parts, to_manifold, to_trimesh
 from .sdf import SignedDistance
 from .winding import grid_winding
 
@@ -85,8 +85,8 @@ def deeper_than(sd, axes, depth):
     more than `depth` mm from its surface. Exact distances only where the cheap estimate
     (`_approx_distance`) cannot tell, within a node and a half of `depth`."""
     shape, pts, inside, _ = _sides(sd, axes)
-    approx = _approx_distance(sd, pts.origin, pts.h, shape)
     h = pts.h
+    approx = _approx_distance(sd, pts.origin, h, shape)
     out = inside & (approx > depth)
     unsure = np.flatnonzero(inside & (np.abs(approx - depth) <= 1.5 * h))
     out[unsure] = sd.unsigned(pts[unsure]) > depth
@@ -139,9 +139,8 @@ def _approx_distance(sd, origin, h, shape):
 
 
 def _band_sdf(sd, pts, shape, inside, band, inner_band=None):
-    # (pts: the lattice's `Nodes`)
-    """Signed distance within `band` of the surface outside and `inner_band` inside (default: the
-    same); elsewhere only the side, as +-band. The side of each point is `inside` ((n,) bool, from
+    """Signed distance at the lattice's nodes (`pts`: its `Nodes`) within `band` of the surface
+    outside and `inner_band` inside (default: the same); elsewhere only the side, as +-band. The side of each point is `inside` ((n,) bool, from
     winding numbers: right where parts of the model overlap), the distance the exact one.
 
     Which points are near comes from `_approx_distance`. Near points get exact distances from the
@@ -384,17 +383,7 @@ def _clean(verts, faces, crumb=0.01):
     """The closed surface (verts (n, 3), faces (m, 3)) as a Manifold of its solid parts (volume
     above `crumb` of the largest), its voids dropped. The parts are found on the arrays, so a clean
     offset (one part, the usual case) becomes a Manifold once."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
-    graph = coo_matrix((np.ones(len(edges), dtype=np.int8), (edges[:, 0], edges[:, 1])), shape=(len(verts),) * 2)
-    count, label = connected_components(graph, directed=False)
-    face_label = label[faces[:, 0]]
-    tri = verts[faces]
-    # a part's volume from its faces' signed tetrahedra: a void's surface has a negative one
-    volume = np.bincount(face_label, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0,
-                         minlength=count)
+    _, face_label, volume = face_parts(verts, faces)
     solid = volume > 0
     if solid.any():
         keep = solid & (volume >= crumb * volume[solid].max())

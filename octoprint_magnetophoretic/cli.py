@@ -57,7 +57,7 @@ def main(argv=None):
     p.add_argument("--name", help="base name of the files (default: the model's)")
     for flag, key in DESIGN_OPTIONS:
         # (the eraser check is on unless --eraser 0 turns it off)
-        _option(p, flag, key, *(("schema",) if key != "eraser" else (_field(key).default,)))
+        _option(p, flag, key, _field(key).default if key == "eraser" else "schema")
     p.add_argument("--outline", metavar="FILE.svg",
                    help="an own cell cross-section from an SVG file (its first closed shape) in place of --shape; "
                         "--cell-size is then its enclosing circle's diameter (samples/outlines: star, houndstooth)")

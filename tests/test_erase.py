@@ -10,7 +10,9 @@ from geometry.erase import Eraser, erasability, summary
 from geometry.meshes import to_manifold, to_trimesh
 
 SCREEN = 0.6
-OPENING = {"centre": (0.0, 0.0), "radius": 5.0, "z": (-1.6, 2.0)}
+#: A vertical opening up through the base, as the design records one: from z = -1.6 to 2.0 at x = y = 0.
+OPENING = {"start": (0.0, 0.0, -1.6), "axis": (0.0, 0.0, 1.0), "length": 3.6, "radius": 5.0}
+TOP = OPENING["start"][2] + OPENING["length"]
 
 
 def box(x=40.0, y=40.0, z=40.0):
@@ -54,8 +56,8 @@ def _in_free_space(points, shelf):
     if shelf:
         s_lo, s_hi = SHELF[0] - SCREEN, SHELF[1] + SCREEN
         hollow &= ~np.all((points > s_lo) & (points < s_hi), axis=1)
-    hole = (np.hypot(points[:, 0] - OPENING["centre"][0], points[:, 1] - OPENING["centre"][1]) <= OPENING["radius"]) \
-        & (points[:, 2] <= OPENING["z"][1])
+    hole = (np.hypot(points[:, 0] - OPENING["start"][0], points[:, 1] - OPENING["start"][1]) <= OPENING["radius"]) \
+        & (points[:, 2] <= TOP)
     return hollow | hole
 
 
@@ -66,7 +68,7 @@ def independent_straight(foot, axis, eraser, shelf=False):
     r = eraser.magnet / 2.0
     back = foot - axis * SCREEN
     target = back - axis * (r + 0.5 * eraser.reach)
-    start = np.array([OPENING["centre"][0], OPENING["centre"][1], OPENING["z"][0] - 2.0])
+    start = np.array(OPENING["start"]) - [0.0, 0.0, 2.0]
     line = start + (target - start) * np.linspace(0.0, 1.0, 300)[:, None]
     ball = (line[:, None, :] + _sphere(r * 0.98)[None, :, :]).reshape(-1, 3)
     return bool(_in_free_space(ball, shelf).all())

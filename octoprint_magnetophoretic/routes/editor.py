@@ -285,7 +285,8 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
 def _row(p):
     """A schema row as the editor's fields read it (editor_fields.js)."""
     return {"key": p.key, "default": p.default, "lo": p.lo, "hi": p.hi, "step": p.step, "unit": p.unit,
-            "choices": list(p.choices) if p.choices else None, "kind": p.kind, "label": p.label, "hint": p.hint}
+            "choices": list(p.choices) if p.choices else None, "kind": p.kind, "label": p.label, "hint": p.hint,
+            "off": None if p.off == "never" else p.off}
 
 
 def _params(raw, gauge):

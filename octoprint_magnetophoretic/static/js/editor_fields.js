@@ -16,7 +16,8 @@
             var kind = p.kind === "bool" ? "bool" : (p.choices ? "choice" : "number");
             var f = {key: p.key, id: ids.id + p.key, sliderId: ids.slider + p.key, groupId: ids.group + p.key,
                      kind: kind, label: p.label ? gettext(p.label) : p.key, hint: p.hint ? gettext(p.hint) : "",
-                     unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi)};
+                     unit: p.unit, step: p.step || 0.1, lo: ko.observable(p.lo), hi: ko.observable(p.hi),
+                     off: p.off === undefined ? null : p.off};  // the value that turns it off (0: none)
             f.value = ko.observable(kind === "number" ? String(p.default) : p.default);
             f.initial = f.value();  // what "reset to defaults" gives back
             f.choices = (p.choices || []).filter(function (c) { return c !== null; }).map(function (c) {
@@ -29,7 +30,7 @@
             /* This field's own range error, beside it while typing (no request needed). */
             f.error = ko.pureComputed(function () {
                 if (kind !== "number") return "";
-                if ((f.key === "fine_size" || f.key === "model_size") && parseFloat(f.value()) === 0) return "";
+                if (f.off !== null && parseFloat(f.value()) === f.off) return "";
                 return window.MagnetophoreticEditor.rangeError(f.value(), f.lo(), f.hi(), f.unit);
             });
             return f;
@@ -43,7 +44,7 @@
                 var f = self.makeField(byKey[key], {id: "mag-param-", slider: "mag-slider-", group: "mag-field-"},
                                        choiceText);
                 if (key === "fine_region") f.value("+z");
-                if (key === "fine_size" || key === "eraser") f.lo(0);  // (0: off)
+                if (key === "fine_size") f.lo(0);
                 f.initial = f.value();
                 return f;
             });
