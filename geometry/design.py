@@ -50,7 +50,8 @@ ACCESS_HEIGHTS = (0.3, 1.0, 2.0, 3.0, 4.0)
 
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
-                fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn", access_at=None):
+                fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn", access_at=None,
+                painted=None):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
     `access_at` ((3,) mm): the access opening goes in at the surface point nearest it, along the
@@ -58,7 +59,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     `eraser` (erase.Eraser): which cells its magnet reaches from inside is checked (info['erase']);
     those it cannot reach are warned of (`unerasable` "warn") or left out ("drop").
     `region` limits the cells to part of the surface and `fine` gives part of it smaller cells
-    (see `place_cells`); the shell covers the whole model either way. A cell too close to a
+    (see `place_cells`), or `painted` (paint.Painted, [placement.Group]) gives painted regions
+    cells of their own; the shell covers the whole model either way. A cell too close to a
     neighbour is tapered at its outer end, then shrunk, but only into a shape that stays injectable
     with the needle at layers of `layer_height` mm; otherwise it is dropped.
 
@@ -74,6 +76,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     cellgeom.check_bounds(shape, size, depth, screen, gap, needle_gauge)
     if fine:
         cellgeom.check_bounds(fine.get("shape", shape), fine["size"], depth, screen, gap, needle_gauge)
+    for group in (painted[1] if painted else ()):
+        cellgeom.check_bounds(group.shape, group.size, depth, screen, group.gap, needle_gauge)
     extent = float(np.max(mesh.extents))
     if extent < size + 2.0 * gap:
         # (a scan stored in metres: the offsets would come out empty and say nothing of why)
@@ -83,7 +87,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     surface = SignedDistance(mesh)  # one for the placement and the offsets
     # the cells are placed first: M' is refined only where their outer ends will be
     placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout,
-                         surface=surface)
+                         surface=surface, painted=painted)
     if not placed:
         raise cellgeom.CellBoundsError("no cell fits the selected region")
     largest = max(p[3] for p in placed)
@@ -100,7 +104,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     layer, shell.outer = shell.outer - model, None  # the layer between M and M' (M' no longer needed)
     candidates = _cut(placed, depth, layer, why)
     del layer
-    kept, shrunk = _spaced(candidates, largest + gap, min_wall, depth,
+    widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
+    kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
     wall, kept, opening = _with_access(shell, model, access, kept, why, screen, side)
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
@@ -135,7 +140,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
             "adjusted": [i for i, k in enumerate(kept) if k.adjusted], "dropped": sum(why.values()),
             "dropped_why": why, "checks": checks, "grid": grid,
             "dump": dump, "model_bounds": model_bounds.tolist(), "warnings": _warnings(shell, screen, why),
-            "shift": shift, "opening": _opening_moved(opening, shift)}
+            "shift": shift, "opening": _opening_moved(opening, shift),
+            "feet": [[float(v) for v in k.foot] for k in kept]}
     if erased is not None:
         info["erase"] = erased
         if erased["why"]:

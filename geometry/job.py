@@ -33,6 +33,12 @@ PARAMETERS = (
     Param("outline", None, kind="outline",
           help="an own cell cross-section in place of the shape: its points (the command line reads them from an "
                "SVG file, --outline), scaled so the cell size is its smallest enclosing circle's diameter"),
+    Param("paint", None, kind="paint",
+          help="painted regions: the loaded model's triangles painted in PrusaSlicer's encoding ({\"faces\": n, "
+               "\"codes\": {triangle: code}}); a 3MF painted in PrusaSlicer or OrcaSlicer brings its own"),
+    Param("regions", None, kind="regions", choices=cellgeom.SHAPES + ("outline",),
+          help="each painted region's cells: [{region: 1..15, name, cells: false for none, shape (outline: the "
+               "own outline), size, gap}]; unset values are the design's, unpainted surface has the design's cells"),
     Param("layout", "spread", choices=("spread", "grid"),
           help="an even spread over the whole model, or a lattice whose rows follow the surface",
           label=N_("Layout"), hint=N_("An even spread over the whole model, or a lattice whose rows follow the "
@@ -135,6 +141,20 @@ def check_parameters(raw, needle_gauge=14):
                                            % (out["fine_size"], out["cell_size"]))
     elif out["fine_region"] is not None or out["fine_box"] is not None:
         raise cellgeom.CellBoundsError("a fine region (fine_region / fine_box) needs fine_size (--fine-size)")
+    for r in out["regions"]:
+        if not r["cells"]:
+            continue
+        if r["shape"] == "outline" and not out["outline"]:
+            raise cellgeom.CellBoundsError("region %s's cells take the own outline, but no outline is given (--outline)"
+                                           % r["name"])
+        own = cellgeom.Outline.from_points(out["outline"]) if r["shape"] == "outline" else r["shape"] or shape
+        try:
+            cellgeom.check_bounds(own, r["size"] or out["cell_size"], out["depth"], out["screen"],
+                                  r["gap"] if r["gap"] is not None else out["gap"], needle_gauge)
+        except cellgeom.CellBoundsError as exc:
+            raise cellgeom.CellBoundsError("region %s: %s" % (r["name"], exc)) from None
+    if out["regions"] and out["fine_size"]:
+        raise cellgeom.CellBoundsError("fine cells and painted regions do not go together: paint a fine region instead")
     out["needle_gauge"] = int(needle_gauge)
     return out
 
@@ -142,12 +162,60 @@ def check_parameters(raw, needle_gauge=14):
 def shape_of(params, layer_height=0.2):
     """The cells' cross-section the checked `params` ask for: a shape's name, or a cells.Outline
     (turned so the needle fits it best: design.upright)."""
-    if not params.get("outline"):
-        return params["shape"]
+    if not params.get("outline") or any(r["shape"] == "outline" for r in params.get("regions") or ()):
+        return params["shape"]  # (a region that takes the outline leaves the design its shape)
+    return outline_of(params, params["cell_size"], layer_height)
+
+
+def outline_of(params, size, layer_height=0.2):
+    """The checked `params`' own outline as cells of `size` mm take it (design.upright)."""
     from .design import upright
 
-    return upright(cellgeom.Outline.from_points(params["outline"]), params["cell_size"], params["depth"],
+    return upright(cellgeom.Outline.from_points(params["outline"]), size, params["depth"],
                    params.get("needle_gauge", 14), layer_height)
+
+
+def painting(params, mesh, shape=None, layer_height=0.2):
+    """(paint.Painted, [placement.Group]) of the painted regions for `mesh` (loaded by `load`),
+    or None without a painting: the `paint` parameter's, else the one a painted 3MF brought. The
+    unpainted surface is region 0 with the design's own cells (`shape`: shape_of's); a region
+    whose settings say `cells: false` gets none; regions of the same settings share a group."""
+    from .paint import Painted
+    from .placement import Group
+
+    regions = params.get("regions") or []
+    if params.get("paint"):
+        faces = params["paint"]["faces"]
+        if faces != len(mesh.faces):
+            raise cellgeom.CellBoundsError("the painting is of a model with %d triangles, this one has %d: load the "
+                                           "model it was painted on, or paint it again" % (faces, len(mesh.faces)))
+        painted = Painted.from_codes(mesh.vertices, mesh.faces, params["paint"]["codes"])
+    else:
+        painted = mesh.metadata.get("painted")
+    if painted is None:
+        if regions:
+            raise cellgeom.CellBoundsError("regions' settings need a painting: paint the model, or load a 3MF "
+                                           "painted in PrusaSlicer or OrcaSlicer")
+        return None
+    if params.get("fine_size"):
+        raise cellgeom.CellBoundsError("fine cells and painted regions do not go together: paint a fine region "
+                                       "instead")
+    shape = shape if shape is not None else shape_of(params, layer_height)
+    own = {r["region"]: r for r in regions}
+    groups = {}  # (shape's key, size, gap) -> [shape, regions]
+    for number in [0] + painted.used:
+        r = own.get(number, {})
+        if not r.get("cells", True):
+            continue
+        size = r.get("size") or params["cell_size"]
+        gap = r["gap"] if r.get("gap") is not None else params["gap"]
+        shp = outline_of(params, size, layer_height) if r.get("shape") == "outline" else r.get("shape") or shape
+        key = ("outline" if isinstance(shp, cellgeom.Outline) and r.get("shape") == "outline" else
+               "own" if isinstance(shp, cellgeom.Outline) else shp, float(size), float(gap))
+        groups.setdefault(key, [shp, []])[1].append(number)
+    if not groups:
+        raise cellgeom.CellBoundsError("every region of the painting is set to have no cells")
+    return painted, [Group(tuple(numbers), shp, key[1], key[2]) for key, (shp, numbers) in groups.items()]
 
 
 def _value(p, value):
@@ -190,16 +258,22 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
     from .design import make_design
 
     region, fine = selections(params)
-    body, cells, info = make_design(mesh, shape=shape_of(params), size=params["cell_size"], gap=params["gap"],
+    shape = shape_of(params)
+    painted = painting(params, mesh, shape)
+    body, cells, info = make_design(mesh, shape=shape, size=params["cell_size"], gap=params["gap"],
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
                                     access=params["access"], dump_tray=params["dump_tray"], progress=progress,
                                     region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params),
-                                    unerasable=params["unerasable"], access_at=access_point(params, mesh))
+                                    unerasable=params["unerasable"], access_at=access_point(params, mesh),
+                                    painted=painted)
     record = dict(params, kind="design", model=model_name or name, region_spec=region, fine_spec=fine,
                   repairs=list(repairs), shell_deviation=info["shell"], fixes=info["fixes"],
                   dropped=info["dropped"], adjusted=info["adjusted"], checks=info["checks"],
                   placed_shift=[float(v) for v in info["shift"]], opening=info["opening"], erase=info.get("erase"))
+    if painted is not None:
+        record["cell_regions"], summary_regions = _regions_of(painted[0], info["feet"], params)
+        record["regions_found"] = summary_regions
     if progress:
         progress("writing")
     path = write_design(out_dir, name, body, cells, parameters=record, dump=info["dump"],
@@ -208,8 +282,22 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
                "liquid_ml": round(sum(float(m.volume) for _, m, _ in cells) / 1000.0, 3),
                "triangles": int(len(body.faces)), "deviation_mm": round(info["shell"]["wall"]["max"], 3),
                "warnings": info["warnings"], "repairs": list(repairs), "shift": [float(v) for v in info["shift"]],
-               "erase": {k: v for k, v in info["erase"].items() if k != "cells"} if info.get("erase") else None}
+               "erase": {k: v for k, v in info["erase"].items() if k != "cells"} if info.get("erase") else None,
+               "regions": record.get("regions_found")}
     return path, summary
+
+
+def _regions_of(painted, feet, params):
+    """([region number of each cell], [{region, name, cells, painted_mm2}] per painted region)."""
+    import numpy as np
+
+    number = painted.region_at(np.asarray(feet, dtype=np.float64).reshape(-1, 3)).tolist() if feet else []
+    names = {r["region"]: r["name"] for r in params.get("regions") or ()}
+    t = painted.triangles
+    area = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1) / 2.0
+    found = [{"region": r, "name": names.get(r, "unpainted" if r == 0 else str(r)), "cells": number.count(r),
+              "painted_mm2": round(float(area[painted.regions == r].sum()), 1)} for r in [0] + painted.used]
+    return [int(n) for n in number], found
 
 
 def access_point(params, mesh):

@@ -43,7 +43,8 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
     Returns
     -------
     mesh : trimesh.Trimesh
-      Closed, consistently wound, outward-facing solid, mm.
+      Closed, consistently wound, outward-facing solid, mm. A 3MF painted in PrusaSlicer or
+      OrcaSlicer brings its painting as metadata["painted"] (paint.Painted, placed with the mesh).
     repairs : list of str
       What was done to the input.
     """
@@ -52,8 +53,20 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
     lower = str(path).lower()
     if not lower.endswith(FORMATS):
         raise ModelError("%s is not a model file (%s)" % (path, ", ".join(FORMATS)))
+    painted = None
+    if lower.endswith(".3mf"):
+        from .paint import PaintError, read_3mf
+
+        try:
+            painted = read_3mf(path, max_faces)
+        except PaintError as exc:
+            raise ModelError("%s: %s" % (path, exc)) from None
     try:
-        loaded = trimesh.load(path, force="mesh", skip_materials=True, process=False)
+        if painted is not None:  # read with its painting, in the same frame
+            loaded = trimesh.Trimesh(painted[0], painted[1], process=False)
+            painted = painted[2]
+        else:
+            loaded = trimesh.load(path, force="mesh", skip_materials=True, process=False)
     except ImportError:
         # trimesh's OBJ reader wants Pillow for textured files; the geometry is all we need
         if not lower.endswith(".obj"):
@@ -92,7 +105,16 @@ def load_model(path, scale=1.0, size=None, rotate=None, up="z", place_on_bed=Tru
         repairs.append("scaled by %.4g" % factor)
     if place_on_bed:
         lo, hi = mesh.bounds
-        mesh.apply_translation([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
+        move = [-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]]
+        mesh.apply_translation(move)
+        transform = trimesh.transformations.translation_matrix(move) @ np.diag([factor, factor, factor, 1.0]) @ transform
+    else:
+        transform = np.diag([factor, factor, factor, 1.0]) @ transform
+    if painted is not None:
+        # the painting is geometric (its leaves in mm), so the repairs' reordering does not touch it
+        mesh.metadata["painted"] = painted.transformed(transform)
+        repairs.append("read the painting of regions %s" % ", ".join(map(str, painted.used)) if painted.used
+                       else "read the 3MF's painting (nothing painted)")
     # without what the repairs cached (edges, adjacency: 19 MB on the bunny, the whole design long)
     return trimesh.Trimesh(mesh.vertices, mesh.faces, process=False, metadata=mesh.metadata), repairs
 

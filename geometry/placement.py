@@ -24,7 +24,17 @@ class Placed(NamedTuple):
 LAYOUTS = ("spread", "grid")
 
 
-def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread", surface=None):
+class Group(NamedTuple):
+    """The cells of one or more painted regions (the same settings): shape, size and gap (mm)."""
+
+    regions: tuple       # the paint's region numbers (0: unpainted)
+    shape: object        # cells.SHAPES or a cells.Outline
+    size: float
+    gap: float
+
+
+def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread", surface=None,
+                painted=None):
     """Cell centres over the surface: [Placed], where `u` is the cell's in-plane orientation (the
     outline's x axis, a unit vector normal to `normal`).
 
@@ -38,21 +48,28 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
     the surface (see `lattice`) whose rows follow it, so squares form grids and hexagons tile.
 
     `surface` : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
+
+    `painted` : (paint.Painted, [Group]): painted regions, each group's cells of its own shape,
+    size and gap, every cell wholly inside its group's regions (`paint.Painted.inside`); a region
+    in no group gets none. Groups are placed finest first, and a later group's cells keep the
+    larger of the two gaps from those already placed. (`fine` is not taken with it.)
     """
     if layout not in LAYOUTS:
         raise cellgeom.CellBoundsError("layout must be one of %s, not %r" % (", ".join(LAYOUTS), layout))
     surface = surface or SignedDistance(mesh)
 
-    def cells_of(shp, sz, spec, offset):
+    def cells_of(shp, sz, spec, offset, gp=gap):
         if layout == "grid":
             from .lattice import grow
 
-            c, n, u = grow(mesh, surface, shp, float(sz), gap, spec, seed + offset)
+            c, n, u = grow(mesh, surface, shp, float(sz), gp, spec, seed + offset)
         else:
-            c, n = _spread(mesh, surface, float(sz) + gap, seed + offset, depth=depth)
+            c, n = _spread(mesh, surface, float(sz) + gp, seed + offset, depth=depth)
             u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
         return c, n, u
 
+    if painted is not None:
+        return _painted(painted[0], painted[1], region, cells_of)
     coarse_c, coarse_n, coarse_u = cells_of(shape, size, region, 0)
     keep = _selects(region, coarse_c, coarse_n)
     out = []
@@ -71,6 +88,36 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
             d, _ = cKDTree(fine_c).query(coarse_c, distance_upper_bound=(size + fsize) / 2.0 + gap)
             keep &= ~np.isfinite(d)
     out += [Placed(c, n, shape, float(size), u) for c, n, u in zip(coarse_c[keep], coarse_n[keep], coarse_u[keep])]
+    return out
+
+
+def radius(shape, size):
+    """The radius (mm) of the circle about a cell's centre that holds its cross-section."""
+    ring = np.asarray(cellgeom.outline(shape, float(size), (0.0, 0.0), segments=24).exterior.coords)
+    return float(np.max(np.linalg.norm(ring, axis=1)))
+
+
+def _painted(painted, groups, region, cells_of):
+    """`place_cells` for painted regions (see there): [Placed]."""
+    from scipy.spatial import cKDTree
+
+    out = []
+    done_c, done_r, done_g = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    for index, g in sorted(enumerate(groups), key=lambda ig: (ig[1].size, ig[0])):
+        c, n, u = cells_of(g.shape, g.size, region, 2 + index, g.gap)
+        r = radius(g.shape, g.size)
+        keep = _selects(region, c, n) & painted.inside(c, n, g.regions, r, spacing=min(0.5, g.size / 8.0))
+        if len(done_c) and keep.any():
+            tree = cKDTree(done_c)
+            for i in np.nonzero(keep)[0]:
+                near = tree.query_ball_point(c[i], r + done_r.max() + max(g.gap, done_g.max()))
+                if near and np.any(np.linalg.norm(done_c[near] - c[i], axis=1)
+                                   < r + done_r[near] + np.maximum(g.gap, done_g[near])):
+                    keep[i] = False
+        out += [Placed(ci, ni, g.shape, float(g.size), ui) for ci, ni, ui in zip(c[keep], n[keep], u[keep])]
+        done_c = np.vstack([done_c, c[keep]])
+        done_r = np.concatenate([done_r, np.full(int(keep.sum()), r)])
+        done_g = np.concatenate([done_g, np.full(int(keep.sum()), float(g.gap))])
     return out
 
 

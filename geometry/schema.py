@@ -14,8 +14,9 @@ def N_(text):
 
 
 #: Kinds of value: int, float, bool, choice (one of `choices`), text (a G-code snippet, a name),
-#: vector (3 numbers), box (two corners, 6 numbers), direction (a choice or a vector).
-KINDS = ("int", "float", "bool", "choice", "text", "vector", "box", "direction")
+#: vector (3 numbers), box (two corners, 6 numbers), direction (a choice or a vector), outline (an
+#: own cell cross-section's points), paint (a painting per triangle), regions (painted regions' settings).
+KINDS = ("int", "float", "bool", "choice", "text", "vector", "box", "direction", "outline", "paint", "regions")
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,13 @@ def coerce(field, value, error=ValueError):
         return _vector(field, value, error)
     if kind == "outline":
         return _outline(field, value, error)
+    if kind in ("paint", "regions"):
+        from . import paint
+
+        try:
+            return paint.check(value) if kind == "paint" else paint.check_regions(value, field.choices)
+        except paint.PaintError as exc:
+            raise error("%s: %s" % (field.key, exc)) from None
     try:
         value = _primitive(kind, value)
     except (TypeError, ValueError):

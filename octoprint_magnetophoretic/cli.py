@@ -61,6 +61,14 @@ def main(argv=None):
     p.add_argument("--outline", metavar="FILE.svg",
                    help="an own cell cross-section from an SVG file (its first closed shape) in place of --shape; "
                         "--cell-size is then its enclosing circle's diameter (samples/outlines: star, houndstooth)")
+    p.add_argument("--paint", metavar="PAINT.json",
+                   help="painted regions: a JSON file {\"faces\": n, \"codes\": {triangle: code}} of the loaded "
+                        "model's triangles in PrusaSlicer's encoding (the editor saves one; a 3MF painted in "
+                        "PrusaSlicer or OrcaSlicer brings its own)")
+    p.add_argument("--region", metavar="N:SETTINGS", action="append", default=[], dest="regions",
+                   help="a painted region's cells: N is its number (0: the unpainted surface, 1..15: the painted "
+                        "colour or extruder), SETTINGS 'none' for no cells or a comma list of name=, shape= (or "
+                        "outline), size=, gap=; e.g. --region 1:name=head,size=3 --region 2:none")
     p.add_argument("--stick", metavar="straight|flexible[:LENGTH]", default="straight",
                    help="the eraser's stick: straight (in a line from below the opening) or flexible, and its "
                         "length in mm (default %g)" % _field("stick_length").default)
@@ -236,6 +244,17 @@ def _design(args):
 
         with open(args.outline, "rb") as handle:
             raw["outline"] = [list(p) for p in read_svg(handle.read(), os.path.basename(args.outline)).points]
+    if args.paint:
+        with open(args.paint, "rb") as handle:
+            data = handle.read(MAX_PAINT_FILE + 1)
+        if len(data) > MAX_PAINT_FILE:
+            raise ValueError("%s is larger than %d MB" % (args.paint, MAX_PAINT_FILE >> 20))
+        try:
+            raw["paint"] = json.loads(data.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as exc:
+            raise ValueError("%s is not a JSON painting: %s" % (args.paint, exc)) from None
+    if args.regions:
+        raw["regions"] = [_region_option(text) for text in args.regions]
     raw["stick"], _, length = args.stick.partition(":")
     if length:
         raw["stick_length"] = length
@@ -253,6 +272,8 @@ def _design(args):
     print("%d cells (%d shrunk, %d dropped); body %d triangles; worst offset deviation %.2f mm; design %s"
           % (summary["cells"], summary["adjusted"], summary["dropped"], summary["triangles"],
              summary["deviation_mm"], path))
+    for r in summary.get("regions") or ():
+        print("region %s (%s): %d cells on %.0f mm²" % (r["region"], r["name"], r["cells"], r["painted_mm2"]))
     erase = summary.get("erase")
     if erase:
         why = "; ".join("%d %s" % (count, reason) for reason, count in sorted(erase["why"].items()))
@@ -260,6 +281,27 @@ def _design(args):
                                                                      100.0 * erase["share"],
                                                                      ": not " + why if why else ""))
     return 0
+
+
+#: Largest painting file the command line reads.
+MAX_PAINT_FILE = 64 << 20
+
+
+def _region_option(text):
+    """One --region N:SETTINGS as a region's settings (job's `regions` rows check them)."""
+    number, sep, rest = text.partition(":")
+    if not sep:
+        raise ValueError("--region %s: write N:SETTINGS, e.g. 1:size=3,shape=square or 2:none" % text)
+    entry = {"region": number.strip()}
+    for item in (i.strip() for i in rest.split(",") if i.strip()):
+        if item == "none":
+            entry["cells"] = False
+            continue
+        key, eq, value = item.partition("=")
+        if not eq or key not in ("name", "shape", "size", "gap"):
+            raise ValueError("--region %s: %r is not name=, shape=, size=, gap= or none" % (text, item))
+        entry[key] = value
+    return entry
 
 
 def _panel(args):

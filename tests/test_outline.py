@@ -121,26 +121,42 @@ def test_outline_points_from_a_request_are_checked():
 
 @pytest.fixture(scope="module")
 def houndstooth_ball(tmp_path_factory):
+    """A ball of mixed shapes, painted: its back (region 1) in 8 mm houndstooths, its bottom
+    (region 2) without cells, the rest in 5.5 mm hexagons."""
+    from geometry.paint import Painted
+    from geometry.placement import Group
+
     ball = trimesh.creation.icosphere(subdivisions=4, radius=18.0)
     ball.apply_translation([0, 0, 18.0])
+    centres = ball.triangles_center
+    regions = np.where(centres[:, 2] < 5.0, 2, np.where(centres[:, 1] > 4.0, 1, 0))
+    painted = Painted(ball.triangles, regions)
     outline = upright(sample("houndstooth"), 8.0, 3.0)  # turned as a design job turns it
-    body, cells, info = make_design(ball, shape=outline, size=8.0, gap=1.0, depth=3.0, screen=0.6)
+    groups = [Group((0,), "hexagon", 5.5, 1.0), Group((1,), outline, 8.0, 1.0)]
+    body, cells, info = make_design(ball, shape="hexagon", size=5.5, gap=1.0, depth=3.0, screen=0.6,
+                                    painted=(painted, groups))
     folder = tmp_path_factory.mktemp("houndstooth")
     path = write_design(str(folder), "ball", body, cells, dump=info["dump"], model_bounds=info["model_bounds"])
-    return body, cells, info, path, outline
+    return body, cells, info, path, painted.region_at(np.array(info["feet"]))
 
 
 def test_concave_cells_are_closed_apart_and_injectable(houndstooth_ball):
+    """Mixed shapes in one design: every cell closed and apart, the houndstooths on the back only and
+    still concave, none on the bottom, and at least 95 % of them injectable."""
     from geometry import needle
     from geometry.injection import Injection, find_injection
     from geometry.meshes import to_manifold
 
-    body, cells, info, _, outline = houndstooth_ball
-    assert body.is_watertight and info["checks"]["status"] == "NoError" and len(cells) > 20
+    body, cells, info, _, regions = houndstooth_ball
+    assert body.is_watertight and info["checks"]["status"] == "NoError" and len(cells) > 40
     assert abs(info["checks"]["volume_error_mm3"]) < 1e-3
     solids = [to_manifold(c) for _, c, _ in cells]
-    # the cells keep the outline's concave shape: well under their convex hull
-    assert np.median([c.volume / c.convex_hull.volume for _, c, _ in cells]) < 0.85
+    feet = np.array(info["feet"])
+    assert (regions == 1).sum() >= 8 and (regions == 0).sum() >= 20 and (regions == 2).sum() == 0
+    assert np.all(feet[regions == 1][:, 1] > 4.0 - 1e-6) and np.all(feet[:, 2] > 5.0)
+    # the houndstooths keep the outline's concave shape (well under their convex hull), the hexagons do not
+    ratio = np.array([c.volume / c.convex_hull.volume for _, c, _ in cells])
+    assert np.median(ratio[regions == 1]) < 0.85 < np.median(ratio[regions == 0])
     centres = np.array([c.centroid for _, c, _ in cells])
     for i in range(len(solids)):
         for j in range(i + 1, len(solids)):
