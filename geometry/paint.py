@@ -103,6 +103,10 @@ def whole(region):
     return "%XC" % (region - 3)
 
 
+#: The code of each triangle painted whole -> its region (upper and lower case).
+_WHOLE = {code: r for r in range(MAX_REGION + 1) for code in (whole(r), whole(r).lower())}
+
+
 def check(paint, faces=None):
     """A painting as parameters carry it, checked: {"faces": count of the model's triangles,
     "codes": {triangle index (str): code}} with every code readable; `faces` (the loaded model's
@@ -145,25 +149,31 @@ class Painted:
     def __init__(self, triangles, regions):
         self.triangles = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
         self.regions = np.asarray(regions, dtype=np.int64).reshape(-1)
-        self._samples = None
+        self._samples = self._tree = None
 
     @classmethod
     def from_codes(cls, vertices, faces, codes):
         """The painting `codes` ({triangle index: code}) on the mesh (vertices (n, 3), faces (m, 3))."""
         vertices = np.asarray(vertices, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
-        painted = np.zeros(len(faces), dtype=bool)
-        tris, regs = [], []
+        region = np.zeros(len(faces), dtype=np.int64)   # of a triangle painted whole (most of them)
+        split = []
         for key, code in codes.items():
-            index = int(key)
+            state = _WHOLE.get(code)
+            if state is None:
+                split.append(int(key))
+            else:
+                region[int(key)] = state
+        tris, regs = [], []
+        for index in split:
             corners = vertices[faces[index]]
-            painted[index] = True
-            for bary, region in decode(code):
+            for bary, r in decode(codes[str(index)] if str(index) in codes else codes[index]):
                 tris.append(bary @ corners)
-                regs.append(region)
-        rest = vertices[faces[~painted]]
-        triangles = np.concatenate([rest, np.array(tris).reshape(-1, 3, 3)])
-        regions = np.concatenate([np.zeros(len(rest), dtype=np.int64), np.array(regs, dtype=np.int64)])
+                regs.append(r)
+        whole = np.ones(len(faces), dtype=bool)
+        whole[split] = False
+        triangles = np.concatenate([vertices[faces[whole]], np.array(tris).reshape(-1, 3, 3)])
+        regions = np.concatenate([region[whole], np.array(regs, dtype=np.int64)])
         return cls(triangles, regions)
 
     def transformed(self, matrix):
@@ -202,7 +212,9 @@ class Painted:
         from scipy.spatial import cKDTree
 
         pts, _, regs = self.samples(spacing)
-        _, nearest = cKDTree(pts).query(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+        if self._tree is None or self._tree[0] is not pts:
+            self._tree = (pts, cKDTree(pts))
+        _, nearest = self._tree[1].query(np.asarray(points, dtype=np.float64).reshape(-1, 3))
         return regs[nearest]
 
     def inside(self, points, normals, regions, radius, spacing=0.5):
@@ -221,11 +233,13 @@ class Painted:
         if not other.any():
             return keep
         tree = cKDTree(pts[other])
-        others = nrm[other]
-        for i in np.nonzero(keep)[0]:
-            near = tree.query_ball_point(points[i], float(radius))
-            if near and np.any(others[near] @ normals[i] > 0.0):
-                keep[i] = False
+        others = np.vstack([nrm[other], np.zeros((1, 3))])  # (a missing neighbour's index is len(others) - 1)
+        ask = np.nonzero(keep)[0]
+        if len(ask):
+            # the 16 nearest samples of other regions within the radius: one facing this side is enough
+            _, near = tree.query(points[ask], k=16, distance_upper_bound=float(radius))
+            facing = np.einsum("ikj,ij->ik", others[np.minimum(near, len(others) - 1)], normals[ask]) > 0.0
+            keep[ask[np.any(facing & (near < len(others) - 1), axis=1)]] = False
         return keep
 
 

@@ -58,18 +58,18 @@ def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.
         raise cellgeom.CellBoundsError("layout must be one of %s, not %r" % (", ".join(LAYOUTS), layout))
     surface = surface or SignedDistance(mesh)
 
-    def cells_of(shp, sz, spec, offset, gp=gap):
+    def cells_of(shp, sz, spec, offset, gp=gap, faces=None):
         if layout == "grid":
             from .lattice import grow
 
             c, n, u = grow(mesh, surface, shp, float(sz), gp, spec, seed + offset)
         else:
-            c, n = _spread(mesh, surface, float(sz) + gp, seed + offset, depth=depth)
+            c, n = _spread(mesh, surface, float(sz) + gp, seed + offset, depth=depth, faces=faces)
             u = np.array([_frame(x)[0] for x in n]).reshape(-1, 3)
         return c, n, u
 
     if painted is not None:
-        return _painted(painted[0], painted[1], region, cells_of)
+        return _painted(painted[0], painted[1], region, cells_of, mesh)
     coarse_c, coarse_n, coarse_u = cells_of(shape, size, region, 0)
     keep = _selects(region, coarse_c, coarse_n)
     out = []
@@ -97,16 +97,22 @@ def radius(shape, size):
     return float(np.max(np.linalg.norm(ring, axis=1)))
 
 
-def _painted(painted, groups, region, cells_of):
-    """`place_cells` for painted regions (see there): [Placed]."""
+def _painted(painted, groups, region, cells_of, mesh):
+    """`place_cells` for painted regions (see there): [Placed]. Each group is spread over the
+    triangles whose centre lies in its regions (an even spread of a small region costs little)."""
     from scipy.spatial import cKDTree
 
     out = []
     done_c, done_r, done_g = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
+    # one sampling of the painting for all (a finer one serves the coarser questions)
+    spacing = min([0.5] + [g.size / 8.0 for g in groups])
+    of_face = painted.region_at(mesh.triangles_center, spacing)
     for index, g in sorted(enumerate(groups), key=lambda ig: (ig[1].size, ig[0])):
-        c, n, u = cells_of(g.shape, g.size, region, 2 + index, g.gap)
+        c, n, u = cells_of(g.shape, g.size, region, 2 + index, g.gap, np.isin(of_face, g.regions))
+        if not len(c):
+            continue
         r = radius(g.shape, g.size)
-        keep = _selects(region, c, n) & painted.inside(c, n, g.regions, r, spacing=min(0.5, g.size / 8.0))
+        keep = _selects(region, c, n) & painted.inside(c, n, g.regions, r, spacing=spacing)
         if len(done_c) and keep.any():
             tree = cKDTree(done_c)
             for i in np.nonzero(keep)[0]:
@@ -143,8 +149,9 @@ def _selects(spec, points, normals):
     return mask
 
 
-def _spread(mesh, surface, spacing, seed, iterations=16, depth=0.0):
-    """(n, 3) points about `spacing` apart over the surface, and the surface normals there.
+def _spread(mesh, surface, spacing, seed, iterations=16, depth=0.0, faces=None):
+    """(n, 3) points about `spacing` apart over the surface (the `faces` asked, a boolean mask,
+    if given), and the surface normals there.
 
     Poisson-disk selection from dense samples (`_poisson`), then rounds of repulsion between
     neighbours closer than `spacing`, each point put back on the surface at its closest point
@@ -155,7 +162,11 @@ def _spread(mesh, surface, spacing, seed, iterations=16, depth=0.0):
     import trimesh
     from scipy.spatial import cKDTree
 
-    dense, faces = trimesh.sample.sample_surface(mesh, int(mesh.area / (spacing / 6.0) ** 2) + 1000, seed=seed)
+    weight = mesh.area_faces if faces is None else mesh.area_faces * faces
+    if not weight.sum() > 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    dense, faces = trimesh.sample.sample_surface(mesh, int(weight.sum() / (spacing / 6.0) ** 2) + 1000, seed=seed,
+                                                 face_weight=weight)
     chosen = _poisson(dense, 0.85 * spacing, np.random.default_rng(seed))
     pts = dense[chosen]
     nrm = mesh.face_normals[faces[chosen]]

@@ -18,9 +18,9 @@ STATUSES = ("ok", "adjusted", "not_injectable", "too_close")
 
 
 def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL, seed=0, segments=24,
-            region=None, fine=None, depth=4.0, needle_od=None, layout="spread", surface=None):
-    """Cell outlines for `mesh` (trimesh.Trimesh, mm); `region`, `fine`, `layout` and `surface` as in
-    `placement.place_cells` (a live UI keeps `surface` with its model: building it is half the time).
+            region=None, fine=None, depth=4.0, needle_od=None, layout="spread", surface=None, painted=None):
+    """Cell outlines for `mesh` (trimesh.Trimesh, mm); `region`, `fine`, `layout`, `surface` and
+    `painted` as in `placement.place_cells` (a live UI keeps `surface` with its model: building it is half the time).
 
     Returns
     -------
@@ -31,7 +31,7 @@ def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL
       float, each kept cell's volume on a flat surface, mm³ (0 for cells expected to be dropped).
     """
     placed = place_cells(mesh, shape, size, gap, region=region, fine=fine, seed=seed, depth=depth, layout=layout,
-                         surface=surface)
+                         surface=surface, painted=painted)
     centres = np.array([p[0] for p in placed]).reshape(-1, 3)
     normals = np.array([p[1] for p in placed]).reshape(-1, 3)
     sizes = np.array([p[3] for p in placed], dtype=float)

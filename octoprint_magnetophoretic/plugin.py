@@ -38,7 +38,7 @@ from .engine import settings as engine_settings
 from .engine.settings import CHOICE_TEXT, TABLE, flatten
 from .jobs.runner import Runner
 from .processing import Processor
-from .sessions import EditorSessions
+from .sessions import MAX_PAINT_BYTES, EditorSessions
 from .slicers.plugins import CuraSlicer
 
 
@@ -163,7 +163,7 @@ class MagnetophoreticPlugin(
 
     def get_assets(self):
         # three.js (vendor/three) is loaded by the editor when its tab opens, not on every page
-        js = ["magnetophoretic", "calibration", "print_view", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor"]
+        js = ["magnetophoretic", "calibration", "print_view", "editor_view", "editor_api", "editor_plan", "editor_draw", "editor_fields", "editor_paint", "editor"]
         return {"js": ["js/%s.js" % name for name in js], "css": ["css/magnetophoretic.css"]}
 
     ##~~ EventHandlerPlugin
@@ -250,7 +250,11 @@ class MagnetophoreticPlugin(
     def hook_bodysize(self, current_max_body_sizes, *args, **kwargs):
         # every route that takes a file; room above the route's own limit, so that a file a little
         # too large gets the route's sentence (413) instead of OctoPrint's bare refusal
-        return [("POST", r"/designs", MAX_UPLOAD + (1 << 20)), ("POST", r"/draw", 2 * MAX_PICTURE)]
+        # the editor's requests carry the painting (per triangle): as large as a session may keep it
+        painted = MAX_PAINT_BYTES + (1 << 20)
+        return [("POST", r"/designs", MAX_UPLOAD + (1 << 20)), ("POST", r"/draw", 2 * MAX_PICTURE),
+                ("POST", r"/editor/preview", painted), ("POST", r"/editor/generate", painted),
+                ("PUT", r"/editor/session", painted)]
 
     def hook_permissions(self, *args, **kwargs):
         return [

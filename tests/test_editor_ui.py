@@ -4,6 +4,7 @@ Stanford bunny from upload to a print of its injected G-code, and bad input in t
 import os
 import time
 
+import numpy as np
 import pytest
 
 from browser import ARTIFACTS, logged_in_page, open_settings
@@ -569,3 +570,141 @@ def test_the_editor_keeps_its_state_over_a_reload_with_undo_and_defaults(page, s
     r = put({"name": "x" * 20000})  # a name is cut to a plain name's length
     assert r.status_code == 200 and len(r.json()["name"]) <= 64
     assert put({"model": "stanford-bunny.obj", "params": {"depth": 4}}).status_code == 200
+
+
+def _stroke(page, points):
+    """A left-button drag through canvas pixels `points` ([[x, y]]) on the 3D view."""
+    box = page.evaluate("() => { const r = document.querySelector('#mag-editor-view canvas').getBoundingClientRect();"
+                        " return [r.left, r.top]; }")
+    page.mouse.move(box[0] + points[0][0], box[1] + points[0][1])
+    page.mouse.down()
+    for x, y in points[1:]:
+        page.mouse.move(box[0] + x, box[1] + y, steps=4)
+    page.mouse.up()
+
+
+def _region_counts(page):
+    return page.evaluate("() => [0, 1, 2].map(n => document.getElementById('mag-region-count-' + n).textContent)")
+
+
+def _preview_settled(page, before, timeout=30000):
+    """Wait until the preview answers for what changed since `before` (the region counts)."""
+    page.wait_for_function("(b) => JSON.stringify([0, 1, 2].map(n => document.getElementById('mag-region-count-' + n)"
+                           ".textContent)) !== JSON.stringify(b) && !document.querySelector('.magnetophoretic-view-busy')"
+                           ".offsetParent", arg=before, timeout=timeout)
+
+
+def test_painted_regions_on_the_bunny(page, server):
+    """A brush stroke over the bunny's head paints region 1, which gets 3 mm cells; a lasso round
+    its base paints region 2, set to no cells; undo gives the preview before back, redo again; a
+    reload keeps the painting; the generated design has each region's cells where they were painted."""
+    import io
+    import json
+    import zipfile
+
+    if "stanford-bunny.obj" not in _uploads(server):  # (this test alone)
+        server.upload(BUNNY)
+        page.reload(wait_until="domcontentloaded")
+        page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
+    page.click("#mag-navbar")
+    page.wait_for_selector("#magnetophoretic_editor", state="visible", timeout=30000)
+    page.wait_for_function("() => Array.from(document.querySelectorAll('#mag-editor-model option'))"
+                           ".some(o => o.value === 'stanford-bunny.obj')", timeout=30000)
+    page.select_option("#mag-editor-model", "stanford-bunny.obj")
+    _set(page, "up", "y")
+    _set(page, "model_size", 60)
+    _set(page, "cell_size", 4)
+    _figures_ready(page)
+    page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=60000)
+    page.click("#mag-editor-reset-view")
+    # where the head and the base are on the screen: the model's top and bottom points, projected
+    spots = page.evaluate("""() => {
+        const p = MagnetophoreticEditor.painter, pos = [];
+        for (let f = 0; f < p.faces; f++) for (let k = 0; k < 3; k++) pos.push(p.corner(f, k));
+        // the bunny (Y up, 60 mm) looks towards -X: its head is the part beyond x = -18 mm, 30-48 mm up
+        const head = pos.filter(q => q[0] < -18 && q[2] > 30 && q[2] < 48), zlo = pos.reduce((m, q) => Math.min(m, q[2]), 1e9);
+        const c = [0, 1, 2].map(k => head.reduce((s, q) => s + q[k], 0) / head.length), at = p.screenOf(c);
+        const base = pos.filter(q => q[2] < zlo + 4).map(q => p.screenOf(q));
+        const lo = (k) => base.reduce((m, q) => Math.min(m, q[k]), 1e9), hi = (k) => base.reduce((m, q) => Math.max(m, q[k]), -1e9);
+        return {head: [-24, -12, 0, 12, 24].map(dx => [at[0] + dx, at[1] + dx / 3]), centre: c,
+                base: [lo(0) - 12, lo(1) - 12, hi(0) + 12, hi(1) + 12]};
+    }""")
+    page.click("#mag-tool-brush")
+    page.select_option("#mag-paint-region", "1")
+    page.fill("#mag-brush-radius", "7")
+    page.press("#mag-brush-radius", "Tab")
+    before = _region_counts(page)
+    _stroke(page, spots["head"])
+    started = time.time()  # the stroke ended: how long until the preview shows its cells
+    page.wait_for_selector("#mag-regions", state="visible", timeout=10000)
+    _preview_settled(page, before)
+    stroke_latency = time.time() - started
+    painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
+    assert painted and painted["faces"] > 50000 and len(painted["codes"]) > 100
+    assert int(page.inner_text("#mag-region-count-1")) > 0
+    page.fill("#mag-region-name-1", "head")
+    page.press("#mag-region-name-1", "Tab")
+    before = _region_counts(page)
+    page.fill("#mag-region-size-1", "3")
+    page.press("#mag-region-size-1", "Tab")
+    _preview_settled(page, before)
+    head_cells = int(page.inner_text("#mag-region-count-1"))
+    assert head_cells >= 10
+    # the lasso round the base (through: the base faces away from the camera), no cells there
+    page.click("#mag-tool-lasso")
+    page.check("#mag-lasso-through")
+    page.select_option("#mag-paint-region", "2")
+    x0, y0, x1, y1 = spots["base"]
+    before = _region_counts(page)
+    _stroke(page, [[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0 + 1]])
+    _preview_settled(page, before)
+    with_base = _region_counts(page)
+    assert int(with_base[2]) > 0
+    page.uncheck("#mag-region-cells-2")
+    _preview_settled(page, with_base)
+    no_base = _region_counts(page)
+    assert no_base[2] == "0" and int(no_base[1]) == head_cells
+    page.screenshot(path=os.path.join(ARTIFACTS, "editor-painted.png"))
+    # undo: the base's cells back; redo: gone again
+    page.click("#mag-editor-undo")
+    assert page.is_checked("#mag-region-cells-2")
+    _preview_settled(page, no_base)
+    assert _region_counts(page) == with_base
+    page.click("#mag-editor-redo")
+    _preview_settled(page, with_base)
+    assert _region_counts(page) == no_base
+    painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
+    # a reload keeps the painting and the regions' settings (kept on the server for this user)
+    server.wait(lambda: "paint" in server.get("/plugin/magnetophoretic/editor/session").json(), 15)
+    page.reload(wait_until="domcontentloaded")
+    page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
+    page.click("#mag-navbar")
+    page.wait_for_function("() => document.getElementById('mag-region-count-1') &&"
+                           " document.getElementById('mag-region-count-1').textContent !== ''", timeout=90000)
+    page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=60000)
+    assert _region_counts(page) == no_base
+    assert page.input_value("#mag-region-name-1") == "head" and page.input_value("#mag-region-size-1") == "3"
+    assert page.evaluate("() => MagnetophoreticEditor.painter.paint()") == painted
+    # the design: each cell in its region, the head's smaller, none on the base
+    page.fill("#mag-editor-name", "painted-bunny")
+    page.press("#mag-editor-name", "Tab")
+    page.click("#mag-editor-generate")
+    page.wait_for_selector("#mag-editor-result", state="visible", timeout=600000)
+    r = server.get("/plugin/magnetophoretic/editor/download/painted-bunny/bundle")
+    assert r.status_code == 200
+    with zipfile.ZipFile(io.BytesIO(r.content)) as z:
+        data = json.loads(z.read(next(n for n in z.namelist() if n.endswith(".design.json"))))
+    record = data["parameters"]
+    found = {f["region"]: f["cells"] for f in record["regions_found"]}
+    assert found[2] == 0 and found[1] >= 0.7 * head_cells and found[0] > 100, found
+    regions = record["cell_regions"]
+    volumes = {1: [], 0: []}
+    for cell in data["cells"]:
+        volumes[regions[cell["id"]]].append(cell["volume"])
+    assert max(volumes[1]) < min(volumes[0]) or np.median(volumes[1]) < 0.7 * np.median(volumes[0])
+    # the head's cells are on the head (within the brush's reach of the stroke), the base has none
+    centres = np.array([c["centre"] for c in data["cells"]]) - np.array(record["placed_shift"])  # the model's frame
+    assert np.all(np.linalg.norm(centres[np.array(regions) == 1] - spots["centre"], axis=1) < 25.0)
+    assert centres[:, 2].min() > 3.0
+    with open(os.path.join(ARTIFACTS, "painted-bunny.json"), "w") as handle:
+        json.dump({"stroke_to_preview_s": round(stroke_latency, 2), "regions": record["regions_found"]}, handle)

@@ -93,7 +93,7 @@ class Session:
             return {"ok": True, "key": "%x" % (hash(self.key) & 0xFFFFFFFF), "faces": int(len(m.faces)),
                     "bounds": np.asarray(m.bounds).round(3).tolist(), "repairs": self.repairs,
                     "up_guess": {"axis": up, "base_share": share},
-                    "positions": b64(m.vertices, "<f4"), "indices": b64(m.faces, "<u4")}
+                    "positions": b64(m.vertices, "<f4"), "indices": b64(m.faces, "<u4"), "paint": _own_paint(m)}
         if op == "preview":
             params = self.model(req)
             return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface), ok=True,
@@ -116,17 +116,35 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     region, fine = job.selections(params)
     s = Settings.from_mapping(settings or {})
     od = needle.outer_diameter(params["needle_gauge"]) + 2.0 * s["injector.xy_tolerance"]  # as the planner asks
-    p = outlines(mesh, shape=job.shape_of(params), size=params["cell_size"], gap=params["gap"], region=region,
-                 fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface)
+    shape = job.shape_of(params)
+    painted = job.painting(params, mesh, shape)
+    p = outlines(mesh, shape=shape, size=params["cell_size"], gap=params["gap"], region=region,
+                 fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface,
+                 painted=painted)
     status = p["status"]
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
     figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2), s,
                        xy=p["centres"][injected, :2])
     figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
+    if painted is not None:  # the cells each painted region gets (the editor's region table shows them)
+        regions = painted[0].region_at(p["centres"][kept]) if kept else np.zeros(0, dtype=int)
+        figures["regions"] = {str(r): int((regions == r).sum()) for r in [0] + painted[0].used}
     flat = np.vstack(p["outlines"]) if p["outlines"] else np.zeros((0, 3))
     return {"outlines": b64(flat, "<f4"), "counts": [len(o) for o in p["outlines"]], "status": status,
             "figures": figures}
+
+
+def _own_paint(mesh):
+    """The painting a painted 3MF brought, per triangle of `mesh` as the editor paints it (each
+    triangle whole, in the region at its centre), or None."""
+    painted = mesh.metadata.get("painted")
+    if painted is None:
+        return None
+    from geometry.paint import whole
+
+    regions = painted.region_at(mesh.triangles_center)
+    return {"faces": int(len(mesh.faces)), "codes": {str(i): whole(r) for i, r in enumerate(regions.tolist()) if r}}
 
 
 def _strategy(chosen, layer_height, settings):

@@ -99,7 +99,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     def editor_session_put(self):
         state = self._checked_session(json_object(), strict=True)
         self._keep_session(state)
-        return flask.jsonify(state)
+        return flask.jsonify({k: v for k, v in state.items() if k != "paint"})  # (the painting is the caller's)
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/open", methods=["POST"])
     @Permissions.FILES_UPLOAD.require(403)
@@ -118,7 +118,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             raise BadRequest(str(exc)) from None
         params = dict(design.parameters or {})
         wanted = params.get("model")
-        state = self._checked_session({"params": params, "name": design_id,
+        state = self._checked_session({"params": params, "name": design_id, "paint": params.get("paint"),
                                        "model": self._find_model(wanted) if isinstance(wanted, str) else None})
         self._keep_session(state)
         missing = None
@@ -171,13 +171,21 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                     raise BadRequest("model: %s" % exc) from None
         params = raw.get("params")
         if isinstance(params, dict):
-            shown = {k: v for k, v in params.items() if k in design_job.SHOWN}
+            shown = {k: v for k, v in params.items() if k in design_job.SHOWN or k == "regions"}
             try:
                 _params(shown, self._config.engine()["injector.needle_gauge"])
                 out["params"] = shown
             except ValueError as exc:
                 if strict:
                     raise BadRequest(str(exc)) from None
+        if raw.get("paint") is not None and out.get("model"):
+            from geometry.paint import PaintError, check as check_paint
+
+            try:
+                out["paint"] = check_paint(raw["paint"])
+            except PaintError as exc:
+                if strict:
+                    raise BadRequest("paint: %s" % exc) from None
         name = raw.get("name")
         if isinstance(name, str) and name.strip():
             try:

@@ -242,8 +242,10 @@ $(function () {
             return r ? api.downloadUrl(r.design_id, kind) : "#";
         };
 
-        /* -- parameters: editor_fields.js */
+        /* -- parameters: editor_fields.js; the painting: editor_paint.js */
         M.addFields(self);
+        M.addPainting(self);
+        M.painter = self.painter;  // (for scripts: screenOf a model point, the painting)
 
         /* -- preview */
         var timer = null, sequence = 0, loadedKey = null;
@@ -273,6 +275,7 @@ $(function () {
                 return;
             }
             var mine = ++sequence, data = {path: self.modelPath(), params: self.params()};
+            if (loadedKey !== self.modelKey()) delete data.params.paint;  // (of the model before)
             self.busy(true);
             var started = Date.now();
             if (loadedKey !== self.modelKey()) {  // the first view of a model takes its seconds: say why
@@ -282,13 +285,15 @@ $(function () {
                 api.model(data).done(function (reply) {
                     if (mine !== sequence) return;
                     if (self.applyUpGuess(reply.up_guess)) return;  // loaded again, the guessed side up
-                    self.view.setModel(decode(reply.positions, Float32Array), decode(reply.indices, Uint32Array),
-                                       reply.bounds);
+                    var positions = decode(reply.positions, Float32Array), indices = decode(reply.indices, Uint32Array);
+                    self.view.setModel(positions, indices, reply.bounds);
+                    self.paintModel(self.view.T, positions, indices, reply.paint);
                     self.repairs(reply.repairs || []);
                     loadedKey = self.modelKey();
                 });
             modelStep.then(function () {
-                return api.preview(data);
+                // (the painting is the model's now on show)
+                return api.preview({path: data.path, params: self.params()});
             }).done(function (reply) {
                 if (mine !== sequence || self.localError()) return;  // a newer change is on its way
                 self.error("");
@@ -353,6 +358,7 @@ $(function () {
             });
         };
         self.modelPath.subscribe(function () {
+            self.painter.reset();
             self.upChosen = false;
             self.upNote("");
             loadedKey = null;
@@ -486,6 +492,7 @@ $(function () {
                     if (values[f.key] === undefined || values[f.key] === null) return;
                     f.value(f.kind === "number" ? String(values[f.key]) : values[f.key]);
                 });
+                self.applyPaintParams(values);
             } finally {
                 applying = false;
             }
@@ -493,16 +500,20 @@ $(function () {
         };
         self.restoreSession = function () {
             lastParams = JSON.stringify(self.params());
-            self.fields().forEach(function (f) {
-                f.value.subscribe(function () {
-                    var now = JSON.stringify(self.params());
-                    if (!applying && !restoring && lastParams !== null && now !== lastParams) {
-                        self.history.push(lastParams);
-                        self.future.removeAll();
-                    }
-                    lastParams = now;
-                    self.saveSoon();
-                });
+            var changed = function () {
+                var now = JSON.stringify(self.params());
+                if (!applying && !restoring && lastParams !== null && now !== lastParams) {
+                    self.history.push(lastParams);
+                    self.future.removeAll();
+                }
+                lastParams = now;
+                self.saveSoon();
+            };
+            self.fields().forEach(function (f) { f.value.subscribe(changed); });
+            // a stroke, a region's setting: undone and saved as a field's change is
+            self.paintVersion.subscribe(function () {
+                changed();
+                if (!applying) self.schedulePreview();
             });
             api.session().done(function (state) { self.applySession(state); });
         };
@@ -516,7 +527,7 @@ $(function () {
             restoring = true;
             try {
                 if (state.params) {
-                    self.applyParams(state.params);
+                    self.applyParams($.extend({}, state.params, {paint: state.paint || null}));
                     if (state.params.up) self.upChosen = true;
                 }
                 if (state.name) self.designName(state.name);
@@ -539,7 +550,10 @@ $(function () {
             if (saveTimer) clearTimeout(saveTimer);
             saveTimer = setTimeout(function () {
                 saveTimer = null;
-                api.saveSession({model: self.modelPath() || null, params: self.params(), name: self.designName() || null});
+                var params = self.params(), paint = params.paint;
+                delete params.paint;  // kept beside the parameters (it may be large)
+                api.saveSession({model: self.modelPath() || null, params: params, name: self.designName() || null,
+                                 paint: paint || null});
             }, 800);
         };
         self.modelPath.subscribe(function () { self.saveSoon(); });

@@ -78,6 +78,7 @@
                 out.fine_size = 0;
                 out.fine_region = null;
             }
+            if (self.paintParams) $.extend(out, self.paintParams());  // editor_paint.js
             return out;
         };
 
@@ -88,6 +89,7 @@
             self.fields().forEach(function (f) {
                 if (!bad && f.error()) bad = f.label + ": " + f.error();
             });
+            if (!bad && self.regionError && self.regionError()) bad = self.regionError();
             return bad;
         };
     }
