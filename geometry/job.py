@@ -28,11 +28,13 @@ PARAMETERS = (
     Param("up", "z", choices=("z", "y"), help="the model's up axis (scans often use y)",
           label=N_("Up axis"), hint=N_("The model's up axis (scans often use Y)")),
     Param("rotate", None, kind="vector", unit="°", help="rotation about X, Y, Z"),
-    Param("shape", "hexagon", choices=cellgeom.SHAPES, help="cross-section of the cells",
-          label=N_("Cell shape"), hint=N_("Cross-section of the cells")),
+    Param("shape", "hexagon", choices=cellgeom.SHAPES + ("outline",),
+          help="cross-section of the cells (outline: the own outline)",
+          label=N_("Cell shape"), hint=N_("Cross-section of the cells (own outline: the SVG file's, under Own outline)")),
     Param("outline", None, kind="outline",
-          help="an own cell cross-section in place of the shape: its points (the command line reads them from an "
-               "SVG file, --outline), scaled so the cell size is its smallest enclosing circle's diameter"),
+          help="an own cell cross-section for the shape 'outline' (of the design or of a painted region): its points "
+               "(the command line reads them from an SVG file, --outline), scaled so the cell size is its smallest "
+               "enclosing circle's diameter"),
     Param("paint", None, kind="paint",
           help="painted regions: the loaded model's triangles painted in PrusaSlicer's encoding ({\"faces\": n, "
                "\"codes\": {triangle: code}}); a 3MF painted in PrusaSlicer or OrcaSlicer brings its own"),
@@ -103,7 +105,7 @@ CHOICE_TEXT = {
     "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
     "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
     "+z": N_("facing up"), "-z": N_("facing down"), "straight": N_("straight"), "flexible": N_("flexible"),
-    "warn": N_("kept, with a warning"), "drop": N_("left out"), "base": N_("the base"),
+    "warn": N_("kept, with a warning"), "drop": N_("left out"), "base": N_("the base"), "outline": N_("own outline"),
 }
 #: The parameters the editor shows, in its order (those with a label).
 SHOWN = tuple(p.key for p in PARAMETERS if p.label)
@@ -129,7 +131,11 @@ def check_parameters(raw, needle_gauge=14):
     if unknown:
         raise cellgeom.CellBoundsError("unknown design parameter %s" % ", ".join(map(repr, unknown)))
     out = {p.key: _value(p, raw.get(p.key, p.default)) for p in PARAMETERS}
-    shape = cellgeom.Outline.from_points(out["outline"]) if out["outline"] else out["shape"]
+    uses = out["shape"] == "outline" or any(r["shape"] == "outline" for r in out["regions"] if r["cells"])
+    if uses and not out["outline"]:
+        raise cellgeom.CellBoundsError("the cell shape 'outline' needs an own outline: an SVG file (--outline; in the "
+                                       "editor under Own outline)")
+    shape = cellgeom.Outline.from_points(out["outline"]) if out["shape"] == "outline" else out["shape"]
     cellgeom.check_bounds(shape, out["cell_size"], out["depth"], out["screen"], out["gap"], needle_gauge)
     if out["fine_size"]:
         if out["fine_region"] is None and out["fine_box"] is None:
@@ -144,9 +150,6 @@ def check_parameters(raw, needle_gauge=14):
     for r in out["regions"]:
         if not r["cells"]:
             continue
-        if r["shape"] == "outline" and not out["outline"]:
-            raise cellgeom.CellBoundsError("region %s's cells take the own outline, but no outline is given (--outline)"
-                                           % r["name"])
         own = cellgeom.Outline.from_points(out["outline"]) if r["shape"] == "outline" else r["shape"] or shape
         try:
             cellgeom.check_bounds(own, r["size"] or out["cell_size"], out["depth"], out["screen"],
@@ -162,8 +165,8 @@ def check_parameters(raw, needle_gauge=14):
 def shape_of(params, layer_height=0.2):
     """The cells' cross-section the checked `params` ask for: a shape's name, or a cells.Outline
     (turned so the needle fits it best: design.upright)."""
-    if not params.get("outline") or any(r["shape"] == "outline" for r in params.get("regions") or ()):
-        return params["shape"]  # (a region that takes the outline leaves the design its shape)
+    if params["shape"] != "outline":
+        return params["shape"]
     return outline_of(params, params["cell_size"], layer_height)
 
 

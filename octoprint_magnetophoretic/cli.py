@@ -59,8 +59,9 @@ def main(argv=None):
         # (the eraser check is on unless --eraser 0 turns it off)
         _option(p, flag, key, _field(key).default if key == "eraser" else "schema")
     p.add_argument("--outline", metavar="FILE.svg",
-                   help="an own cell cross-section from an SVG file (its first closed shape) in place of --shape; "
-                        "--cell-size is then its enclosing circle's diameter (samples/outlines: star, houndstooth)")
+                   help="an own cell cross-section from an SVG file (its first closed shape) in place of --shape, "
+                        "or for the regions with shape=outline; the cell size is then its enclosing circle's diameter "
+                        "(samples/outlines: star, houndstooth)")
     p.add_argument("--paint", metavar="PAINT.json",
                    help="painted regions: a JSON file {\"faces\": n, \"codes\": {triangle: code}} of the loaded "
                         "model's triangles in PrusaSlicer's encoding (the editor saves one; a 3MF painted in "
@@ -255,6 +256,8 @@ def _design(args):
             raise ValueError("%s is not a JSON painting: %s" % (args.paint, exc)) from None
     if args.regions:
         raw["regions"] = [_region_option(text) for text in args.regions]
+    if args.outline and not any(r.get("shape") == "outline" for r in raw.get("regions") or ()):
+        raw["shape"] = "outline"  # the design's cells take it, unless a painted region asks for it
     raw["stick"], _, length = args.stick.partition(":")
     if length:
         raw["stick_length"] = length

@@ -107,6 +107,10 @@ class Editor:
                                             "max_faces": max_faces, "settings": settings,
                                             "layer_height": layer_height, "label": label})
 
+    def outline(self, svg):
+        """An own cell outline's points from the text of an SVG file (read in the preview child)."""
+        return self.preview_worker.request({"op": "outline", "svg": svg})
+
     # -- generation
     def job(self):
         with self._lock:

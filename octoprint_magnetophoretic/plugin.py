@@ -20,6 +20,7 @@ from octoprint.access import ADMIN_GROUP
 from octoprint.events import Events
 
 from geometry.needle import GAUGES
+from geometry.outline import MAX_BYTES as OUTLINE_BYTES
 
 from . import __version__
 from .routes.api import IDENTIFIER, MAX_PICTURE, MAX_UPLOAD, Api, PERM_HARDWARE, upload_asked
@@ -254,7 +255,7 @@ class MagnetophoreticPlugin(
         painted = MAX_PAINT_BYTES + (1 << 20)
         return [("POST", r"/designs", MAX_UPLOAD + (1 << 20)), ("POST", r"/draw", 2 * MAX_PICTURE),
                 ("POST", r"/editor/preview", painted), ("POST", r"/editor/generate", painted),
-                ("PUT", r"/editor/session", painted)]
+                ("PUT", r"/editor/session", painted), ("POST", r"/editor/outline", 2 * OUTLINE_BYTES)]
 
     def hook_permissions(self, *args, **kwargs):
         return [

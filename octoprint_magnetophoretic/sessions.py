@@ -9,8 +9,9 @@ import os
 
 from geometry.atomic import write_json
 
-#: The most a user's state may take on disk (a model path, a few parameters and a name), and its painting.
-MAX_BYTES = 16 << 10
+#: The most a user's state may take on disk (a model path, the parameters with an own outline's
+#: points, and a name), and its painting.
+MAX_BYTES = 96 << 10
 MAX_PAINT_BYTES = 8 << 20
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from browser import ARTIFACTS, logged_in_page, open_settings
 from octoprint_magnetophoretic.engine import mark
-from conftest import MODELS
+from conftest import MODELS, ROOT
 
 BUNNY = os.path.join(MODELS, "stanford-bunny.obj")
 
@@ -594,10 +594,15 @@ def _preview_settled(page, before, timeout=30000):
                            ".offsetParent", arg=before, timeout=timeout)
 
 
+def painted_outline(page):
+    return page.evaluate("() => ko.dataFor(document.getElementById('mag-outline')).outlinePoints()")
+
+
 def test_painted_regions_on_the_bunny(page, server):
     """A brush stroke over the bunny's head paints region 1, which gets 3 mm cells; a lasso round
     its base paints region 2, set to no cells; undo gives the preview before back, redo again; a
-    reload keeps the painting; the generated design has each region's cells where they were painted."""
+    reload keeps the painting; an own outline (houndstooth) brushed on the back; the generated
+    design has each region's cells where they were painted."""
     import io
     import json
     import zipfile
@@ -626,7 +631,10 @@ def test_painted_regions_on_the_bunny(page, server):
         const c = [0, 1, 2].map(k => head.reduce((s, q) => s + q[k], 0) / head.length), at = p.screenOf(c);
         const base = pos.filter(q => q[2] < zlo + 4).map(q => p.screenOf(q));
         const lo = (k) => base.reduce((m, q) => Math.min(m, q[k]), 1e9), hi = (k) => base.reduce((m, q) => Math.max(m, q[k]), -1e9);
+        const back = pos.filter(q => q[0] > 8 && q[2] > 28 && q[2] < 42);
+        const cb = [0, 1, 2].map(k => back.reduce((s, q) => s + q[k], 0) / back.length), bt = p.screenOf(cb);
         return {head: [-24, -12, 0, 12, 24].map(dx => [at[0] + dx, at[1] + dx / 3]), centre: c,
+                back: [-40, -20, 0, 20, 40].map(dy => [bt[0] + dy / 4, bt[1] + dy]), backCentre: cb,
                 base: [lo(0) - 12, lo(1) - 12, hi(0) + 12, hi(1) + 12]};
     }""")
     page.click("#mag-tool-brush")
@@ -673,6 +681,33 @@ def test_painted_regions_on_the_bunny(page, server):
     page.click("#mag-editor-redo")
     _preview_settled(page, with_base)
     assert _region_counts(page) == no_base
+    # an own outline (the shipped houndstooth) for region 3, brushed on the back
+    page.set_input_files("#mag-outline-file", os.path.join(ROOT, "samples", "outlines", "houndstooth.svg"))
+    page.click("#mag-outline-use")
+    page.wait_for_selector("#mag-outline-drawing", state="visible", timeout=30000)
+    assert page.inner_text("#mag-outline-name") == "houndstooth.svg"
+    page.select_option("#mag-region-shape-3", "outline")
+    page.fill("#mag-region-size-3", "8")
+    page.press("#mag-region-size-3", "Tab")
+    page.click("#mag-tool-brush")
+    page.select_option("#mag-paint-region", "3")
+    page.fill("#mag-brush-radius", "11")
+    page.press("#mag-brush-radius", "Tab")
+    before = page.evaluate("() => document.getElementById('mag-region-count-3').textContent")
+    _stroke(page, spots["back"])
+    try:
+        page.wait_for_function("(b) => { const t = document.getElementById('mag-region-count-3').textContent;"
+                               " return t !== b && t !== '' && !document.querySelector('.magnetophoretic-view-busy')"
+                               ".offsetParent; }", arg=before, timeout=30000)
+    except Exception as exc:  # say what the editor shows instead
+        page.screenshot(path=os.path.join(ARTIFACTS, "editor-painted-failed.png"))
+        raise AssertionError("region 3: %r, error %r, page errors %s" % (
+            page.inner_text("#mag-region-count-3"), page.inner_text("#mag-editor-error"), page.errors)) from exc
+    assert int(page.inner_text("#mag-region-count-3")) >= 2
+    page.click("#mag-tool-turn")
+    page.wait_for_timeout(300)
+    _shot(page, "#mag-editor-view", "editor-painted-bunny.png")
+    no_base = _region_counts(page)
     painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
     # a reload keeps the painting and the regions' settings (kept on the server for this user)
     server.wait(lambda: "paint" in server.get("/plugin/magnetophoretic/editor/session").json(), 15)
@@ -684,6 +719,7 @@ def test_painted_regions_on_the_bunny(page, server):
     page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=60000)
     assert _region_counts(page) == no_base
     assert page.input_value("#mag-region-name-1") == "head" and page.input_value("#mag-region-size-1") == "3"
+    assert page.input_value("#mag-region-shape-3") == "outline" and page.is_visible("#mag-outline-drawing")
     assert page.evaluate("() => MagnetophoreticEditor.painter.paint()") == painted
     # the design: each cell in its region, the head's smaller, none on the base
     page.fill("#mag-editor-name", "painted-bunny")
@@ -696,15 +732,20 @@ def test_painted_regions_on_the_bunny(page, server):
         data = json.loads(z.read(next(n for n in z.namelist() if n.endswith(".design.json"))))
     record = data["parameters"]
     found = {f["region"]: f["cells"] for f in record["regions_found"]}
-    assert found[2] == 0 and found[1] >= 0.7 * head_cells and found[0] > 100, found
+    assert found[2] == 0 and found[1] >= 0.7 * head_cells and found[0] > 100 and found[3] >= 2, found
+    assert [tuple(q) for q in record["outline"]] == [tuple(q) for q in painted_outline(page)]
     regions = record["cell_regions"]
-    volumes = {1: [], 0: []}
+    volumes = {0: [], 1: [], 3: []}
     for cell in data["cells"]:
         volumes[regions[cell["id"]]].append(cell["volume"])
     assert max(volumes[1]) < min(volumes[0]) or np.median(volumes[1]) < 0.7 * np.median(volumes[0])
     # the head's cells are on the head (within the brush's reach of the stroke), the base has none
     centres = np.array([c["centre"] for c in data["cells"]]) - np.array(record["placed_shift"])  # the model's frame
     assert np.all(np.linalg.norm(centres[np.array(regions) == 1] - spots["centre"], axis=1) < 25.0)
+    assert np.all(np.linalg.norm(centres[np.array(regions) == 3] - spots["backCentre"], axis=1) < 30.0)
+    assert np.median(volumes[3]) > np.median(volumes[0])  # 8 mm houndstooths, 4 mm hexagons
+    page.wait_for_timeout(300)
+    _shot(page, "#mag-editor-view", "editor-painted-bunny-design.png")
     assert centres[:, 2].min() > 3.0
     with open(os.path.join(ARTIFACTS, "painted-bunny.json"), "w") as handle:
         json.dump({"stroke_to_preview_s": round(stroke_latency, 2), "regions": record["regions_found"]}, handle)

@@ -108,15 +108,22 @@ def test_an_outline_is_turned_so_the_needle_fits_its_cells():
 def test_outline_points_from_a_request_are_checked():
     from geometry import job
 
-    params = job.check_parameters({"outline": [[0, 0], [4, 0], [4, 4], [2, 1], [0, 4]], "cell_size": 9})
+    params = job.check_parameters({"outline": [[0, 0], [4, 0], [4, 4], [2, 1], [0, 4]], "cell_size": 9,
+                                   "shape": "outline"})
     assert len(params["outline"]) == 5
+    # the outline serves where the shape says so: the design's, a painted region's, or nowhere yet
+    assert job.shape_of(dict(params, shape="hexagon")) == "hexagon"
+    with pytest.raises(CellBoundsError, match="needs an own outline"):
+        job.check_parameters({"shape": "outline"})
+    with pytest.raises(CellBoundsError, match="needs an own outline"):
+        job.check_parameters({"regions": [{"region": 1, "shape": "outline"}]})
     for bad in ([[0, 0], [1, 1]], [[0, 0], [1, "x"], [0, 1]], "M 0 0 L 1 1", [[0, 0], [1, 1], [1, 0], [0, 1]],
                 [[0, 0], [1, 0], [float("inf"), 1]], [[0, 0]] * 5000):
         with pytest.raises(CellBoundsError):
             job.check_parameters({"outline": bad, "cell_size": 7})
     # the paper's bounds hold for the outline's opening: a star of 4 mm is too narrow for the needle
     with pytest.raises(CellBoundsError, match="needle"):
-        job.check_parameters({"outline": [list(p) for p in sample("star").points], "cell_size": 4})
+        job.check_parameters({"outline": [list(p) for p in sample("star").points], "cell_size": 4, "shape": "outline"})
 
 
 @pytest.fixture(scope="module")

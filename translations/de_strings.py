@@ -713,4 +713,13 @@ DE = {
     'Paint': 'Malen',
     'Radius': 'Radius',
     'Unpainted (erase)': 'Unbemalt (radieren)',
+    'A cell cross-section from an SVG file (its first closed shape): the cells take it in place of the shape, or only a painted region set to "own outline".': 'Ein Zellquerschnitt aus einer SVG-Datei (ihre erste geschlossene Form): Die Zellen nehmen ihn statt der Form an, oder nur ein bemalter Bereich mit der Form „eigene Kontur“.',
+    'Choose an SVG file first.': 'Wählen Sie zuerst eine SVG-Datei.',
+    "Cross-section of the cells (own outline: the SVG file's, under Own outline)": 'Querschnitt der Zellen (eigene Kontur: die der SVG-Datei, unter Eigene Kontur)',
+    'Own outline': 'Eigene Kontur',
+    'own outline': 'eigene Kontur',
+    'Remove': 'Entfernen',
+    '{name} is larger than 1 MB.': '{name} ist größer als 1 MB.',
+    '{name} cannot be read.': '{name} kann nicht gelesen werden.',
+    'Use outline': 'Kontur verwenden',
 }

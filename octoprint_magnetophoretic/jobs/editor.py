@@ -4,7 +4,8 @@ the OctoPrint server.
 
 `serve` reads one JSON request per line on stdin and answers one JSON line on stdout; it keeps
 the last loaded model, so a parameter change costs only the placement. Requests:
-{"op": "model" | "preview", "path", "params", "gauge", "max_faces", "settings", "layer_height", "label"}.
+{"op": "model" | "preview", "path", "params", "gauge", "max_faces", "settings", "layer_height", "label"};
+{"op": "outline", "svg": text}: an own cell outline read from an SVG file (its points, or why not).
 
 `generate` reads one JSON job {"path", "params", "gauge", "max_faces", "out", "name", "layer_height"}
 and writes {"stage", "progress"} lines, then {"ok": true, "design", "summary", "cells"} or
@@ -98,6 +99,14 @@ class Session:
             params = self.model(req)
             return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface), ok=True,
                         key="%x" % (hash(self.key) & 0xFFFFFFFF))
+        if op == "outline":
+            from geometry.outline import read_svg
+
+            text = req.get("svg")
+            if not isinstance(text, str):
+                raise ValueError("the outline must be the text of an SVG file")
+            outline = read_svg(text.encode("utf-8"), "the SVG file")
+            return {"ok": True, "points": [list(p) for p in outline.points]}
         if op == "ping":
             return {"ok": True}
         return {"ok": False, "error": "unknown request %r" % op, "kind": "internal"}

@@ -71,6 +71,25 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
     def editor_preview(self):
         return self._editor_request("preview")
 
+    @octoprint.plugin.BlueprintPlugin.route("/editor/outline", methods=["POST"])
+    @Permissions.FILES_UPLOAD.require(403)
+    @replies
+    def editor_outline(self):
+        """An own cell outline from an SVG file's text ({"svg"}): its points, read in the preview
+        child (nothing it refers to is fetched or run), or the reason it cannot be one (400)."""
+        from geometry.outline import MAX_BYTES
+
+        svg = json_object().get("svg")
+        if not isinstance(svg, str) or not svg.strip():
+            raise BadRequest("send the SVG file's text")
+        if len(svg.encode("utf-8")) > MAX_BYTES:
+            raise BadRequest("the SVG file is larger than %d kB" % (MAX_BYTES >> 10))
+        reply = self._editor.outline(svg)
+        if not reply.get("ok"):
+            status = {"bounds": 400, "timeout": 504}.get(reply.get("kind"), 503)
+            return flask.make_response(flask.jsonify(reply), status)
+        return flask.jsonify(reply)
+
     @octoprint.plugin.BlueprintPlugin.route("/editor/generate", methods=["POST"])
     @Permissions.FILES_UPLOAD.require(403)
     @replies
@@ -171,7 +190,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                     raise BadRequest("model: %s" % exc) from None
         params = raw.get("params")
         if isinstance(params, dict):
-            shown = {k: v for k, v in params.items() if k in design_job.SHOWN or k == "regions"}
+            shown = {k: v for k, v in params.items() if k in design_job.SHOWN or k in ("regions", "outline")}
             try:
                 _params(shown, self._config.engine()["injector.needle_gauge"])
                 out["params"] = shown

@@ -13,6 +13,7 @@
             model: function (data) { return OctoPrint.postJson(BASE + "model", data); },
             preview: function (data) { return OctoPrint.postJson(BASE + "preview", data); },
             generate: function (data) { return OctoPrint.postJson(BASE + "generate", data); },
+            outline: function (svg) { return OctoPrint.postJson(BASE + "outline", {svg: svg}); },
             cancel: function () { return OctoPrint.postJson(BASE + "cancel", {}); },
             open: function (design) { return OctoPrint.postJson(BASE + "open", {design: design}); },
             session: function () { return OctoPrint.get(BASE + "session"); },

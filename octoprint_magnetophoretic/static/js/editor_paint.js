@@ -159,13 +159,14 @@
                 });
             });
             if (pos.length) {
-                var geometry = new T.BufferGeometry();
+                var geometry = new T.BufferGeometry();  // (shown over the preview only: editor.paintShown)
                 geometry.setAttribute("position", new T.Float32BufferAttribute(pos, 3));
                 geometry.setAttribute("color", new T.Float32BufferAttribute(col, 3));
                 geometry.computeVertexNormals();
                 view.paint = new T.Mesh(geometry, new T.MeshStandardMaterial({
                     vertexColors: true, roughness: 0.8, polygonOffset: true, polygonOffsetFactor: -1,
                     polygonOffsetUnits: -1}));
+                view.paint.visible = editor.viewMode() === "preview";
                 view.group.add(view.paint);
             }
             view.render();
@@ -378,6 +379,15 @@
             self.paintVersion();
             return !!self.painter.paint() || self.painterOwn;
         });
+        /* The painting is shown over the preview, not over the generated cells, a plan or a drawing. */
+        self.viewMode.subscribe(function (mode) {
+            var v = self.view;
+            if (v && v.paint) {
+                v.paint.visible = mode === "preview";
+                v.render();
+            }
+            if (mode !== "preview") self.paintTool("turn");
+        });
         self.paintTool.subscribe(function (tool) {
             var v = self.view;
             if (!v || !v.ready) return;
@@ -413,10 +423,15 @@
                     if (Object.keys(entry).length > 1) regions.push(entry);
                 });
             }
-            return {paint: paint, regions: regions.length ? regions : null};
+            return {paint: paint, regions: regions.length ? regions : null, outline: self.outlinePoints()};
         };
         self.applyPaintParams = function (values) {
             var rows = {};
+            if (values.outline !== undefined) {
+                self.outlinePoints(values.outline || null);
+                if (!values.outline) self.outlineName("");
+                else if (!self.outlineName()) self.outlineName(gettext("own outline"));
+            }
             (values.regions || []).forEach(function (e) { rows[e.region] = e; });
             self.regionRows.forEach(function (row) {
                 var e = rows[row.region] || {};
@@ -456,6 +471,54 @@
             });
             return bad;
         });
+        /* -- an own cell outline from an SVG file (read on the server, in the preview child):
+         * the design's cells take it, or a region's whose shape says "own outline" */
+        self.outlinePoints = ko.observable(null);
+        self.outlineName = ko.observable("");
+        self.outlineError = ko.observable("");
+        self.outlineBusy = ko.observable(false);
+        self.outlinePoints.subscribe(function () { self.paintVersion(self.paintVersion() + 1); });
+        self.useOutline = function () {
+            var input = document.getElementById("mag-outline-file");
+            self.outlineError("");
+            if (!input || !input.files.length) {
+                self.outlineError(gettext("Choose an SVG file first."));
+                return;
+            }
+            var file = input.files[0];
+            if (file.size > (1 << 20)) {
+                self.outlineError(format(gettext("{name} is larger than 1 MB."), {name: file.name}));
+                return;
+            }
+            var reader = new FileReader();
+            self.outlineBusy(true);
+            reader.onload = function () {
+                M.api.outline(String(reader.result)).done(function (reply) {
+                    self.outlineName(file.name);
+                    self.outlinePoints(reply.points);
+                }).fail(function (xhr) {
+                    self.outlineError(self.requestError(xhr));
+                }).always(function () { self.outlineBusy(false); });
+            };
+            reader.onerror = function () {
+                self.outlineBusy(false);
+                self.outlineError(format(gettext("{name} cannot be read."), {name: file.name}));
+            };
+            reader.readAsText(file);
+        };
+        self.removeOutline = function () {
+            self.outlineName("");
+            self.outlinePoints(null);
+        };
+        /* The outline drawn in a 60 x 60 box (numbers only, as an SVG polygon's points). */
+        self.outlineDrawing = ko.pureComputed(function () {
+            var pts = self.outlinePoints();
+            if (!pts || !pts.length) return "";
+            return pts.map(function (q) {
+                return (30 + 28 * Number(q[0])).toFixed(1) + "," + (30 - 28 * Number(q[1])).toFixed(1);
+            }).join(" ");
+        });
+
         /* The model on show: painting starts from the saved painting, else the 3MF's own. */
         self.paintModel = function (THREE, positions, indices, own) {
             self.painter.setModel(THREE, self.view, positions, indices);
