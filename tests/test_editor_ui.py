@@ -721,6 +721,15 @@ def test_painted_regions_on_the_bunny(page, server):
     assert page.input_value("#mag-region-name-1") == "head" and page.input_value("#mag-region-size-1") == "3"
     assert page.input_value("#mag-region-shape-3") == "outline" and page.is_visible("#mag-outline-drawing")
     assert page.evaluate("() => MagnetophoreticEditor.painter.paint()") == painted
+    # the eraser's access opening picked on the model: in the back, where the houndstooths are
+    page.click("#mag-tool-opening")
+    box = page.evaluate("() => { const r = document.querySelector('#mag-editor-view canvas').getBoundingClientRect();"
+                        " return [r.left, r.top]; }")
+    page.mouse.click(box[0] + spots["back"][2][0], box[1] + spots["back"][2][1])
+    page.wait_for_selector("#mag-opening-picked", state="visible", timeout=10000)
+    picked = page.evaluate("() => ko.dataFor(document.getElementById('mag-outline')).accessAt()")
+    assert np.linalg.norm(np.array(picked) - spots["backCentre"]) < 15.0
+    page.click("#mag-tool-turn")
     # the design: each cell in its region, the head's smaller, none on the base
     page.fill("#mag-editor-name", "painted-bunny")
     page.press("#mag-editor-name", "Tab")
@@ -734,6 +743,11 @@ def test_painted_regions_on_the_bunny(page, server):
     found = {f["region"]: f["cells"] for f in record["regions_found"]}
     assert found[2] == 0 and found[1] >= 0.7 * head_cells and found[0] > 100 and found[3] >= 2, found
     assert [tuple(q) for q in record["outline"]] == [tuple(q) for q in painted_outline(page)]
+    # the opening went in where it was picked: its axis passes through that point (the body's frame)
+    assert record["access_at"] == picked and record["opening"] is not None
+    start, axis = np.array(record["opening"]["start"]), np.array(record["opening"]["axis"])
+    at = np.array(picked) + np.array(record["placed_shift"]) - start
+    assert np.linalg.norm(at - (at @ axis) * axis) < 1.5, record["opening"]
     regions = record["cell_regions"]
     volumes = {0: [], 1: [], 3: []}
     for cell in data["cells"]:

@@ -722,4 +722,9 @@ DE = {
     '{name} is larger than 1 MB.': '{name} ist größer als 1 MB.',
     '{name} cannot be read.': '{name} kann nicht gelesen werden.',
     'Use outline': 'Kontur verwenden',
+    "Click the model where the eraser's access opening goes in": 'Auf das Modell klicken, wo die Zugangsöffnung des Radierers hineingeht',
+    'Opening': 'Öffnung',
+    'The access opening goes in at the point picked ({x}, {y}, {z} mm).': 'Die Zugangsöffnung geht am gewählten Punkt hinein ({x}, {y}, {z} mm).',
+    'The opening goes where Opening at says again': 'Die Öffnung geht wieder dorthin, wo „Öffnung an“ sagt',
+    'Clear': 'Zurücksetzen',
 }

@@ -190,7 +190,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
                     raise BadRequest("model: %s" % exc) from None
         params = raw.get("params")
         if isinstance(params, dict):
-            shown = {k: v for k, v in params.items() if k in design_job.SHOWN or k in ("regions", "outline")}
+            shown = {k: v for k, v in params.items() if k in design_job.SHOWN or k in ("regions", "outline", "access_at")}
             try:
                 _params(shown, self._config.engine()["injector.needle_gauge"])
                 out["params"] = shown

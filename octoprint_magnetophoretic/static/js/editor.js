@@ -357,8 +357,9 @@ $(function () {
                 }
             });
         };
-        self.modelPath.subscribe(function () {
+        self.modelPath.subscribe(function (path) {
             self.painter.reset();
+            if (!self.keepOpening) self.accessAt(null);  // a point of the model before
             self.upChosen = false;
             self.upNote("");
             loadedKey = null;
@@ -538,7 +539,9 @@ $(function () {
                 self.refreshModels().done(function () {
                     var up = self.upChosen;
                     if (self.modelPath() === state.model) self.schedulePreview();
+                    self.keepOpening = true;  // (the opening picked comes with the state)
                     self.modelPath(state.model);
+                    self.keepOpening = false;
                     self.upChosen = up || !!(state.params && state.params.up);
                 });
             } else if (undoable) {

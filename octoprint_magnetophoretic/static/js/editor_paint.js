@@ -118,6 +118,7 @@
             self.faces = 0;
             if (view && view.ready) {
                 view.clear("paint");
+                view.clear("opening");
                 view.render();
             }
         };
@@ -277,6 +278,43 @@
             var found = ray.intersectObject(view.model, false);
             return found.length ? found[0].point : null;
         };
+        /* The surface point and its outward normal ([x, y, z]) under the canvas pixel, or null. */
+        self.hitFace = function (x, y) {
+            var ray = new T.Raycaster(), ndc = new T.Vector2(x / view.size[0] * 2 - 1, 1 - y / view.size[1] * 2);
+            ray.setFromCamera(ndc, view.camera);
+            ray.firstHitOnly = true;
+            var found = ray.intersectObject(view.model, false);
+            if (!found.length) return null;
+            var f = found[0].faceIndex, a = self.corner(f, 0), b = self.corner(f, 1), c = self.corner(f, 2);
+            var n = new T.Vector3(b[0] - a[0], b[1] - a[1], b[2] - a[2])
+                .cross(new T.Vector3(c[0] - a[0], c[1] - a[1], c[2] - a[2])).normalize();
+            return {point: found[0].point, normal: n.toArray()};
+        };
+        /* A ring of `diameter` mm at `point` across `normal`: where the access opening goes in. */
+        self.showOpening = function (point, normal, diameter) {
+            if (!view || !view.ready) return;
+            view.clear("opening");
+            if (point) {
+                var n = new T.Vector3().fromArray(normal || [0, 0, 1]).normalize();
+                var u = new T.Vector3(1, 0, 0);
+                if (Math.abs(n.x) > 0.9) u.set(0, 1, 0);
+                u.sub(n.clone().multiplyScalar(u.dot(n))).normalize();
+                var v = n.clone().cross(u), r = Math.max(diameter, 1) / 2, pos = [], k, p0 = new T.Vector3().fromArray(point);
+                var ring = function (t) {
+                    return p0.clone().addScaledVector(u, r * Math.cos(t)).addScaledVector(v, r * Math.sin(t))
+                        .addScaledVector(n, 0.3);
+                };
+                for (k = 0; k < 32; k++) {
+                    var q0 = ring(2 * Math.PI * k / 32), q1 = ring(2 * Math.PI * (k + 1) / 32);
+                    pos.push(q0.x, q0.y, q0.z, q1.x, q1.y, q1.z);
+                }
+                var geometry = new T.BufferGeometry();
+                geometry.setAttribute("position", new T.Float32BufferAttribute(pos, 3));
+                view.opening = new T.LineSegments(geometry, new T.LineBasicMaterial({color: 0xd9342b}));
+                view.group.add(view.opening);
+            }
+            view.render();
+        };
         /* A point of the model (x, y, z, mm) on the canvas, in its pixels (the tests stroke with it). */
         self.screenOf = function (q) {
             var v = new T.Vector3().fromArray(q).project(view.camera);
@@ -296,6 +334,11 @@
                 var tool = editor.paintTool();
                 if (ev.button !== 0 || tool === "turn" || !self.faces) return;
                 ev.preventDefault();
+                if (tool === "opening") {  // the access opening goes in where the model is clicked
+                    var q = at(ev), hit = self.hitFace(q[0], q[1]);
+                    if (hit) editor.pickOpening(hit.point.toArray(), hit.normal);
+                    return;
+                }
                 canvas.setPointerCapture(ev.pointerId);
                 stroke = {tool: tool, points: [at(ev)], changed: 0};
                 if (tool === "brush") move(ev);
@@ -389,6 +432,8 @@
             if (mode !== "preview") self.paintTool("turn");
         });
         self.paintTool.subscribe(function (tool) {
+            if (tool === "opening" && self.view && self.view.ready) self.view.renderer.domElement.style.cursor = "crosshair";
+            else if (self.view && self.view.ready) self.view.renderer.domElement.style.cursor = "";
             var v = self.view;
             if (!v || !v.ready) return;
             // painting: the left button paints, the right one turns the view
@@ -423,10 +468,15 @@
                     if (Object.keys(entry).length > 1) regions.push(entry);
                 });
             }
-            return {paint: paint, regions: regions.length ? regions : null, outline: self.outlinePoints()};
+            return {paint: paint, regions: regions.length ? regions : null, outline: self.outlinePoints(),
+                    access_at: self.accessAt()};
         };
         self.applyPaintParams = function (values) {
             var rows = {};
+            if (values.access_at !== undefined) {
+                self.accessNormal = null;
+                self.accessAt(values.access_at || null);
+            }
             if (values.outline !== undefined) {
                 self.outlinePoints(values.outline || null);
                 if (!values.outline) self.outlineName("");
@@ -471,6 +521,28 @@
             });
             return bad;
         });
+        /* -- the access opening at a point picked on the model (the design's access_at) */
+        self.accessAt = ko.observable(null);      // [x, y, z] mm in the placed model's frame, or null
+        self.accessNormal = null;
+        self.pickOpening = function (point, normal) {
+            self.accessAt(point.map(function (x) { return Math.round(x * 100) / 100; }));
+            self.accessNormal = normal;
+        };
+        self.clearOpening = function () { self.accessAt(null); };
+        self.accessText = ko.pureComputed(function () {
+            var p = self.accessAt();
+            return p ? format(gettext("The access opening goes in at the point picked ({x}, {y}, {z} mm)."),
+                              {x: p[0].toFixed(1), y: p[1].toFixed(1), z: p[2].toFixed(1)}) : "";
+        });
+        var accessDiameter = function () {
+            var f = self.fields().filter(function (x) { return x.key === "access"; })[0];
+            return f ? parseFloat(f.value()) || 0 : 10;
+        };
+        self.accessAt.subscribe(function (p) {
+            self.painter.showOpening(p, self.accessNormal, accessDiameter());
+            self.paintVersion(self.paintVersion() + 1);
+        });
+
         /* -- an own cell outline from an SVG file (read on the server, in the preview child):
          * the design's cells take it, or a region's whose shape says "own outline" */
         self.outlinePoints = ko.observable(null);
@@ -535,6 +607,7 @@
                 self.painterOwn = true;
             }
             self.pendingPaint = undefined;
+            if (self.accessAt()) self.painter.showOpening(self.accessAt(), self.accessNormal, accessDiameter());
             self.paintVersion(self.paintVersion() + 1);
         };
     }
