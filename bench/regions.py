@@ -1,5 +1,5 @@
 """Benchmark of painted regions (not a test): the 60 mm Stanford bunny (Y up) painted as the README
-shows it — 3 mm hexagons on the head (region 1), 8 mm houndstooths on the back (region 3), no cells
+shows it — 3 mm circles on the head (region 1), 8 mm houndstooths on the back (region 3), no cells
 on the lower body (region 2), 4 mm hexagons elsewhere — designed once; per region the cells, the
 share the needle can inject at 0.2 mm layers (the editor's check: the needle with
 `injector.xy_tolerance` on each side), and the design's thinnest screens; and the preview's time in
@@ -51,7 +51,7 @@ def main():
     base = job.check_parameters({"up": "y", "model_size": 60})
     mesh, _ = job.load(MODEL, base)
     paint = painting(mesh)
-    regions = [{"region": 1, "name": "head", "size": 3.0}, {"region": 2, "name": "lower body", "cells": False},
+    regions = [{"region": 1, "name": "head", "shape": "circle", "size": 3.0}, {"region": 2, "name": "lower body", "cells": False},
                {"region": 3, "name": "back", "shape": "outline", "size": 8.0}]
     params = job.check_parameters(dict(base, paint=paint, regions=regions, outline=outline))
     surface = SignedDistance(mesh)

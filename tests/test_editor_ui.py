@@ -599,7 +599,7 @@ def painted_outline(page):
 
 
 def test_painted_regions_on_the_bunny(page, server):
-    """A brush stroke over the bunny's head paints region 1, which gets 3 mm cells; a lasso round
+    """A brush stroke over the bunny's head paints region 1, which gets 3 mm circles; a lasso round
     its base paints region 2, set to no cells; undo gives the preview before back, redo again; a
     reload keeps the painting; an own outline (houndstooth) brushed on the back; the generated
     design has each region's cells where they were painted."""
@@ -652,6 +652,11 @@ def test_painted_regions_on_the_bunny(page, server):
     assert int(page.inner_text("#mag-region-count-1")) > 0
     page.fill("#mag-region-name-1", "head")
     page.press("#mag-region-name-1", "Tab")
+    shown = page.get_attribute("#mag-view-note", "data-previews")
+    page.select_option("#mag-region-shape-1", "circle")  # (3 mm circles open 3 mm: the needle fits them all)
+    page.wait_for_function("(n) => document.getElementById('mag-view-note').getAttribute('data-previews') !== n &&"
+                           " !document.querySelector('.magnetophoretic-view-busy').offsetParent", arg=shown,
+                           timeout=30000)
     before = _region_counts(page)
     page.fill("#mag-region-size-1", "3")
     page.press("#mag-region-size-1", "Tab")
@@ -710,7 +715,12 @@ def test_painted_regions_on_the_bunny(page, server):
     no_base = _region_counts(page)
     painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
     # a reload keeps the painting and the regions' settings (kept on the server for this user)
-    server.wait(lambda: "paint" in server.get("/plugin/magnetophoretic/editor/session").json(), 15)
+    def kept():  # the last stroke and setting are on the server (the editor saves 0.8 s after a change)
+        state = server.get("/plugin/magnetophoretic/editor/session").json()
+        return state.get("paint") == painted and any(r.get("shape") == "outline" for r in
+                                                     state.get("params", {}).get("regions") or ())
+
+    server.wait(kept, 15)
     page.reload(wait_until="domcontentloaded")
     page.wait_for_function("() => window.OctoPrint && OctoPrint.coreui && OctoPrint.coreui.startedUp", timeout=60000)
     page.click("#mag-navbar")

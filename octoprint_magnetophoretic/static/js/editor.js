@@ -51,6 +51,7 @@ $(function () {
         self.status = ko.observableArray([]);
         self.busy = ko.observable(false);
         self.viewNote = ko.observable("");
+        self.previews = ko.observable(0);  // previews shown so far (the view's note carries it)
         self.designName = ko.observable("");
         self.job = ko.observable(null);
         self.result = ko.observable(null);
@@ -302,6 +303,7 @@ $(function () {
                 self.figuresSource({kind: "preview", name: self.modelPath()});
                 self.viewMode("preview");
                 self.view.setOutlines(decode(reply.outlines, Float32Array), reply.counts, reply.status);
+                self.previews(self.previews() + 1);
                 self.viewNote(format(gettext("{n} cells previewed in {s} s"), {n: reply.counts.length, s: ((Date.now() - started) / 1000).toFixed(1)}));
             }).fail(function (xhr) {
                 if (mine !== sequence) return;
