@@ -551,3 +551,46 @@ def test_a_copied_processed_mark_is_not_a_processed_file(server, tmp_path):
     finally:
         server.post("/api/job", json={"command": "cancel"})
         server.wait(lambda: server.get("/api/job").json()["state"] in ("Operational",), 60)
+
+
+def test_paintings_and_outlines_from_a_request_are_checked(server, tmp_path):
+    """The editor's painting, regions and own outline are checked as every parameter is: a broken
+    code, a painting of another model, regions without a painting and a hostile SVG get their
+    reason (400, no server path); a painting as large as the body-size limit allows reaches the
+    plugin (not OctoPrint's bare 100 kB refusal); the outline route needs the upload permission."""
+    import trimesh
+
+    model = tmp_path / "paintbox.stl"
+    trimesh.creation.box([30.0, 30.0, 20.0]).export(str(model))
+    server.upload(str(model))
+    url = "/plugin/magnetophoretic/editor/preview"
+    good = {"faces": 12, "codes": {"0": "4", "1": "4"}}
+    r = server.post(url, json={"path": "paintbox.stl", "params": {"paint": good, "model_size": 0}})
+    assert r.status_code == 200 and r.json()["figures"]["regions"].keys() == {"0", "1"}, r.text
+    for paint, word in (({"faces": 12, "codes": {"0": "4G"}}, "hexadecimal"), ({"faces": 12, "codes": {"0": "3"}},
+                        "middle of its tree"), ({"faces": 12, "codes": {"12": "4"}}, "triangle 12"),
+                        ({"faces": 99, "codes": {"0": "4"}}, "paint it again"), ("4", "painting must be")):
+        r = server.post(url, json={"path": "paintbox.stl", "params": {"paint": paint, "model_size": 0}})
+        assert r.status_code == 400 and word in r.json()["error"], (paint, r.text)
+        assert server.basedir not in r.text
+    r = server.post(url, json={"path": "paintbox.stl", "params": {"regions": [{"region": 1, "size": 3}]}})
+    assert r.status_code == 400 and "need a painting" in r.json()["error"], r.text
+    # a painting of 1.7 MB (each triangle split in four) is read whole, and refused only for its model
+    code = "00003"  # (read from its end: split on 3 sides, then four unpainted children)
+    big = {"faces": 200000, "codes": {str(i): code for i in range(120000)}}
+    assert len(json.dumps(big)) > 1 << 20
+    r = server.post(url, json={"path": "paintbox.stl", "params": {"paint": big, "model_size": 0}})
+    assert r.status_code == 400 and "paint it again" in r.json()["error"], r.text[:300]
+    # the own outline: read in the preview child, its refusals worded, its permission checked
+    outline = "/plugin/magnetophoretic/editor/outline"
+    star = open(os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "samples", "outlines",
+                             "star.svg")).read()
+    r = server.post(outline, json={"svg": star})
+    assert r.status_code == 200 and len(r.json()["points"]) == 10, r.text
+    bomb = ('<?xml version="1.0"?><!DOCTYPE svg [<!ENTITY a "aaaaaaaaaa"><!ENTITY b "&a;&a;&a;&a;">]>'
+            '<svg xmlns="http://www.w3.org/2000/svg"><text>&b;</text><rect width="9" height="9"/></svg>')
+    for svg, word in ((bomb, "entit"), ("<svg/>", "closed"), ("x" * (1 << 20) + "y", "larger than"), (5, "svg file")):
+        r = server.post(outline, json={"svg": svg})
+        assert r.status_code == 400 and word in r.json()["error"].lower(), (str(svg)[:40], r.text[:300])
+        assert server.basedir not in r.text
+    assert server.post(outline, json={"svg": star}, key=None).status_code in (400, 401, 403)  # (CSRF or permission)
