@@ -104,6 +104,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     layer, shell.outer = shell.outer - model, None  # the layer between M and M' (M' no longer needed)
     candidates = _cut(placed, depth, layer, why)
     del layer
+    if painted is not None:
+        candidates = _shallower(candidates, painted, depth, why)
     widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
     kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
                            _injectable(shell.wall, layer_height, needle_gauge), why)
@@ -180,6 +182,29 @@ def _cut(placed, depth, layer, why):
             continue
         candidates.append(_Cell(c, n, cell, shp, sz, u))
     return candidates
+
+
+def _shallower(candidates, painted, depth, why):
+    """The candidates of painted regions with a depth of their own (placement.Group.depth, less
+    than the design's `depth`): each cell's bottom raised to that depth below M' (the outer screen
+    stays as it is; the inner one is thicker there). A cell left with nothing is counted out."""
+    groups = [g for g in painted[1] if g.depth is not None and g.depth < depth]
+    if not groups or not candidates:
+        return candidates
+    region = painted[0].region_at(np.array([x.foot for x in candidates]))
+    out = []
+    for cand, r in zip(candidates, region):
+        g = next((g for g in groups if r in g.regions), None)
+        if g is None:
+            out.append(cand)
+            continue
+        n = np.asarray(cand.axis, dtype=np.float64)
+        solid = cand.solid.trim_by_plane(n.tolist(), float(n @ np.asarray(cand.foot) + depth - g.depth))
+        if solid.volume() <= 1e-6:
+            why["outside the wall"] += 1
+            continue
+        out.append(cand._replace(solid=_thin(solid)))
+    return out
 
 
 def _injectable(wall, layer_height, needle_gauge):

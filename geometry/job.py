@@ -39,8 +39,9 @@ PARAMETERS = (
           help="painted regions: the loaded model's triangles painted in PrusaSlicer's encoding ({\"faces\": n, "
                "\"codes\": {triangle: code}}); a 3MF painted in PrusaSlicer or OrcaSlicer brings its own"),
     Param("regions", None, kind="regions", choices=cellgeom.SHAPES + ("outline",),
-          help="each painted region's cells: [{region: 1..15, name, cells: false for none, shape (outline: the "
-               "own outline), size, gap}]; unset values are the design's, unpainted surface has the design's cells"),
+          help="each painted region's cells: [{region: 0 (the unpainted surface) .. 15, name, cells: false for none, "
+               "shape (outline: the own outline), size, gap, depth (at most the design's: the cell's bottom raised)}]; "
+               "unset values are the design's"),
     Param("layout", "spread", choices=("spread", "grid"),
           help="an even spread over the whole model, or a lattice whose rows follow the surface",
           label=N_("Layout"), hint=N_("An even spread over the whole model, or a lattice whose rows follow the "
@@ -152,8 +153,11 @@ def check_parameters(raw, needle_gauge=14):
             continue
         own = cellgeom.Outline.from_points(out["outline"]) if r["shape"] == "outline" else r["shape"] or shape
         try:
-            cellgeom.check_bounds(own, r["size"] or out["cell_size"], out["depth"], out["screen"],
+            cellgeom.check_bounds(own, r["size"] or out["cell_size"], r["depth"] or out["depth"], out["screen"],
                                   r["gap"] if r["gap"] is not None else out["gap"], needle_gauge)
+            if r["depth"] is not None and not 1.0 <= r["depth"] <= out["depth"]:
+                raise cellgeom.CellBoundsError("its cell depth %.2f mm must be 1 mm up to the design's %.2f mm (the "
+                                               "shell is one offset of the model)" % (r["depth"], out["depth"]))
         except cellgeom.CellBoundsError as exc:
             raise cellgeom.CellBoundsError("region %s: %s" % (r["name"], exc)) from None
     if out["regions"] and out["fine_size"]:
@@ -213,12 +217,13 @@ def painting(params, mesh, shape=None, layer_height=0.2):
         size = r.get("size") or params["cell_size"]
         gap = r["gap"] if r.get("gap") is not None else params["gap"]
         shp = outline_of(params, size, layer_height) if r.get("shape") == "outline" else r.get("shape") or shape
+        depth = r.get("depth") if r.get("depth") is not None and r.get("depth") < params["depth"] else None
         key = ("outline" if isinstance(shp, cellgeom.Outline) and r.get("shape") == "outline" else
-               "own" if isinstance(shp, cellgeom.Outline) else shp, float(size), float(gap))
+               "own" if isinstance(shp, cellgeom.Outline) else shp, float(size), float(gap), depth)
         groups.setdefault(key, [shp, []])[1].append(number)
     if not groups:
         raise cellgeom.CellBoundsError("every region of the painting is set to have no cells")
-    return painted, [Group(tuple(numbers), shp, key[1], key[2]) for key, (shp, numbers) in groups.items()]
+    return painted, [Group(tuple(numbers), shp, key[1], key[2], key[3]) for key, (shp, numbers) in groups.items()]
 
 
 def _value(p, value):

@@ -412,20 +412,21 @@ def _parse_painted(data):
 
 
 #: The settings a region can have of its own (the design's own otherwise).
-REGION_KEYS = ("region", "name", "cells", "shape", "size", "gap")
+REGION_KEYS = ("region", "name", "cells", "shape", "size", "gap", "depth")
 MAX_REGIONS = 4
 
 
 def check_regions(value, shapes):
     """Region settings as parameters carry them, checked for form (the bounds are the design's):
     [{"region": 0 (the unpainted surface) .. MAX_REGION, "name": text, "cells": bool, "shape": one of `shapes` or None,
-    "size": mm or None, "gap": mm or None}], at most MAX_REGIONS, one entry per region. Missing
+    "size": mm or None, "gap": mm or None, "depth": mm or None}], at most MAX_REGIONS + 1 (the
+    unpainted surface too), one entry per region. Missing
     keys take the design's own. Raises PaintError."""
     import math
 
     if value is None:
         return []
-    if not isinstance(value, (list, tuple)) or len(value) > MAX_REGIONS:
+    if not isinstance(value, (list, tuple)) or len(value) > MAX_REGIONS + 1:
         raise PaintError("regions must be a list of at most %d regions' settings" % MAX_REGIONS)
     out, seen = [], set()
     for entry in value:
@@ -450,7 +451,7 @@ def check_regions(value, shapes):
         if shape is not None and shape not in shapes:
             raise PaintError("region %d's shape must be one of %s" % (number, ", ".join(shapes)))
         numbers = {}
-        for key in ("size", "gap"):
+        for key in ("size", "gap", "depth"):
             v = entry.get(key)
             if v is not None:
                 if isinstance(v, bool):

@@ -31,6 +31,7 @@ class Group(NamedTuple):
     shape: object        # cells.SHAPES or a cells.Outline
     size: float
     gap: float
+    depth: float = None  # mm, at most the design's (None: the design's): the cell's bottom raised
 
 
 def place_cells(mesh, shape, size, gap, region=None, fine=None, seed=0, depth=0.0, layout="spread", surface=None,

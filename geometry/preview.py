@@ -46,6 +46,12 @@ def preview(mesh, shape="hexagon", size=4.0, gap=1.0, min_wall=cellgeom.MIN_WALL
     tops = centres[:, 2] + np.maximum(normals[:, 2], 0.0) * depth + sizes / 2.0 * np.sqrt(
         np.clip(1.0 - normals[:, 2] ** 2, 0.0, 1.0))
     volumes = np.array([_volume(shp, sz * k, depth) for shp, sz, k in zip(shapes, sizes, scale)])
+    shallow = [g for g in (painted[1] if painted else ()) if g.depth is not None and g.depth < depth]
+    if shallow and len(centres):  # a region's own depth: its cells' bottoms raised (design._shallower)
+        region = painted[0].region_at(centres)
+        for g in shallow:
+            mine = np.isin(region, g.regions)
+            volumes[mine] = [_volume(shapes[i], sizes[i] * scale[i], g.depth) for i in np.nonzero(mine)[0]]
     return {"centres": centres, "normals": normals, "outlines": outlines, "sizes": sizes, "shapes": shapes,
             "status": status, "tops": tops, "volumes": volumes}
 

@@ -69,7 +69,8 @@ def main(argv=None):
     p.add_argument("--region", metavar="N:SETTINGS", action="append", default=[], dest="regions",
                    help="a painted region's cells: N is its number (0: the unpainted surface, 1..15: the painted "
                         "colour or extruder), SETTINGS 'none' for no cells or a comma list of name=, shape= (or "
-                        "outline), size=, gap=; e.g. --region 1:name=head,size=3 --region 2:none")
+                        "outline), size=, gap=, depth= (at most --depth); e.g. --region 1:name=head,size=3 "
+                        "--region 2:none")
     p.add_argument("--stick", metavar="straight|flexible[:LENGTH]", default="straight",
                    help="the eraser's stick: straight (in a line from below the opening) or flexible, and its "
                         "length in mm (default %g)" % _field("stick_length").default)
@@ -301,8 +302,8 @@ def _region_option(text):
             entry["cells"] = False
             continue
         key, eq, value = item.partition("=")
-        if not eq or key not in ("name", "shape", "size", "gap"):
-            raise ValueError("--region %s: %r is not name=, shape=, size=, gap= or none" % (text, item))
+        if not eq or key not in ("name", "shape", "size", "gap", "depth"):
+            raise ValueError("--region %s: %r is not name=, shape=, size=, gap=, depth= or none" % (text, item))
         entry[key] = value
     return entry
 

@@ -95,6 +95,8 @@ def test_a_painting_too_deep_or_of_another_model_is_refused():
         job.check_parameters({"regions": [{"region": 1, "name": "<b>x</b>"}]})
     with pytest.raises(Exception, match="region 1"):
         job.check_parameters({"regions": [{"region": 1, "size": 9.0}]})  # an opening past 6.5 mm
+    with pytest.raises(Exception, match="up to the design's"):
+        job.check_parameters({"regions": [{"region": 1, "depth": 4.5}]})  # deeper than the shell
 
 
 # -- painted 3MF files ------------------------------------------------------------------------------
@@ -175,14 +177,14 @@ def test_a_hostile_3mf_painting_is_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def painted_box(tmp_path_factory):
-    """The painted box designed: its top (region 1) in 3 mm squares, its +Y side (region 2) none,
+    """The painted box designed: its top (region 1) in 3 mm squares 2 mm deep, its +Y side (region 2) none,
     the rest in 5.5 mm hexagons; through the command line, as a user runs it."""
     folder = tmp_path_factory.mktemp("painted")
     path = str(folder / "box.3mf")
     painted_3mf(path, "orca")
     p = subprocess.run([sys.executable, "-m", "octoprint_magnetophoretic.cli", "design", path, "-o",
                         str(folder / "out"), "--cell-size", "5.5", "--eraser", "0", "--region",
-                        "1:name=top,shape=square,size=3", "--region", "2:none"],
+                        "1:name=top,shape=square,size=3,depth=2", "--region", "2:none"],
                        capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
     bundle = str(folder / "out" / "box.design.json")
@@ -206,6 +208,12 @@ def test_each_painted_region_gets_its_own_cells(painted_box):
             assert cell["volume"] < 45.0, cell      # 3 x 3 mm squares, 4 mm deep
         elif cell["id"] not in record["adjusted"]:
             assert region == 0 and cell["volume"] > 50.0, cell  # 5.5 mm hexagons
+    # the top's cells are 2 mm deep (their bottoms raised, their outer screen where the others' is)
+    solids = design.cell_solids()
+    for cell in design.cells:
+        lo, hi = np.array(solids[cell["id"]].bounding_box()).reshape(2, 3)
+        if regions[cell["id"]] == 1:
+            assert 1.7 < hi[2] - lo[2] < 2.3 and abs(hi[2] - top_of(design, solids)) < 0.05, (lo, hi)
     # the cells on the top are all the region's; none lies on the +Y side that region 2 covers
     centres = np.array([c["centre"] for c in design.cells])
     top = centres[:, 2] > centres[:, 2].max() - 1.0
@@ -213,6 +221,11 @@ def test_each_painted_region_gets_its_own_cells(painted_box):
     facing = np.array([c["axis"] for c in design.cells]) @ np.array([[1, -1, 0, 0], [0, 0, 1, -1], [0, 0, 0, 0]])
     counts = (np.abs(facing) > 0.9) & (facing > 0)  # cells facing +X, -X, +Y, -Y
     assert counts[:, 2].sum() == 0 and min(counts[:, 0].sum(), counts[:, 1].sum(), counts[:, 3].sum()) >= 5
+
+
+def top_of(design, solids):
+    """The highest point of any cell (the top's cells end at M')."""
+    return max(np.array(s.bounding_box())[5] for s in solids.values())
 
 
 def test_regions_without_a_painting_are_refused(tmp_path):

@@ -727,4 +727,6 @@ DE = {
     'The access opening goes in at the point picked ({x}, {y}, {z} mm).': 'Die Zugangsöffnung geht am gewählten Punkt hinein ({x}, {y}, {z} mm).',
     'The opening goes where Opening at says again': 'Die Öffnung geht wieder dorthin, wo „Öffnung an“ sagt',
     'Clear': 'Zurücksetzen',
+    "At most the design's: the cells' bottoms raised, their outer screen as the others'": 'Höchstens die des Designs: Die Böden der Zellen werden angehoben, ihr äußerer Schirm bleibt wie bei den anderen',
+    'cell depth': 'die Zelltiefe',
 }

@@ -410,6 +410,7 @@
             self.regionRows.push({
                 region: r, colour: REGION_COLOURS[r], name: ko.observable(r ? "" : gettext("unpainted")),
                 cells: ko.observable(true), shape: ko.observable(""), size: ko.observable(""), gap: ko.observable(""),
+                depth: ko.observable(""),
                 count: ko.pureComputed((function (n) {
                     return function () {
                         var f = self.figures(), c = f && f.regions ? f.regions[String(n)] : undefined;
@@ -465,6 +466,7 @@
                     if (row.shape()) entry.shape = row.shape();
                     if (String(row.size()).trim() !== "") entry.size = parseFloat(row.size());
                     if (String(row.gap()).trim() !== "") entry.gap = parseFloat(row.gap());
+                    if (String(row.depth()).trim() !== "") entry.depth = parseFloat(row.depth());
                     if (Object.keys(entry).length > 1) regions.push(entry);
                 });
             }
@@ -490,6 +492,7 @@
                 row.shape(e.shape || "");
                 row.size(e.size === undefined || e.size === null ? "" : String(e.size));
                 row.gap(e.gap === undefined || e.gap === null ? "" : String(e.gap));
+                row.depth(e.depth === undefined || e.depth === null ? "" : String(e.depth));
             });
             if (values.paint !== undefined) {
                 self.pendingPaint = values.paint;  // applied once its model is on show
@@ -502,7 +505,7 @@
             }
         };
         self.regionRows.forEach(function (row) {
-            [row.name, row.cells, row.shape, row.size, row.gap].forEach(function (o) {
+            [row.name, row.cells, row.shape, row.size, row.gap, row.depth].forEach(function (o) {
                 o.subscribe(function () { self.paintVersion(self.paintVersion() + 1); });
             });
         });
@@ -511,11 +514,12 @@
             self.paintVersion();
             var bad = "";
             self.regionRows.forEach(function (row) {
-                ["size", "gap"].forEach(function (key) {
+                ["size", "gap", "depth"].forEach(function (key) {
                     var text = String(row[key]()).trim();
                     if (!bad && text !== "" && !isFinite(parseFloat(text))) {
                         bad = format(gettext("Region {n}: the {what} must be a number or blank (the design's)."),
-                                     {n: row.region, what: key === "size" ? gettext("cell size") : gettext("gap")});
+                                     {n: row.region, what: key === "size" ? gettext("cell size") :
+                                      key === "gap" ? gettext("gap") : gettext("cell depth")});
                     }
                 });
             });
