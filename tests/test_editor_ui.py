@@ -594,6 +594,15 @@ def _preview_settled(page, before, timeout=30000):
                            ".offsetParent", arg=before, timeout=timeout)
 
 
+def _previewed(page, shown, timeout=30000):
+    """Wait for a preview after the `shown`-th (the view's note counts them) and nothing on its way."""
+    page.wait_for_function("(n) => document.getElementById('mag-view-note').getAttribute('data-previews') !== n &&"
+                           " !document.querySelector('.magnetophoretic-view-busy').offsetParent", arg=shown,
+                           timeout=timeout)
+    page.wait_for_timeout(400)  # (a change made meanwhile would be scheduled by now)
+    page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=timeout)
+
+
 def painted_outline(page):
     return page.evaluate("() => ko.dataFor(document.getElementById('mag-outline')).outlinePoints()")
 
@@ -654,9 +663,7 @@ def test_painted_regions_on_the_bunny(page, server):
     page.press("#mag-region-name-1", "Tab")
     shown = page.get_attribute("#mag-view-note", "data-previews")
     page.select_option("#mag-region-shape-1", "circle")  # (3 mm circles open 3 mm: the needle fits them all)
-    page.wait_for_function("(n) => document.getElementById('mag-view-note').getAttribute('data-previews') !== n &&"
-                           " !document.querySelector('.magnetophoretic-view-busy').offsetParent", arg=shown,
-                           timeout=30000)
+    _previewed(page, shown)
     before = _region_counts(page)
     page.fill("#mag-region-size-1", "3")
     page.press("#mag-region-size-1", "Tab")
@@ -692,8 +699,10 @@ def test_painted_regions_on_the_bunny(page, server):
     page.wait_for_selector("#mag-outline-drawing", state="visible", timeout=30000)
     assert page.inner_text("#mag-outline-name") == "houndstooth.svg"
     page.select_option("#mag-region-shape-3", "outline")
+    shown = page.get_attribute("#mag-view-note", "data-previews")
     page.fill("#mag-region-size-3", "8")
     page.press("#mag-region-size-3", "Tab")
+    _previewed(page, shown)  # (a preview still on its way during the stroke would show a part of it)
     page.click("#mag-tool-brush")
     page.select_option("#mag-paint-region", "3")
     page.fill("#mag-brush-radius", "11")
@@ -708,7 +717,10 @@ def test_painted_regions_on_the_bunny(page, server):
         page.screenshot(path=os.path.join(ARTIFACTS, "editor-painted-failed.png"))
         raise AssertionError("region 3: %r, error %r, page errors %s" % (
             page.inner_text("#mag-region-count-3"), page.inner_text("#mag-editor-error"), page.errors)) from exc
-    assert int(page.inner_text("#mag-region-count-3")) >= 2
+    if int(page.inner_text("#mag-region-count-3")) < 2:
+        page.screenshot(path=os.path.join(ARTIFACTS, "editor-painted-failed.png"))
+        raise AssertionError("region 3 has %s cells: %s" % (page.inner_text("#mag-region-count-3"),
+                                                           page.inner_text("#mag-editor-error")))
     page.click("#mag-tool-turn")
     page.wait_for_timeout(300)
     _shot(page, "#mag-editor-view", "editor-painted-bunny.png")
