@@ -5,6 +5,8 @@ paper's bounds, units, a one-line help, the editor's label and hint); `check` tu
 that names the parameter; `run` loads the model, builds the design and writes the bundle.
 """
 
+import functools
+
 from . import cells as cellgeom
 from . import needle
 from .schema import N_, Field, coerce
@@ -176,17 +178,25 @@ def shape_of(params, layer_height=0.2):
 
 def outline_of(params, size, layer_height=0.2):
     """The checked `params`' own outline as cells of `size` mm take it (design.upright)."""
+    return _upright(tuple(tuple(p) for p in params["outline"]), float(size), float(params["depth"]),
+                    int(params.get("needle_gauge", 14)), float(layer_height))
+
+
+@functools.lru_cache(maxsize=16)
+def _upright(points, size, depth, gauge, layer_height):
+    # (24 injection searches: kept, as a live preview asks again for every change of anything else)
     from .design import upright
 
-    return upright(cellgeom.Outline.from_points(params["outline"]), size, params["depth"],
-                   params.get("needle_gauge", 14), layer_height)
+    return upright(cellgeom.Outline.from_points(points), size, depth, gauge, layer_height)
 
 
-def painting(params, mesh, shape=None, layer_height=0.2):
+def painting(params, mesh, shape=None, layer_height=0.2, cache=None):
     """(paint.Painted, [placement.Group]) of the painted regions for `mesh` (loaded by `load`),
     or None without a painting: the `paint` parameter's, else the one a painted 3MF brought. The
     unpainted surface is region 0 with the design's own cells (`shape`: shape_of's); a region
-    whose settings say `cells: false` gets none; regions of the same settings share a group."""
+    whose settings say `cells: false` gets none; regions of the same settings share a group.
+    `cache` (a dict the caller keeps with `mesh`) keeps the last painting read, by its content: a
+    live editor changing a region's setting does not read the same painting again."""
     from .paint import Painted
     from .placement import Group
 
@@ -196,7 +206,18 @@ def painting(params, mesh, shape=None, layer_height=0.2):
         if faces != len(mesh.faces):
             raise cellgeom.CellBoundsError("the painting is of a model with %d triangles, this one has %d: load the "
                                            "model it was painted on, or paint it again" % (faces, len(mesh.faces)))
-        painted = Painted.from_codes(mesh.vertices, mesh.faces, params["paint"]["codes"])
+        key = None
+        if cache is not None:
+            import hashlib
+            import json
+
+            key = hashlib.sha256(json.dumps(params["paint"], sort_keys=True).encode()).hexdigest()
+        painted = cache.get(key) if key is not None else None
+        if painted is None:
+            painted = Painted.from_codes(mesh.vertices, mesh.faces, params["paint"]["codes"])
+            if key is not None:
+                cache.clear()
+                cache[key] = painted
     else:
         painted = mesh.metadata.get("painted")
     if painted is None:

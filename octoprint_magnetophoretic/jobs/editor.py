@@ -65,6 +65,7 @@ class Session:
         self.mesh = None
         self.surface = None
         self.repairs = []
+        self.paint_cache = {}  # the last painting read for this model (job.painting)
 
     def model(self, req):
         from geometry import job, load
@@ -80,6 +81,7 @@ class Session:
             from geometry.sdf import SignedDistance
 
             self.key, self.mesh, self.surface = None, None, None
+            self.paint_cache = {}
             self.mesh, self.repairs = job.load(path, params, max_faces=max_faces)
             self.surface = SignedDistance(self.mesh)  # kept with the model: previews reuse it
             self.key = key
@@ -97,8 +99,8 @@ class Session:
                     "positions": b64(m.vertices, "<f4"), "indices": b64(m.faces, "<u4"), "paint": _own_paint(m)}
         if op == "preview":
             params = self.model(req)
-            return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface), ok=True,
-                        key="%x" % (hash(self.key) & 0xFFFFFFFF))
+            return dict(preview(self.mesh, params, req.get("settings"), req.get("layer_height"), self.surface,
+                                self.paint_cache), ok=True, key="%x" % (hash(self.key) & 0xFFFFFFFF))
         if op == "outline":
             from geometry.outline import read_svg
 
@@ -112,7 +114,7 @@ class Session:
         return {"ok": False, "error": "unknown request %r" % op, "kind": "internal"}
 
 
-def preview(mesh, params, settings=None, layer_height=None, surface=None):
+def preview(mesh, params, settings=None, layer_height=None, surface=None, paint_cache=None):
     """The preview of `params` on `mesh` as JSON-ready data: outlines (flat float32, base64) with
     their point counts, a status per cell, and the figures the editor shows beside the view."""
     from geometry import job, needle
@@ -126,7 +128,7 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None):
     s = Settings.from_mapping(settings or {})
     od = needle.outer_diameter(params["needle_gauge"]) + 2.0 * s["injector.xy_tolerance"]  # as the planner asks
     shape = job.shape_of(params)
-    painted = job.painting(params, mesh, shape)
+    painted = job.painting(params, mesh, shape, cache=paint_cache)
     p = outlines(mesh, shape=shape, size=params["cell_size"], gap=params["gap"], region=region,
                  fine=fine, depth=params["depth"], needle_od=od, layout=params["layout"], surface=surface,
                  painted=painted)
