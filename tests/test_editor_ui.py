@@ -608,8 +608,8 @@ def painted_outline(page):
 
 
 def test_painted_regions_on_the_bunny(page, server):
-    """A brush stroke over the bunny's head paints region 1, which gets 3 mm circles; a lasso round
-    its base paints region 2, set to no cells; undo gives the preview before back, redo again; a
+    """A brush stroke and a lasso over the bunny's head paint region 1, which gets 3 mm circles; a
+    lasso round its base paints region 2, set to no cells; undo gives the preview before back, redo again; a
     reload keeps the painting; an own outline (houndstooth) brushed on the back; the generated
     design has each region's cells where they were painted."""
     import io
@@ -659,6 +659,14 @@ def test_painted_regions_on_the_bunny(page, server):
     painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
     assert painted and painted["faces"] > 50000 and len(painted["codes"]) > 100
     assert int(page.inner_text("#mag-region-count-1")) > 0
+    # the lasso round the head's middle adds to the region (the triangles facing the camera)
+    page.click("#mag-tool-lasso")
+    (hx, hy), before = spots["head"][2], _region_counts(page)
+    _stroke(page, [[hx - 30, hy - 25], [hx + 30, hy - 25], [hx + 30, hy + 25], [hx - 30, hy + 25], [hx - 30, hy - 24]])
+    _previewed(page, page.get_attribute("#mag-view-note", "data-previews"))
+    lassoed = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
+    assert len(lassoed["codes"]) > len(painted["codes"])
+    page.click("#mag-tool-brush")
     page.fill("#mag-region-name-1", "head")
     page.press("#mag-region-name-1", "Tab")
     shown = page.get_attribute("#mag-view-note", "data-previews")
