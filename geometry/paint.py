@@ -18,8 +18,9 @@ import numpy as np
 MAX_REGION = 15
 #: Splits below a root triangle (4**12 leaves: far finer than any brush; a longer string is refused).
 MAX_DEPTH = 12
-#: Characters of one triangle's string, and leaves of a whole painting, accepted.
-MAX_CODE = 20000
+#: Characters of one triangle's string, and leaves of a whole painting, accepted (a big triangle
+#: scribbled over at a fine brush takes thousands of nibbles; the request's size bounds the rest).
+MAX_CODE = 1_000_000
 MAX_LEAVES = 2_000_000
 
 _HEX = {c: i for i, c in enumerate("0123456789ABCDEF")}

@@ -74,7 +74,7 @@ def test_codes_decode_as_prusaslicer_documents_them():
 
 @pytest.mark.parametrize("bad, why", [
     ("", "1 to"), ("4G", "not a hexadecimal"), ("3", "ends in the middle"), ("44", "goes on after"),
-    ("C", "middle of a state"), ("7", "names no side"), ("F" * 30000, "1 to"),
+    ("C", "middle of a state"), ("7", "names no side"), ("F" * 1_000_001, "1 to"),
 ])
 def test_broken_codes_are_refused_with_the_reason(bad, why):
     with pytest.raises(paint.PaintError, match=why):
