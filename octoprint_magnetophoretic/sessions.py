@@ -23,17 +23,22 @@ class EditorSessions:
         # the file is named by a digest: a user name never becomes a path
         return os.path.join(self._folder, hashlib.sha256(str(user).encode("utf-8")).hexdigest()[:32] + ".json")
 
+    def _paint_path(self, user):
+        return self._path(user)[:-len(".json")] + ".paint.json"
+
     def read(self, user):
         """The user's stored state (dict), {} when there is none or it cannot be read; its
         "paint" when one is kept for its model."""
         data = _load(self._path(user), MAX_BYTES)
-        paint = _load(self._path(user)[:-5] + ".paint.json", MAX_PAINT_BYTES)
+        paint = _load(self._paint_path(user), MAX_PAINT_BYTES)
         if paint.get("model") and paint.get("model") == data.get("model") and "paint" in paint:
             data["paint"] = paint["paint"]
         return data
 
     def write(self, user, state):
-        """Store `state` (a dict already checked by the route) for `user`; ValueError if too large."""
+        """Store `state` (a dict already checked by the route) for `user`; ValueError if too large.
+        A state without "paint" has no painting: one kept before is removed (else a painting the
+        user cleared would come back with the next reload)."""
         state = dict(state)
         paint = state.pop("paint", None)
         if len(json.dumps(state)) > MAX_BYTES:
@@ -43,8 +48,10 @@ class EditorSessions:
             raise ValueError("the painting is larger than %d MB" % (MAX_PAINT_BYTES >> 20))
         os.makedirs(self._folder, exist_ok=True)
         write_json(self._path(user), state, indent=None)
-        if paint is not None or "paint" in state:
-            write_json(self._path(user)[:-5] + ".paint.json", kept, indent=None)
+        if paint is not None:
+            write_json(self._paint_path(user), kept, indent=None)
+        elif os.path.exists(self._paint_path(user)):
+            os.remove(self._paint_path(user))
 
 
 def _load(path, limit):

@@ -237,3 +237,16 @@ def test_regions_without_a_painting_are_refused(tmp_path):
     p = subprocess.run([sys.executable, "-m", "octoprint_magnetophoretic.cli", "design", model, "-o",
                         str(tmp_path / "o"), "--region", "1:colour=red"], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2 and "colour=red" in p.stderr
+
+
+def test_a_painting_cleared_stays_cleared_in_the_kept_state(tmp_path):
+    """The editor's state keeps the painting beside it for its model; a state saved without one
+    (the user cleared it) has none when read again."""
+    from octoprint_magnetophoretic.sessions import EditorSessions
+
+    store = EditorSessions(str(tmp_path))
+    painting = {"faces": 12, "codes": {"0": "4"}}
+    store.write("ann", {"model": "box.stl", "params": {}, "paint": painting})
+    assert store.read("ann")["paint"] == painting
+    store.write("ann", {"model": "box.stl", "params": {"cell_size": 5}})
+    assert "paint" not in store.read("ann") and store.read("ann")["params"] == {"cell_size": 5}
