@@ -322,8 +322,7 @@ def _regions_of(painted, feet, params):
 
     number = painted.region_at(np.asarray(feet, dtype=np.float64).reshape(-1, 3)).tolist() if feet else []
     names = {r["region"]: r["name"] for r in params.get("regions") or ()}
-    t = painted.triangles
-    area = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1) / 2.0
+    area = painted.areas
     found = [{"region": r, "name": names.get(r, "unpainted" if r == 0 else str(r)), "cells": number.count(r),
               "painted_mm2": round(float(area[painted.regions == r].sum()), 1)} for r in [0] + painted.used]
     return [int(n) for n in number], found

@@ -45,8 +45,9 @@ def _children(corners, splits, special):
     return [(a, ab, ac), (ab, b, bc), (bc, c, ac), (ab, bc, ac)]
 
 
-def decode(code):
-    """The leaves of one triangle's painting: [(corners (3, 3) barycentric, region int)].
+def decode(code, corners=True):
+    """The leaves of one triangle's painting: [(corners (3, 3) barycentric, region int)]; without
+    `corners` only their regions ([(None, region)]: the check of a request, which draws nothing).
 
     `code` is the triangle's hexadecimal string (TriangleSelector's: nibbles read from the last
     character; per node the low two bits count the split sides, 0 for a leaf; a split node's high
@@ -62,9 +63,9 @@ def decode(code):
     pos = 0
     leaves = []
     # (corners, depth) still to read; a node's children are read last child first
-    stack = [(np.eye(3), 0)]
+    stack = [(np.eye(3) if corners else None, 0)]
     while stack:
-        corners, depth = stack.pop()
+        at, depth = stack.pop()
         if pos >= len(nibbles):
             raise PaintError("a painted triangle's code ends in the middle of its tree")
         nib = nibbles[pos]
@@ -80,12 +81,12 @@ def decode(code):
                 state = nib >> 2
             if state > MAX_REGION:
                 raise PaintError("a painted triangle names region %d, more than %d" % (state, MAX_REGION))
-            leaves.append((corners, state))
+            leaves.append((at, state))
             continue
         special = nib >> 2
         if depth >= MAX_DEPTH or special > 2 or (splits == 3 and special != 0):
             raise PaintError("a painted triangle's code splits deeper than %d levels or names no side" % MAX_DEPTH)
-        children = [np.array(ch) for ch in _children(corners, splits, special)]
+        children = [np.array(ch) for ch in _children(at, splits, special)] if corners else [None] * (splits + 1)
         # child k is read before child k-1: push in order so the last child pops first
         for child in children:
             stack.append((child, depth + 1))
@@ -136,7 +137,7 @@ def check(paint, faces=None):
             raise PaintError("a painting's triangle numbers must be whole numbers, not %.20r" % (key,)) from None
         if not 0 <= index < count:
             raise PaintError("a painting names triangle %d of a model with %d" % (index, count))
-        leaves += len(decode(code))
+        leaves += 1 if isinstance(code, str) and code in _WHOLE else len(decode(code, corners=False))
         if leaves > MAX_LEAVES:
             raise PaintError("a painting of more than %d pieces is refused" % MAX_LEAVES)
         out[str(index)] = code.upper()
@@ -158,21 +159,18 @@ class Painted:
         vertices = np.asarray(vertices, dtype=np.float64)
         faces = np.asarray(faces, dtype=np.int64)
         region = np.zeros(len(faces), dtype=np.int64)   # of a triangle painted whole (most of them)
-        split = []
+        whole = np.ones(len(faces), dtype=bool)
+        tris, regs = [], []
         for key, code in codes.items():
             state = _WHOLE.get(code)
-            if state is None:
-                split.append(int(key))
-            else:
+            if state is not None:
                 region[int(key)] = state
-        tris, regs = [], []
-        for index in split:
-            corners = vertices[faces[index]]
-            for bary, r in decode(codes[str(index)] if str(index) in codes else codes[index]):
+                continue
+            whole[int(key)] = False
+            corners = vertices[faces[int(key)]]
+            for bary, r in decode(code):
                 tris.append(bary @ corners)
                 regs.append(r)
-        whole = np.ones(len(faces), dtype=bool)
-        whole[split] = False
         triangles = np.concatenate([vertices[faces[whole]], np.array(tris).reshape(-1, 3, 3)])
         regions = np.concatenate([region[whole], np.array(regs, dtype=np.int64)])
         return cls(triangles, regions)
@@ -182,6 +180,12 @@ class Painted:
         m = np.asarray(matrix, dtype=np.float64)
         flat = self.triangles.reshape(-1, 3) @ m[:3, :3].T + m[:3, 3]
         return Painted(flat.reshape(-1, 3, 3), self.regions)
+
+    @property
+    def areas(self):
+        """The leaves' areas (k,), mm²."""
+        t = self.triangles
+        return np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1) / 2.0
 
     @property
     def used(self):
@@ -195,7 +199,7 @@ class Painted:
             return self._samples[1:]
         t = self.triangles
         cross = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
-        area = np.linalg.norm(cross, axis=1) / 2.0
+        area = self.areas
         normals = cross / np.maximum(2.0 * area, 1e-12)[:, None]
         rng = np.random.default_rng(0)
         count = int(area.sum() / spacing ** 2) + 1
@@ -307,7 +311,7 @@ def read_3mf(path, max_faces=3_000_000):
                 verts.append(w)
                 faces.append(f + count[0])
                 count[0] += len(w)
-                painted = Painted.from_codes(w, f, codes) if codes else Painted(w[f], np.zeros(len(f)))
+                painted = Painted.from_codes(w, f, codes)
                 tris.append(painted.triangles)
                 regs.append(painted.regions)
 

@@ -84,11 +84,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
             raise BadRequest("send the SVG file's text")
         if len(svg.encode("utf-8")) > MAX_BYTES:
             raise BadRequest("the SVG file is larger than %d kB" % (MAX_BYTES >> 10))
-        reply = self._editor.outline(svg)
-        if not reply.get("ok"):
-            status = {"bounds": 400, "timeout": 504}.get(reply.get("kind"), 503)
-            return flask.make_response(flask.jsonify(reply), status)
-        return flask.jsonify(reply)
+        return _answer(self._editor.outline(svg))
 
     @octoprint.plugin.BlueprintPlugin.route("/editor/generate", methods=["POST"])
     @Permissions.FILES_UPLOAD.require(403)
@@ -295,11 +291,7 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         else:
             reply = self._editor.preview(disk, params, gauge, faces, settings.as_nested(),
                                          slicer.DEFAULT_PROFILE["layer_height"], label=path)
-        if not reply.get("ok"):
-            # the user's model or values: 400; the child's deadline: 504; a child that stopped: 503
-            status = {"model": 400, "bounds": 400, "memory": 400, "timeout": 504}.get(reply.get("kind"), 503)
-            return flask.make_response(flask.jsonify(reply), status)
-        return flask.jsonify(reply)
+        return _answer(reply)
 
     def _model_path(self, path):
         """(storage path, disk path) of a model file named in a request, or Refused."""
@@ -307,6 +299,15 @@ class EditorApi(octoprint.plugin.BlueprintPlugin):
         if os.path.splitext(storage)[1].lower().lstrip(".") not in MODEL_TYPES:
             raise BadRequest("%s is not a model file (%s)" % (storage, ", ".join(MODEL_TYPES)))
         return storage, self._file_manager.path_on_disk("local", storage)
+
+
+def _answer(reply):
+    """The preview child's `reply` as a response: the user's model or values 400, the child's
+    deadline 504, a child that stopped 503."""
+    if not reply.get("ok"):
+        status = {"model": 400, "bounds": 400, "memory": 400, "timeout": 504}.get(reply.get("kind"), 503)
+        return flask.make_response(flask.jsonify(reply), status)
+    return flask.jsonify(reply)
 
 
 def _row(p):

@@ -37,7 +37,7 @@
     function decodeCode(code) {
         var n = [], i;
         for (i = code.length - 1; i >= 0; i--) n.push(parseInt(code[i], 16));
-        var at = 0, foreign = null;
+        var at = 0;
         function read() {
             if (at >= n.length) throw new Error("short code");
             var nib = n[at++], splits = nib & 3;
@@ -47,7 +47,7 @@
             }
             var kids = [];
             for (var k = 0; k <= splits; k++) kids.unshift(read());
-            if (splits !== 3) { foreign = first(kids); return foreign; }
+            if (splits !== 3) return first(kids);
             return kids;
         }
         function first(node) { return typeof node === "number" ? node : first(node[0]); }
@@ -160,7 +160,7 @@
                 });
             });
             if (pos.length) {
-                var geometry = new T.BufferGeometry();  // (shown over the preview only: editor.paintShown)
+                var geometry = new T.BufferGeometry();
                 geometry.setAttribute("position", new T.Float32BufferAttribute(pos, 3));
                 geometry.setAttribute("color", new T.Float32BufferAttribute(col, 3));
                 geometry.computeVertexNormals();
@@ -270,25 +270,28 @@
             return count;
         };
 
-        /* The surface point under the canvas pixel (x, y), or null. */
-        self.hit = function (x, y) {
+        /* The model's first intersection under the canvas pixel (x, y) (three.js's, with its
+         * point and faceIndex), or null. */
+        var intersection = function (x, y) {
             var ray = new T.Raycaster(), ndc = new T.Vector2(x / view.size[0] * 2 - 1, 1 - y / view.size[1] * 2);
             ray.setFromCamera(ndc, view.camera);
             ray.firstHitOnly = true;
             var found = ray.intersectObject(view.model, false);
-            return found.length ? found[0].point : null;
+            return found.length ? found[0] : null;
+        };
+        /* The surface point under the canvas pixel (x, y), or null. */
+        self.hit = function (x, y) {
+            var found = intersection(x, y);
+            return found ? found.point : null;
         };
         /* The surface point and its outward normal ([x, y, z]) under the canvas pixel, or null. */
         self.hitFace = function (x, y) {
-            var ray = new T.Raycaster(), ndc = new T.Vector2(x / view.size[0] * 2 - 1, 1 - y / view.size[1] * 2);
-            ray.setFromCamera(ndc, view.camera);
-            ray.firstHitOnly = true;
-            var found = ray.intersectObject(view.model, false);
-            if (!found.length) return null;
-            var f = found[0].faceIndex, a = self.corner(f, 0), b = self.corner(f, 1), c = self.corner(f, 2);
+            var found = intersection(x, y);
+            if (!found) return null;
+            var f = found.faceIndex, a = self.corner(f, 0), b = self.corner(f, 1), c = self.corner(f, 2);
             var n = new T.Vector3(b[0] - a[0], b[1] - a[1], b[2] - a[2])
                 .cross(new T.Vector3(c[0] - a[0], c[1] - a[1], c[2] - a[2])).normalize();
-            return {point: found[0].point, normal: n.toArray()};
+            return {point: found.point, normal: n.toArray()};
         };
         /* A ring of `diameter` mm at `point` across `normal`: where the access opening goes in. */
         self.showOpening = function (point, normal, diameter) {
