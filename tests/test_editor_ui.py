@@ -753,9 +753,14 @@ def test_painted_regions_on_the_bunny(page, server):
     assert page.evaluate("() => MagnetophoreticEditor.painter.paint()") == painted
     # the eraser's access opening picked on the model: in the back, where the houndstooths are
     page.click("#mag-tool-opening")
+    # (the reloaded view frames the model afresh: the back's place on the screen is found again,
+    # once the model under it answers a ray)
+    page.click("#mag-editor-reset-view")
+    at = page.wait_for_function("""(c) => { const p = MagnetophoreticEditor.painter, s = p.faces && p.screenOf(c);
+        return s && p.hitFace(s[0], s[1]) ? s : null; }""", arg=spots["backCentre"], timeout=30000).json_value()
     box = page.evaluate("() => { const r = document.querySelector('#mag-editor-view canvas').getBoundingClientRect();"
                         " return [r.left, r.top]; }")
-    page.mouse.click(box[0] + spots["back"][2][0], box[1] + spots["back"][2][1])
+    page.mouse.click(box[0] + at[0], box[1] + at[1])
     page.wait_for_selector("#mag-opening-picked", state="visible", timeout=10000)
     picked = page.evaluate("() => ko.dataFor(document.getElementById('mag-outline')).accessAt()")
     assert np.linalg.norm(np.array(picked) - spots["backCentre"]) < 15.0
