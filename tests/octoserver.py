@@ -13,6 +13,9 @@ import yaml
 
 API_KEY = "magnetophoretic_test_key_0123456789"
 USER_KEY = "magnetophoretic_user_key_0123456789"
+#: The Virtual Printer's room temperature, degC: a little below the slices' 215 degC nozzle (and
+#: above their 60 degC bed, which M190 S then need not wait for).
+WARM = 205.0
 ADMIN = object()  # the admin's key, whatever it is (None: no key)
 
 
@@ -57,8 +60,11 @@ class Server:
                 "tracking": {"enabled": False},
                 # processed prints in the tests run through (one test turns the pause on)
                 "magnetophoretic": {"planning": {"confirm_first_block": False}},
+                # its heaters start warm: it heats at 10 degC/s, so from 21 degC every print began
+                # with 25 s of waiting for M190/M109 (what a test looks at starts after them)
                 "virtual_printer": {"enabled": True, "numExtruders": self.extruders, "sharedNozzle": True,
-                                    "okAfterResend": False, "simulateReset": False},
+                                    "okAfterResend": False, "simulateReset": False,
+                                    "ambientTemperature": WARM},
             },
             "serial": {"log": True, "logPositionOnCancel": False},
             # an Ender 3 Pro's reach (the injector's fork and the brush sit at X 228-230), one
@@ -192,7 +198,10 @@ class Server:
         # a real Marlin starts in absolute positioning, and slicers' start G-code counts on it; the
         # Virtual Printer starts relative, which times every absolute coordinate as a move of that
         # length (a 14 mm panel's skirt took 40 s a loop instead of 0.5 s)
-        r = self.post("/api/printer/command", json={"commands": ["G90"]})
+        # its moves 10 times faster (its feedrate and flow factors): it sleeps a tenth of each
+        # move's time, so the plastic below a panel's first block took 40 s; the injection's
+        # dwells (G4) keep their time, and with them the moments a test looks at
+        r = self.post("/api/printer/command", json={"commands": ["G90", "M220 S1000", "M221 S1000"]})
         assert r.status_code == 204, r.text
 
     def wait(self, predicate, timeout=30, step=0.25):

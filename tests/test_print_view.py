@@ -40,9 +40,7 @@ def server(tmp_path_factory):
     from octoserver import Server
 
     srv = Server(tmp_path_factory.mktemp("octoprint"), plugins={"mag_listener": LISTENER},
-                 plugin_settings={"magnetophoretic": {"syringe": SYRINGE},
-                                  # the tests' prints run 10x faster per line than the default
-                                  "virtual_printer": {"throttle": 0.001}})
+                 plugin_settings={"magnetophoretic": {"syringe": SYRINGE}})
     srv.start()
     yield srv
     srv.stop()
@@ -66,21 +64,13 @@ def live(server, small_design, curaengine, tmp_path_factory):
                                      speed_travel=250, infill_sparse_density=10)
     assert server.upload_design(small_design).status_code == 200
     assert server.command("fix_profile").status_code == 200
-    _connect(server)
+    server.connect()
     r = server.upload(sliced, name="live.gcode")
     assert r.status_code == 201, r.text
     server.wait(lambda: os.path.isfile(server.uploads("live.mag.gcode")), 120)
     text = open(server.uploads("live.mag.gcode")).read()
     assert text.count(";MAGNETOPHORETIC INJECT") == 4 and "@pause" in text and ";MAGNETOPHORETIC REFILL" in text
     return "live.mag.gcode"
-
-
-def _connect(server):
-    """Connected, the Virtual Printer's moves 10 times faster (its feedrate and flow factors: the
-    plastic of a print takes seconds, the injection's dwells keep their time)."""
-    server.connect()
-    r = server.post("/api/printer/command", json={"commands": ["M220 S1000", "M221 S1000"]})
-    assert r.status_code == 204, r.text
 
 
 def _state(server, key=None):
@@ -246,7 +236,7 @@ def test_a_crash_mid_print_and_a_restart_keep_where_it_stood(server, live):
     assert after["syringe_ml"] == pytest.approx(before["syringe_ml"])
     # the needle's mount keeps its place through the crash: the next print is held until it is raised
     assert server.get("/api/plugin/magnetophoretic").json()["needle_down"] is True
-    _connect(server)
+    server.connect()
     _start(server, live)
     server.wait(lambda: _state(server)["paused"] == "needle", 30)
     assert _job_state(server).startswith("Paused")
