@@ -690,7 +690,7 @@ DE = {
     'Opening at': 'Öffnung an',
     'Where the eraser goes in: the base, or the side facing one way (a straight stick reaches what lies in line with it)': 'Wo der Radierer hineingeht: die Unterseite oder die Seite, die in eine Richtung zeigt (ein gerader Stab erreicht, was in seiner Linie liegt)',
     'the base': 'die Unterseite',
-    'Also the triangles facing away (the far side)': 'Auch die abgewandten Dreiecke (die Rückseite)',
+    'Also what the camera does not see: parts hidden behind others, the far side': 'Auch, was die Kamera nicht sieht: verdeckte Teile, die Rückseite',
     'Turn the view with the left button': 'Die Ansicht mit der linken Taste drehen',
     'Region {n}': 'Bereich {n}',
     'Clear painting': 'Bemalung entfernen',

@@ -219,10 +219,23 @@
             else self.trees[f] = node;
         };
 
-        /* A lasso: the triangles whose parts fall inside the screen polygon `points` ([[x, y]] in
-         * the canvas's pixels), facing the camera unless `through`. */
+        /* A lasso: the parts of triangles inside the screen polygon `points` ([[x, y]] in the
+         * canvas's pixels) that the camera sees, or all of them, hidden or facing away, if `through`. */
         self.lasso = function (points, region, through) {
             var camera = view.camera, w = view.size[0], h = view.size[1], v = new T.Vector3();
+            var eye = camera.position, ray = new T.Raycaster().ray, tip = new T.Vector3();  // (three.js's Ray, not bundled alone)
+            /* Whether nothing of the model lies between the eye and the surface point q (a ray to
+             * it hits nothing nearer, less a float32 model's rounding). */
+            var seen = function (q) {
+                tip.fromArray(q);
+                ray.origin.copy(eye);
+                ray.direction.subVectors(tip, eye);
+                var d = ray.direction.length();
+                if (!(d > 0)) return true;
+                ray.direction.divideScalar(d);
+                return !bvh.raycastFirst(ray, T.DoubleSide, 0, d - 0.02 - 1e-4 * d);
+            };
+            var inside = function (q) { return inPolygon(project(q)) && (through || seen(q)); };
             var project = function (q) {
                 v.fromArray(q).project(camera);
                 return [(v.x + 1) / 2 * w, (1 - v.y) / 2 * h];
@@ -241,18 +254,18 @@
                 return odd;
             };
             var test = function (a, b, c) {
-                var n = [a, b, c].filter(function (q) { return inPolygon(project(q)); }).length;
+                var n = [a, b, c].filter(inside).length;
                 return n === 3 ? "all" : n === 0 && !test.centre(a, b, c) ? "none" : "some";
             };
             test.centre = function (a, b, c) {
-                return inPolygon(project([(a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3, (a[2] + b[2] + c[2]) / 3]));
+                return inside([(a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3, (a[2] + b[2] + c[2]) / 3]);
             };
             var small = function (a, b, c) {
                 var pa = project(a), pb = project(b), pc = project(c);
                 var e = function (u, q) { return Math.hypot(u[0] - q[0], u[1] - q[1]); };
                 return Math.max(e(pa, pb), e(pb, pc), e(pc, pa)) <= LASSO_PX;
             };
-            var eye = camera.position, n = new T.Vector3(), e1 = new T.Vector3(), e2 = new T.Vector3(), count = 0;
+            var n = new T.Vector3(), e1 = new T.Vector3(), e2 = new T.Vector3(), count = 0;
             for (var f = 0; f < self.faces; f++) {
                 var a = self.corner(f, 0), b = self.corner(f, 1), c = self.corner(f, 2);
                 if (!through) {
