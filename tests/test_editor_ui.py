@@ -336,6 +336,31 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
             # the box stands on its largest face: 40 x 30 mm across, 10 mm high
             bounds = page.evaluate("() => ko.dataFor(document.getElementById('magnetophoretic_editor')).view.lastBounds")
             assert abs((bounds[1][2] - bounds[0][2]) - 10 * 60 / 40) < 0.5, bounds  # scaled to 60 mm
+    # a model answering after the up axis changed (before that change's preview went out): the view
+    # loads it again the new side up, not the answer for the side before
+    page.select_option("#mag-editor-model", "sidebox.stl")
+    page.wait_for_function("() => MagnetophoreticEditor.previewSettled()", timeout=60000)
+    held = []
+    page.route("**/plugin/magnetophoretic/editor/model", lambda route: held.append(route))
+    try:
+        _set(page, "model_size", 50)
+        deadline = time.time() + 10
+        while not held and time.time() < deadline:
+            page.wait_for_timeout(20)
+        assert held, "no model asked for"
+        answer = held[0].fetch()  # the answer for the box on its side at 50 mm, kept back
+        _set(page, "up", "z")
+        held[0].fulfill(response=answer)  # it arrives within the next preview's 250 ms
+        page.wait_for_timeout(100)
+        for route in held[1:]:
+            route.continue_()
+    finally:
+        page.unroute("**/plugin/magnetophoretic/editor/model")
+    page.wait_for_function("() => MagnetophoreticEditor.previewSettled()", timeout=60000)
+    vm = "ko.dataFor(document.getElementById('magnetophoretic_editor'))"
+    shown = page.evaluate("() => { const m = %s.view.model.geometry; m.computeBoundingBox();"
+                          " return [m.boundingBox.min.z, m.boundingBox.max.z]; }" % vm)
+    assert abs((shown[1] - shown[0]) - 30 * 50 / 40) < 0.5, shown  # standing on its 40 x 10 side
     before = _uploads(server)
     page.select_option("#mag-editor-model", "stanford-bunny.obj")
     _figures_ready(page)
@@ -629,7 +654,8 @@ def test_painted_regions_on_the_bunny(page, server):
     _set(page, "model_size", 60)
     _set(page, "cell_size", 4)
     _figures_ready(page)
-    page.wait_for_function("() => !document.querySelector('.magnetophoretic-view-busy').offsetParent", timeout=60000)
+    # (the bunny at this size on show: a model still loading would frame the view afresh under the strokes)
+    page.wait_for_function("() => MagnetophoreticEditor.previewSettled()", timeout=60000)
     page.click("#mag-editor-reset-view")
     # where the head and the base are on the screen: the model's top and bottom points, projected
     spots = page.evaluate("""() => {
@@ -659,7 +685,8 @@ def test_painted_regions_on_the_bunny(page, server):
     painted = page.evaluate("() => MagnetophoreticEditor.painter.paint()")
     assert painted and painted["faces"] > 50000 and len(painted["codes"]) > 100
     assert int(page.inner_text("#mag-region-count-1")) > 0
-    # the lasso round the head's middle adds to the region (the triangles facing the camera)
+    # the lasso round the head's middle adds to the region (what the camera sees of it: not the
+    # flank below the head, which the head hides)
     page.click("#mag-tool-lasso")
     (hx, hy), before = spots["head"][2], _region_counts(page)
     _stroke(page, [[hx - 30, hy - 25], [hx + 30, hy - 25], [hx + 30, hy + 25], [hx - 30, hy + 25], [hx - 30, hy - 24]])
@@ -755,6 +782,7 @@ def test_painted_regions_on_the_bunny(page, server):
     page.click("#mag-tool-opening")
     # (the reloaded view frames the model afresh: the back's place on the screen is found again,
     # once the model under it answers a ray)
+    page.wait_for_function("() => MagnetophoreticEditor.previewSettled()", timeout=60000)
     page.click("#mag-editor-reset-view")
     at = page.wait_for_function("""(c) => { const p = MagnetophoreticEditor.painter, s = p.faces && p.screenOf(c);
         return s && p.hitFace(s[0], s[1]) ? s : null; }""", arg=spots["backCentre"], timeout=30000).json_value()

@@ -275,14 +275,16 @@ $(function () {
                 self.error("");
                 return;
             }
-            var mine = ++sequence, data = {path: self.modelPath(), params: self.params()};
-            if (loadedKey !== self.modelKey()) delete data.params.paint;  // (of the model before)
+            // (the model's key as asked: a change made while the model is on its way, before the
+            // next preview is sent, must not take this model for the one it asks for)
+            var mine = ++sequence, data = {path: self.modelPath(), params: self.params()}, key = self.modelKey();
+            if (loadedKey !== key) delete data.params.paint;  // (of the model before)
             self.busy(true);
             var started = Date.now();
-            if (loadedKey !== self.modelKey()) {  // the first view of a model takes its seconds: say why
+            if (loadedKey !== key) {  // the first view of a model takes its seconds: say why
                 self.viewNote(gettext("loading and repairing the model…"));
             }
-            var modelStep = loadedKey === self.modelKey() ? $.Deferred().resolve().promise() :
+            var modelStep = loadedKey === key ? $.Deferred().resolve().promise() :
                 api.model(data).done(function (reply) {
                     if (mine !== sequence) return;
                     if (self.applyUpGuess(reply.up_guess)) return;  // loaded again, the guessed side up
@@ -290,7 +292,7 @@ $(function () {
                     self.view.setModel(positions, indices, reply.bounds);
                     self.paintModel(self.view.T, positions, indices, reply.paint);
                     self.repairs(reply.repairs || []);
-                    loadedKey = self.modelKey();
+                    loadedKey = key;
                 });
             modelStep.then(function () {
                 // (the painting is the model's now on show)
@@ -327,6 +329,8 @@ $(function () {
             var p = self.params();
             return [self.modelPath(), p.model_size, p.up].join("|");
         };
+        /* (for scripts) the model asked for is on show, its preview answered, none scheduled */
+        M.previewSettled = function () { return !timer && !self.busy() && loadedKey === self.modelKey(); };
 
         /* The up axis, guessed from the model once per model (until the user picks one): the
          * axis whose lowest faces lie flat over the most area; said beside the model. */
