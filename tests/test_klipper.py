@@ -1,5 +1,6 @@
-"""Klipper printers: every end-to-end case processed in both firmware flavors and replayed by the
-real Klipper host (klippy-check) and by the simulator (tests/marlin_sim.py in its Klipper mode).
+"""Klipper printers: every end-to-end case processed in the Klipper flavor and replayed by the real
+Klipper host (klippy-check) and by the simulator (tests/marlin_sim.py in its Klipper mode); the
+panels and the sample in the Marlin flavor too.
 
 The Klipper flavor's files must pass klippy-check with no problem; the Marlin flavor's only with
 the Marlin-only commands it names (M302 and M92: Klipper answers "Unknown command" and goes on,
@@ -21,11 +22,13 @@ KLIPPER = Settings({"firmware.flavor": "klipper"})
 MARLIN_ONLY = {'Unknown command:"M302"', 'Unknown command:"M92"'}
 
 
-def _both(src, design_path, folder, klippy, name):
-    """Process `src` in both flavors; the Klipper one replayed by the simulator; klippy's
+def _both(src, design_path, folder, klippy, name, flavors=("klipper", "marlin")):
+    """Process `src` in both `flavors`; the Klipper one replayed by the simulator; klippy's
     problems for each: (klipper report, {flavor: problems})."""
     outs, report = {}, None
     for flavor, settings in (("klipper", KLIPPER), ("marlin", Settings())):
+        if flavor not in flavors:
+            continue
         out = outs[flavor] = os.path.join(str(folder), "%s.%s.gcode" % (name, flavor))
         r = inject_file(src, load_design(design_path), settings, out)
         if flavor == "klipper":
@@ -36,6 +39,8 @@ def _both(src, design_path, folder, klippy, name):
 
 def _assert_flavors(found, blocks):
     assert found["klipper"] == {}, found["klipper"]
+    if "marlin" not in found:
+        return
     if blocks:
         assert set(found["marlin"]) == MARLIN_ONLY, found["marlin"]
     else:
@@ -74,18 +79,20 @@ def test_prusaslicer_panel_with_refills_runs_on_klipper(prusaslicer, klippy, pan
 
 
 def test_showcase_designs_run_on_klipper(curaengine, klippy, showcase, tmp_path):
+    # (the Klipper flavor only: what the Marlin flavor's blocks do on Klipper, the panels and the
+    # sample show; klippy takes 10 s per 10 MB file)
     for name in showcase.names:
         design_path = showcase(name)
         d = load_design(design_path)
         src = curaengine.slice_models([os.path.join(d.folder, d.body_file)], str(tmp_path / ("%s.gcode" % name)))
-        report, found = _both(src, design_path, tmp_path, klippy, name)
+        report, found = _both(src, design_path, tmp_path, klippy, name, flavors=("klipper",))
         assert report["totals"]["cells_injected"] >= 0.95 * len(d.cells), (name, report["totals"])
         _assert_flavors(found, report["totals"]["blocks"])
 
 
 def test_the_bunny_runs_on_klipper(prusaslicer, klippy, bunny, tmp_path):
     src = prusaslicer.slice_models([body_path(bunny)], str(tmp_path / "bunny.gcode"), retract_lift=0.4)
-    report, found = _both(src, bunny, tmp_path, klippy, "bunny")
+    report, found = _both(src, bunny, tmp_path, klippy, "bunny", flavors=("klipper",))
     assert report["totals"]["cells_injected"] >= 0.95 * report["totals"]["cells"]
     _assert_flavors(found, report["totals"]["blocks"])
 
