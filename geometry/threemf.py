@@ -6,7 +6,6 @@ other 3MF by expat, with the model's unpacked size bounded.
 import os
 import re
 import zipfile
-from xml.etree import ElementTree
 from xml.parsers import expat
 
 import numpy as np
@@ -20,20 +19,26 @@ MAX_3MF_MODEL = 256 << 20
 
 
 def write_3mf(path, named_meshes):
-    """Write [(name, trimesh.Trimesh)] as one 3MF with one object each (mm, no transforms)."""
-    root = ElementTree.Element("model", {"unit": "millimeter", "xml:lang": "en-US", "xmlns": _NS})
-    resources = ElementTree.SubElement(root, "resources")
-    build = ElementTree.SubElement(root, "build")
+    """Write [(name, trimesh.Trimesh)] as one 3MF with one object each (mm, no transforms).
+
+    The model's XML is what ElementTree writes for it, byte for byte (the shape `_parse_canonical`
+    reads), but formatted an array at a time: an element per vertex cost the bunny's 286 cells
+    0.8 s."""
+    named_meshes = list(named_meshes)
+    parts = [_HEAD]
     for index, (name, mesh) in enumerate(named_meshes, start=1):
-        obj = ElementTree.SubElement(resources, "object", {"id": str(index), "name": name, "type": "model"})
-        m = ElementTree.SubElement(obj, "mesh")
-        verts = ElementTree.SubElement(m, "vertices")
-        for x, y, z in np.asarray(mesh.vertices):
-            ElementTree.SubElement(verts, "vertex", {"x": "%.5f" % x, "y": "%.5f" % y, "z": "%.5f" % z})
-        tris = ElementTree.SubElement(m, "triangles")
-        for a, b, c in np.asarray(mesh.faces):
-            ElementTree.SubElement(tris, "triangle", {"v1": str(a), "v2": str(b), "v3": str(c)})
-        ElementTree.SubElement(build, "item", {"objectid": str(index)})
+        verts = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        parts.append(('<object id="%d" name="%s" type="model"><mesh><vertices>' % (index, _attribute(name))).encode())
+        parts.append((_VERTEX * len(verts) % tuple(verts.ravel().tolist())).encode())
+        parts.append(b"</vertices><triangles>")
+        parts.append((_TRIANGLE * len(faces) % tuple(faces.ravel().tolist())).encode())
+        parts.append(b"</triangles></mesh></object>")
+    parts.append(b"</resources><build>")
+    parts.extend(b'<item objectid="%d" />' % index for index in range(1, len(named_meshes) + 1))
+    parts.append(b"</build></model>")
+    if not named_meshes:  # (ElementTree writes empty elements so)
+        parts = [_HEAD[:-len(b"<resources>")], b"<resources /><build /></model>"]
     with replacing(path, binary=True) as handle, zipfile.ZipFile(handle, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("[Content_Types].xml",
                    '<?xml version="1.0" encoding="UTF-8"?>'
@@ -46,7 +51,19 @@ def write_3mf(path, named_meshes):
                    '<Relationships xmlns="http://schemas.openxmlformats.org/package/2006/relationships">'
                    '<Relationship Target="/3D/3dmodel.model" Id="rel0" '
                    'Type="http://schemas.microsoft.com/3dmanufacturing/2013/01/3dmodel"/></Relationships>')
-        z.writestr("3D/3dmodel.model", ElementTree.tostring(root, encoding="utf-8", xml_declaration=True))
+        z.writestr("3D/3dmodel.model", b"".join(parts))
+
+
+_VERTEX = '<vertex x="%.5f" y="%.5f" z="%.5f" />'
+_TRIANGLE = '<triangle v1="%d" v2="%d" v3="%d" />'
+
+
+def _attribute(text):
+    """`text` escaped as ElementTree escapes an attribute's value."""
+    for a, b in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"), ("\r", "&#13;"), ("\n", "&#10;"),
+                 ("\t", "&#09;")):
+        text = text.replace(a, b)
+    return text
 
 
 def read_3mf(path, arrays=False):
