@@ -258,6 +258,18 @@ def test_a_cells_file_reads_the_same_however_it_is_written(tmp_path):
         canonical = z.read("3D/3dmodel.model")
     assert _parse_canonical(canonical) is not None
     want = read_3mf(str(path), arrays=True)
+    # the writer writes the shipped file's model again, byte for byte (it was written by
+    # ElementTree); a name with markup and control characters comes back as it was
+    import trimesh
+
+    from geometry.threemf import write_3mf
+
+    meshes = [(name, trimesh.Trimesh(*want[name], process=False)) for name in want]
+    write_3mf(str(tmp_path / "again.3mf"), meshes)
+    with zipfile.ZipFile(tmp_path / "again.3mf") as z:
+        assert z.read("3D/3dmodel.model") == canonical
+    write_3mf(str(tmp_path / "odd.3mf"), [('<b a="1">&\t\n', meshes[0][1])])
+    assert list(read_3mf(str(tmp_path / "odd.3mf"), arrays=True)) == ['<b a="1">&\t\n']
     text = minidom.parseString(canonical).toprettyxml(indent="  ")
     text = text.replace('<vertex x="', '<!-- <vertex x="1" y="2" z="3" /> --><vertex a="" x="', 1)
     text = text.replace('name="cell-0"', 'name="cell&#45;0"')
