@@ -275,8 +275,8 @@ $(function () {
                 self.error("");
                 return;
             }
-            // (the model's key as asked: a change made while the model is on its way, before the
-            // next preview is sent, must not take this model for the one it asks for)
+            // (the key asked with: the model answering after a change of its size or up axis,
+            // before that change's preview goes out, is the model before the change)
             var mine = ++sequence, data = {path: self.modelPath(), params: self.params()}, key = self.modelKey();
             if (loadedKey !== key) delete data.params.paint;  // (of the model before)
             self.busy(true);
