@@ -7,6 +7,7 @@ import os
 import re
 import zipfile
 from xml.parsers import expat
+from xml.sax.saxutils import escape
 
 import numpy as np
 
@@ -25,19 +26,21 @@ def write_3mf(path, named_meshes):
     reads), but formatted an array at a time: an element per vertex cost the bunny's 286 cells
     0.8 s."""
     named_meshes = list(named_meshes)
-    parts = [_HEAD]
-    for index, (name, mesh) in enumerate(named_meshes, start=1):
-        verts = np.asarray(mesh.vertices, dtype=np.float64)
-        faces = np.asarray(mesh.faces, dtype=np.int64)
-        parts.append(('<object id="%d" name="%s" type="model"><mesh><vertices>' % (index, _attribute(name))).encode())
-        parts.append((_VERTEX * len(verts) % tuple(verts.ravel().tolist())).encode())
-        parts.append(b"</vertices><triangles>")
-        parts.append((_TRIANGLE * len(faces) % tuple(faces.ravel().tolist())).encode())
-        parts.append(b"</triangles></mesh></object>")
-    parts.append(b"</resources><build>")
-    parts.extend(b'<item objectid="%d" />' % index for index in range(1, len(named_meshes) + 1))
-    parts.append(b"</build></model>")
-    if not named_meshes:  # (ElementTree writes empty elements so)
+    if named_meshes:
+        parts = [_HEAD]
+        for index, (name, mesh) in enumerate(named_meshes, start=1):
+            verts = np.asarray(mesh.vertices, dtype=np.float64)
+            faces = np.asarray(mesh.faces, dtype=np.int64)
+            parts.append(('<object id="%d" name="%s" type="model"><mesh><vertices>'
+                          % (index, escape(name, _ATTRIBUTE))).encode())
+            parts.append((_VERTEX * len(verts) % tuple(verts.ravel().tolist())).encode())
+            parts.append(b"</vertices><triangles>")
+            parts.append((_TRIANGLE * len(faces) % tuple(faces.ravel().tolist())).encode())
+            parts.append(b"</triangles></mesh></object>")
+        parts.append(b"</resources><build>")
+        parts.extend(b'<item objectid="%d" />' % index for index in range(1, len(named_meshes) + 1))
+        parts.append(b"</build></model>")
+    else:  # (ElementTree writes empty elements so)
         parts = [_HEAD[:-len(b"<resources>")], b"<resources /><build /></model>"]
     with replacing(path, binary=True) as handle, zipfile.ZipFile(handle, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("[Content_Types].xml",
@@ -56,14 +59,8 @@ def write_3mf(path, named_meshes):
 
 _VERTEX = '<vertex x="%.5f" y="%.5f" z="%.5f" />'
 _TRIANGLE = '<triangle v1="%d" v2="%d" v3="%d" />'
-
-
-def _attribute(text):
-    """`text` escaped as ElementTree escapes an attribute's value."""
-    for a, b in (("&", "&amp;"), ("<", "&lt;"), (">", "&gt;"), ('"', "&quot;"), ("\r", "&#13;"), ("\n", "&#10;"),
-                 ("\t", "&#09;")):
-        text = text.replace(a, b)
-    return text
+#: What ElementTree escapes in an attribute's value besides &, < and > (which `escape` does).
+_ATTRIBUTE = {'"': "&quot;", "\r": "&#13;", "\n": "&#10;", "\t": "&#09;"}
 
 
 def read_3mf(path, arrays=False):

@@ -378,7 +378,6 @@ def test_wrong_uploads_late_previews_and_disabled_buttons_say_why(page, server, 
         shots.append(name)
     # a model larger than the editor takes (setting editor.max_faces, lowered here) is refused
     # before it is sent, with the limit and where to change it
-    vm = "ko.dataFor(document.getElementById('magnetophoretic_editor'))"
     try:
         server.post("/api/settings", json={"plugins": {"magnetophoretic": {"editor": {"max_faces": 1000}}}})
         page.evaluate("() => %s.loadParameters()" % vm)

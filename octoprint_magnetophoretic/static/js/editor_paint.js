@@ -223,19 +223,6 @@
          * canvas's pixels) that the camera sees, or all of them, hidden or facing away, if `through`. */
         self.lasso = function (points, region, through) {
             var camera = view.camera, w = view.size[0], h = view.size[1], v = new T.Vector3();
-            var eye = camera.position, ray = new T.Raycaster().ray, tip = new T.Vector3();  // (three.js's Ray, not bundled alone)
-            /* Whether nothing of the model lies between the eye and the surface point q (a ray to
-             * it hits nothing nearer, less a float32 model's rounding). */
-            var seen = function (q) {
-                tip.fromArray(q);
-                ray.origin.copy(eye);
-                ray.direction.subVectors(tip, eye);
-                var d = ray.direction.length();
-                if (!(d > 0)) return true;
-                ray.direction.divideScalar(d);
-                return !bvh.raycastFirst(ray, T.DoubleSide, 0, d - 0.02 - 1e-4 * d);
-            };
-            var inside = function (q) { return inPolygon(project(q)) && (through || seen(q)); };
             var project = function (q) {
                 v.fromArray(q).project(camera);
                 return [(v.x + 1) / 2 * w, (1 - v.y) / 2 * h];
@@ -253,6 +240,19 @@
                 }
                 return odd;
             };
+            var eye = camera.position, ray = new T.Raycaster().ray, tip = new T.Vector3();  // (three.js's Ray, not bundled alone)
+            /* Whether nothing of the model lies between the eye and the surface point q (a ray to
+             * it hits nothing nearer, less a float32 model's rounding). */
+            var seen = function (q) {
+                tip.fromArray(q);
+                ray.origin.copy(eye);
+                ray.direction.subVectors(tip, eye);
+                var d = ray.direction.length();
+                if (!(d > 0)) return true;
+                ray.direction.divideScalar(d);
+                return !bvh.raycastFirst(ray, T.DoubleSide, 0, d - 0.02 - 1e-4 * d);
+            };
+            var inside = function (q) { return inPolygon(project(q)) && (through || seen(q)); };
             var test = function (a, b, c) {
                 var n = [a, b, c].filter(inside).length;
                 return n === 3 ? "all" : n === 0 && !test.centre(a, b, c) ? "none" : "some";
