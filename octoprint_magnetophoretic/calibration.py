@@ -23,7 +23,7 @@ from .errors import BadRequest, Conflict
 #: The settings a calibration step may save (each through its row).
 SAVES = ("syringe.steps_per_ml", "injector.tip_drop", "injector.tip_offset_x", "injector.tip_offset_y",
          "injector.xy_tolerance", "magnet.offset_x", "magnet.offset_y", "magnet.offset_z",
-         "brush.x", "brush.y", "brush.z", "dump.x", "dump.y", "dump.z", "syringe.park_x", "syringe.park_y")
+         "brush.x", "brush.y", "brush.z", "dump.x", "dump.y", "dump.z", "syringe.park_x", "syringe.park_y") + cal.LIMIT_KEYS
 #: The places a block goes to that the "places" step checks: the nozzle over the brush and at the
 #: refill park, the needle tip over a fixed dump container.
 PLACES = ("brush", "park", "dump")
@@ -113,6 +113,14 @@ class Calibration:
             findings = cal.firmware_findings(fw, self._config.engine(), self._config.extruders())
             self._state["firmware"] = {"state": "done", "name": fw.name, "lines": lines[-40:],
                                        "findings": [f.__dict__ for f in findings]}
+            # the motion limits Marlin reported, where the settings differ: saved by Save, as any step's
+            s = self._config.engine()
+            differ = {k: v for k, v in cal.firmware_limits(fw).items() if abs(v - s[k]) > 1e-6}
+            if differ and fw.flavor == "marlin":
+                try:
+                    self._propose(differ)
+                except BadRequest:
+                    pass  # a limit beyond the settings' bounds: the finding still names it
 
     def _do_dispense(self, data):
         self._ready()

@@ -16,6 +16,12 @@ MARLIN_ANSWERS = [
     "echo:; Steps per unit:",
     "echo: M92 X80.00 Y80.00 Z400.00 I80.00 J80.00 E93.00 ; extra axes",
     "echo: M92 T1 E1081.60",
+    "echo:; Maximum feedrates (units/s):",
+    "echo:  M203 X500.00 Y500.00 Z5.00 E25.00",
+    "echo:; Maximum Acceleration (units/s2):",
+    "echo:  M201 X500.00 Y500.00 Z100.00 E5000.00",
+    "echo:; Acceleration (units/s2): P<print_accel> R<retract_accel> T<travel_accel>",
+    "echo:  M204 P500.00 R500.00 T500.00",
     "echo:Cold extrudes are disabled (min temp 170C)",
     "ok",
 ]
@@ -27,6 +33,37 @@ def test_marlin_answers_are_read_with_extra_axes_and_per_tool_steps():
     assert fw.steps == {None: 93.0, 1: 1081.6} and fw.cold_extrusion == "disabled"
     findings = {f.what: f for f in cal.firmware_findings(fw, Settings(), profile_extruders=2)}
     assert all(f.ok for f in findings.values()), [f.text for f in findings.values() if not f.ok]
+    # the stock Ender 3 Pro's limits are the defaults; the blocks' 8 mm/s Z is named as capped
+    assert cal.firmware_limits(fw) == {"firmware.max_speed_xy": 500.0, "firmware.max_speed_z": 5.0,
+                                       "firmware.max_speed_e": 25.0, "firmware.acceleration": 500.0,
+                                       "firmware.z_acceleration": 100.0}
+    assert "5 mm/s at most" in findings["z_speed"].text
+
+
+def test_other_motion_limits_are_named_and_time_the_blocks():
+    """A faster printer's M503 limits differ from the settings: the finding says so, and with them
+    a block's time is shorter (the same G-code: the limits only count the time)."""
+    from octoprint_magnetophoretic.engine.writer import Writer
+
+    fw = cal.read_firmware(["FIRMWARE_NAME:Marlin 2.1.2 EXTRUDER_COUNT:2", "echo:  M203 X300 Y300 Z12 E120",
+                            "echo:  M203 T1 E2", "echo:  M201 X3000 Y2000 Z200 E10000", "echo:  M204 P1500 R1500 T2500"])
+    limits = cal.firmware_limits(fw)
+    assert limits == {"firmware.max_speed_xy": 300.0, "firmware.max_speed_z": 12.0, "firmware.max_speed_e": 120.0,
+                      "firmware.acceleration": 2000.0, "firmware.z_acceleration": 200.0}
+    bad = {f.what: f for f in cal.firmware_findings(fw, Settings(), profile_extruders=2) if not f.ok}
+    assert "limits" in bad and "Z 12 mm/s" in bad["limits"].text and bad["limits"].change.startswith("settings:")
+
+    def lift(settings):
+        w = Writer(settings, x=10.0, y=10.0, z=1.0)
+        w.move(z=31.0, speed=8.0)       # asked 8 mm/s: the stock firmware makes 5
+        w.move(x=210.0, speed=100.0)
+        return w.lines, w.seconds
+    stock_lines, stock = lift(Settings())
+    fast_lines, fast = lift(Settings(limits))
+    assert stock_lines == fast_lines
+    # 30 mm at 5 mm/s (+ its ramps at 100 mm/s²) and 200 mm at 100 mm/s (+ ramps at 500 mm/s²)
+    assert stock == pytest.approx(30 / 5 + 5 / 100 + 200 / 100 + 100 / 500)
+    assert fast == pytest.approx(30 / 8 + 8 / 200 + 200 / 100 + 100 / 2000)
 
 
 def test_each_mismatch_says_what_to_change_and_where():

@@ -343,7 +343,7 @@ def test_a_printer_profile_too_small_for_the_brush_and_fork_is_named(server):
     assert r.status_code == 200, r.text
     try:
         problem = server.get("/api/plugin/magnetophoretic").json()["volume_problem"]
-        assert problem and "X 0..200" in problem and "X228 Y104 (brush.x/y)" in problem, problem
+        assert problem and "X 0..200" in problem and "X222 Y110 (brush.x/y)" in problem, problem
     finally:
         server.patch("/api/printerprofiles/_default", json={"profile": {"volume": {"width": 235.0, "depth": 235.0}}})
     assert server.get("/api/plugin/magnetophoretic").json()["volume_problem"] is None

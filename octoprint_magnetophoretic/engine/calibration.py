@@ -32,6 +32,7 @@ WELL_LAYERS = 10
 DENSITIES = {"water": 1.0, "mixture": 1.23}
 
 _M92 = re.compile(r"\bM92\b(.*)", re.I)
+_LIMIT = re.compile(r"\b(M20[134])\b(.*)", re.I)
 _WORD = re.compile(r"\b([A-Z])(-?\d+(?:\.\d*)?)", re.I)
 _COLD = re.compile(r"cold extrudes are (enabled|disabled)", re.I)
 
@@ -48,6 +49,9 @@ class Firmware:
     extruders: int = 0               # M115's EXTRUDER_COUNT, 0 when it does not say
     steps: dict = field(default_factory=dict)  # {tool: E steps per unit}; tool None: the shared E
     cold_extrusion: str = ""         # "enabled", "disabled" or "" (not asked or no answer)
+    # M503's motion limits: {"M203": {axis: mm/s}, "M201": {axis: mm/s²}, "M204": {P/R/T: mm/s²}}
+    # (the shared E's; a per-tool `M203 T1 E…` line is passed over)
+    limits: dict = field(default_factory=dict)
 
 
 def read_firmware(lines):
@@ -72,10 +76,40 @@ def read_firmware(lines):
             words = {k.upper(): float(v) for k, v in _WORD.findall(m.group(1))}
             if "E" in words:
                 fw.steps[int(words["T"]) if "T" in words else None] = words["E"]
+        m = _LIMIT.search(line.split(";")[0])
+        if m:
+            words = {k.upper(): float(v) for k, v in _WORD.findall(m.group(2))}
+            if "T" not in words or m.group(1).upper() == "M204":
+                fw.limits.setdefault(m.group(1).upper(), {}).update(words)
         cold = _COLD.search(line)
         if cold:
             fw.cold_extrusion = cold.group(1).lower()
     return fw
+
+
+#: The settings the firmware's motion limits give (`firmware_limits`), in the order a finding names them.
+LIMIT_KEYS = ("firmware.max_speed_xy", "firmware.max_speed_z", "firmware.max_speed_e", "firmware.acceleration",
+              "firmware.z_acceleration")
+
+
+def firmware_limits(fw):
+    """{setting: value} of the motion limits Marlin reported (M203, M201, M204), the ones it said."""
+    feed, accel, use = fw.limits.get("M203", {}), fw.limits.get("M201", {}), fw.limits.get("M204", {})
+    out = {}
+    if "X" in feed and "Y" in feed:
+        out["firmware.max_speed_xy"] = min(feed["X"], feed["Y"])
+    if "Z" in feed:
+        out["firmware.max_speed_z"] = feed["Z"]
+    if "E" in feed:
+        out["firmware.max_speed_e"] = feed["E"]
+    travel = use.get("T", use.get("P", use.get("S")))  # Marlin 1.x's M204 S: one for all moves
+    xy = [accel[a] for a in ("X", "Y") if a in accel]
+    if travel is not None or xy:
+        out["firmware.acceleration"] = min(([travel] if travel is not None else []) + xy)
+    if "Z" in accel:
+        out["firmware.z_acceleration"] = accel["Z"]
+    # nothing the settings would refuse: a zero or absurd answer is left out
+    return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
 
 
 @dataclass
@@ -129,6 +163,19 @@ def firmware_findings(fw, settings, profile_extruders):
                                "printer: PREVENT_COLD_EXTRUSION must be built in so M302 P1 can lift it"))
         else:
             out.append(Finding("cold", True, "Cold extrusion can be switched (M302): now %s." % fw.cold_extrusion))
+    limits = firmware_limits(fw)
+    if fw.flavor == "marlin" and limits:
+        differ = {k: v for k, v in limits.items() if abs(v - s[k]) > 1e-6}
+        said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s mm/s²." % tuple(
+            num(limits.get(k, s[k]), 1) for k in LIMIT_KEYS)
+        if differ:
+            out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",
+                               "settings: Save the firmware's limits below"))
+        else:
+            out.append(Finding("limits", True, said + " The settings count the blocks' time with them."))
+        if s["injector.z_speed"] > limits.get("firmware.max_speed_z", s["firmware.max_speed_z"]) + 1e-6:
+            out.append(Finding("z_speed", True, "Blocks ask for Z at %s mm/s; the firmware moves Z at %s mm/s at most."
+                               % (num(s["injector.z_speed"], 1), num(limits["firmware.max_speed_z"], 1))))
     (x0, y0, _), (x1, y1, z1) = s.volume
     out.append(Finding("volume", True, "The printer profile's volume: X %s..%s, Y %s..%s, Z up to %s mm."
                        % (num(x0, 1), num(x1, 1), num(y0, 1), num(y1, 1), num(z1, 1))))

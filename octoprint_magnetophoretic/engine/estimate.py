@@ -13,7 +13,7 @@ import numpy as np
 from geometry.panel import TRAY_GAP, TRAY_SIZE
 
 from . import mixture
-from .plan import Block, Target, order_cells
+from .plan import Block, Target, after_cells, order_cells
 from .render import write_block
 from .state import State
 from .writer import Writer
@@ -54,12 +54,13 @@ def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacin
         dump_tip = (cx, cy)
     plan = SimpleNamespace(dump_tip=dump_tip, dump_z=None, tray_top=math.inf)
     total = 0.0
+    end = after_cells(settings)
     for k, members in groups(tops, layer_height).items():
         top = (k + 1) * layer_height
         plan.tray_top = top  # the tray is at most as high as what is printed
         cells = [Target(i, xy[i, 0], xy[i, 1], top, float(volumes_ul[i]), k, 0.0, 1.0, layer_height)
                  for i in members]
-        block = Block(layer=SimpleNamespace(number=k), top=top, cells=order_cells(cells, dump_tip), liquid=0.0,
+        block = Block(layer=SimpleNamespace(number=k), top=top, cells=order_cells(cells, dump_tip, end), liquid=0.0,
                       refill=False, syringe_before=0.0)
         w = Writer(settings, cx, cy, top, record=False)
         write_block(w, block, State(x=cx, y=cy, z=top, e=0.0), plan, settings)

@@ -12,6 +12,7 @@ from geometry.injection import Injection, find_injections, injection_windows
 
 from .clearance import MARGIN, _inside
 from .forked import fork_map, workers
+from .parts import brush
 from .registration import register
 from .scan import GcodeError
 
@@ -189,7 +190,7 @@ def _blocks(scan, targets, start, settings):
     last = None  # the layer of the block before
     for index in sorted(by_layer):
         layer = scan.layers[index]
-        cells = order_cells(by_layer[index], start)
+        cells = order_cells(by_layer[index], start, after_cells(settings))
         volume = sum(c.volume for c in cells)
         if full + volume > capacity - reserve:
             raise PlanError("the block after layer %d needs %.1f ml, more than the syringe holds (%.1f ml less a %.1f ml "
@@ -237,13 +238,12 @@ def _check_tray(blocks, dump, offset, settings):
                                                                      block.top))
 
 
-def order_cells(cells, start):
-    """A short travel order: nearest neighbour from `start` (x, y), then 2-opt improvements."""
-    if len(cells) <= 2:
-        rest = list(cells)
-        rest.sort(key=lambda c: math.hypot(c.x - start[0], c.y - start[1]))
-        return rest
-    pts = np.array([[c.x, c.y] for c in cells])
+def order_cells(cells, start, end=None):
+    """A short travel order from `start` (x, y) over the cells and, when given, on to `end` (where
+    the head goes after the last cell): nearest neighbour, then 2-opt improvements."""
+    if not cells:
+        return []
+    pts = np.array([[c.x, c.y] for c in cells], dtype=float)
     todo = list(range(len(cells)))
     route = []
     here = np.asarray(start, dtype=float)
@@ -252,10 +252,10 @@ def order_cells(cells, start):
         k = todo.pop(int(np.argmin(d)))
         route.append(k)
         here = pts[k]
-    path = np.vstack([np.asarray(start, dtype=float)[None, :], pts[route]])
-    improved = True
-    passes = 0
+    path = [np.asarray(start, dtype=float)] + [pts[k] for k in route]
+    tail = None if end is None else np.asarray(end, dtype=float)
     order = list(range(1, len(path)))
+    improved, passes = True, 0
     while improved and passes < 20:
         improved = False
         passes += 1
@@ -264,7 +264,7 @@ def order_cells(cells, start):
                 a = path[order[i - 1]] if i > 0 else path[0]
                 b = path[order[i]]
                 c = path[order[j]]
-                d = path[order[j + 1]] if j + 1 < len(order) else None
+                d = path[order[j + 1]] if j + 1 < len(order) else tail
                 before = np.hypot(*(a - b)) + (np.hypot(*(c - d)) if d is not None else 0.0)
                 after = np.hypot(*(a - c)) + (np.hypot(*(b - d)) if d is not None else 0.0)
                 if after < before - 1e-9:
@@ -273,13 +273,35 @@ def order_cells(cells, start):
     return [cells[route[k - 1]] for k in order]
 
 
+def after_cells(settings):
+    """Needle-tip (x, y) the head goes to after a block's last cell: the fork's first X/Y move
+    (the needle is raised there), else the brush; None when neither is known."""
+    xy = _first_xy(settings["injector.fork_up"])
+    if xy is None:
+        xy = (settings["brush.x"], settings["brush.y"])
+    return xy[0] + settings["injector.tip_offset_x"], xy[1] + settings["injector.tip_offset_y"]
+
+
+def _first_xy(text):
+    """(x, y) of the first line of a G-code snippet by which both X and Y are set, or None."""
+    x = y = None
+    for line in text.splitlines():
+        for axis, value in re.findall(r"(?i)\b([XY])(-?\d+(?:\.\d*)?)", line.split(";")[0]):
+            if axis.upper() == "X":
+                x = float(value)
+            else:
+                y = float(value)
+        if x is not None and y is not None:
+            return x, y
+    return None
+
+
 def outside_volume(settings):
     """[(what, x, y)] of the positions every block (or refill) sends the nozzle to that lie
     outside the printer's volume: the brush and its wipes, the refill park, the fork moves'
     X/Y, a fixed dump container. Empty when they all fit."""
     (x0, y0, _), (x1, y1, _) = settings.volume
-    half = settings["brush.wipe_length"] / 2.0
-    places = [("brush.x/y", settings["brush.x"], settings["brush.y"] + d) for d in (-half, 0.0, half)]
+    places = [("brush.x/y", x, y) for x, y in brush.places(settings)]
     places.append(("syringe.park_x/y", settings["syringe.park_x"], settings["syringe.park_y"]))
     if settings["dump.source"] == "fixed":
         places.append(("dump.x/y", settings["dump.x"] - settings["injector.tip_offset_x"],

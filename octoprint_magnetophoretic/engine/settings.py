@@ -106,11 +106,17 @@ _ROWS = (
     Setting("dump.clearance", 1.0, "float", 0.0, 20, "mm", N_(
         "Needle tip height above the printed dump tray while purging.")),
     # -- brush: nozzle wipe after a block
+    # the paper's brush sits at the far end of the X axis: on an Ender 3 that gantry rises with Z,
+    # so the nozzle reaches the brush at any height and wipes across it along X
+    Setting("brush.mount", "gantry", "choice", choices=("gantry", "bed"), help=N_(
+        "Where the brush is: on the X axis's gantry, rising with the nozzle (the paper's; the nozzle wipes along X "
+        "at its travel height), or on the bed at a fixed height (the nozzle goes down to Brush Z and wipes along Y).")),
     Setting("brush.x", 228.0, "float", -50, 1000, "mm", N_("Nozzle X at the brush centre.")),
     Setting("brush.y", 110.0, "float", -50, 1000, "mm", N_("Nozzle Y at the brush centre.")),
-    Setting("brush.z", 2.0, "float", 0.0, 500, "mm", N_("Nozzle Z while wiping.")),
+    Setting("brush.z", 2.0, "float", 0.0, 500, "mm", N_("Nozzle Z while wiping (a brush on the bed).")),
     Setting("brush.wipes", 3, "int", 0, 50, "", N_("Back-and-forth wipes over the brush.")),
-    Setting("brush.wipe_length", 12.0, "float", 0.0, 100, "mm", N_("Length of one wipe stroke (along Y).")),
+    Setting("brush.wipe_length", 12.0, "float", 0.0, 100, "mm", N_(
+        "Length of one wipe stroke (along X on the gantry, along Y on the bed).")),
     Setting("brush.wipe_speed", 80.0, "float", 1, 500, "mm/s", N_("Wipe speed.")),
     Setting("brush.skip_below_s", 0.0, "float", 0.0, 3600, "s", N_(
         "Skip the brush after a block shorter than this (the retracted nozzle had too little time to ooze); "
@@ -180,6 +186,19 @@ _ROWS = (
         "with the steps per ml it gives the rotation distance the blocks set.")),
     Setting("firmware.klipper_max_extrude_only", 50.0, "float", 0.01, 100000, "E units", N_(
         "Klipper: the smallest max_extrude_only_distance of the two extruders; longer E moves are split.")),
+    # the firmware's motion limits: a block asks for its speeds, the firmware caps them, and the
+    # block's time is counted as the firmware moves (defaults: an Ender 3 Pro's stock Marlin)
+    Setting("firmware.max_speed_xy", 500.0, "float", 1, 5000, "mm/s", N_(
+        "Fastest X or Y move the firmware makes (Marlin M203 X Y; Klipper max_velocity).")),
+    Setting("firmware.max_speed_z", 5.0, "float", 0.1, 500, "mm/s", N_(
+        "Fastest Z move the firmware makes (Marlin M203 Z; Klipper max_z_velocity); faster Z speeds here are "
+        "made at this speed.")),
+    Setting("firmware.max_speed_e", 25.0, "float", 0.1, 5000, "E units/s", N_(
+        "Fastest extruder move the firmware makes (Marlin M203 E; Klipper max_extrude_only_velocity).")),
+    Setting("firmware.acceleration", 500.0, "float", 10, 100000, "mm/s²", N_(
+        "Acceleration of travel moves (Marlin M204 T, within M201 X Y; Klipper max_accel).")),
+    Setting("firmware.z_acceleration", 100.0, "float", 1, 100000, "mm/s²", N_(
+        "Acceleration of Z moves (Marlin M201 Z; Klipper max_z_accel).")),
     # -- calibration: the small prints of the calibration wizard
     Setting("calibration.target_x", 80.0, "float", -1000, 5000, "mm", N_("Nozzle X of the calibration target's centre.")),
     Setting("calibration.target_y", 40.0, "float", -1000, 5000, "mm", N_("Nozzle Y of the calibration target's centre.")),
@@ -230,6 +249,7 @@ LABELS = {
     "dump.y": N_("Dump Y"),
     "dump.z": N_("Dump Z"),
     "dump.clearance": N_("Dump clearance"),
+    "brush.mount": N_("Brush mount"),
     "brush.x": N_("Brush X"),
     "brush.y": N_("Brush Y"),
     "brush.z": N_("Brush Z"),
@@ -263,6 +283,11 @@ LABELS = {
     "firmware.klipper_tool_change": N_("Klipper tool change"),
     "firmware.klipper_steps_per_rotation": N_("Klipper steps per rotation"),
     "firmware.klipper_max_extrude_only": N_("Klipper longest E-only move"),
+    "firmware.max_speed_xy": N_("Firmware's fastest X/Y"),
+    "firmware.max_speed_z": N_("Firmware's fastest Z"),
+    "firmware.max_speed_e": N_("Firmware's fastest E"),
+    "firmware.acceleration": N_("Firmware's travel acceleration"),
+    "firmware.z_acceleration": N_("Firmware's Z acceleration"),
     "machine.width": N_("Printer width"),
     "machine.depth": N_("Printer depth"),
     "machine.height": N_("Printer height"),
@@ -292,6 +317,7 @@ CHOICE_TEXT = {
                          "y-": N_("towards -Y")},
     "magnet.home": {"xy": N_("X and Y"), "none": N_("nothing"), "xyz": N_("all axes")},
     "firmware.flavor": {"marlin": N_("Marlin"), "klipper": N_("Klipper")},
+    "brush.mount": {"gantry": N_("on the X gantry (rises with the nozzle)"), "bed": N_("on the bed (a fixed height)")},
     "firmware.klipper_tool_change": {"activate_extruder": N_("ACTIVATE_EXTRUDER"), "macros": N_("the printer's T0 / T1 macros")},
 }
 

@@ -7,10 +7,13 @@ Units: positions mm, speeds mm/s, E in E units (the firmware's), E speeds in E u
 """
 
 import math
+import re
 
+from . import motion
 from .state import Tracker
 
-#: Seconds a tool change and each fork snippet line take (the firmware's own motion is unknown).
+#: Seconds a tool change takes, and a fork snippet line when the head's position is unknown (the
+#: firmware's own motion is unknown); a snippet's moves from a known position are timed as moves.
 TOOL_CHANGE_S = 1.0
 SNIPPET_LINE_S = 0.5
 MARK = ";MAGNETOPHORETIC"
@@ -39,6 +42,15 @@ def num(value, places=3):
     return "0" if text in ("-0", "", "-") else text
 
 
+def _dwell_s(line):
+    """Seconds of a G4 line (P milliseconds, S seconds), 0 for any other line."""
+    m = re.match(r"(?i)G0*4\b(.*)", line.split(";")[0].strip())
+    if not m:
+        return 0.0
+    words = dict((k.upper(), float(v)) for k, v in re.findall(r"(?i)([PS])\s*(\d+(?:\.\d*)?)", m.group(1)))
+    return words.get("S", 0.0) + words.get("P", 0.0) / 1000.0
+
+
 class Writer:
     """Lines of G-code in order, the nozzle's position (None: unknown) and the seconds they take."""
 
@@ -59,6 +71,7 @@ class Writer:
         self.ox = settings["injector.tip_offset_x"]
         self.oy = settings["injector.tip_offset_y"]
         self.drop = settings["injector.tip_drop"]
+        self.limits = motion.limits(settings)
 
     def emit(self, line, seconds=0.0):
         if self.record:
@@ -93,15 +106,16 @@ class Writer:
         if len(words) == 1:
             return
         words.append("F%s" % num(speed * 60.0, 1))
+        # the F asked for goes into the file (the firmware caps it itself); the time is the capped move's
         known = None not in (self.x, self.y, self.z, nx, ny, nz)
-        dist = math.dist((nx, ny, nz), (self.x, self.y, self.z)) if known else 0.0
-        self.emit(" ".join(words), dist / speed)
+        seconds = motion.move(nx - self.x, ny - self.y, nz - self.z, speed, self.limits)[1] if known else 0.0
+        self.emit(" ".join(words), seconds)
         self.x, self.y, self.z = nx, ny, nz
 
     def lift(self, dz, speed):
         """Move Z by `dz` relative to wherever the head is (G91 ... G90): for when X/Y/Z are unknown."""
         self.emit("G91")
-        self.emit("G0 Z%s F%s" % (num(dz), num(speed * 60.0, 1)), abs(dz) / speed)
+        self.emit("G0 Z%s F%s" % (num(dz), num(speed * 60.0, 1)), motion.move(0.0, 0.0, dz, speed, self.limits)[1])
         self.emit("G90")
         if self.z is not None:
             self.z += dz
@@ -113,7 +127,8 @@ class Writer:
         """Relative E move (M83 active) of `units`, split to the firmware's per-move limit."""
         for i, step in enumerate(split_e(units, self.s.e_move_limit)):
             self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""))
-        self._count(abs(units) / speed_units_s)
+        self._count(sum(motion.extrude(step, speed_units_s, self.limits)[1]
+                        for step in split_e(units, self.s.e_move_limit)))
 
     def dwell(self, ms):
         if ms > 0:
@@ -136,7 +151,10 @@ class Writer:
                 raise RenderError("%s: the %s G-code homes an axis (%r); fork moves must be plain moves"
                                   % (self.label, what, line))
             self.check(before, after, what)
-            self.emit(line, SNIPPET_LINE_S)
+            feed = tracker.state.f
+            moved = [b - a for a, b in zip(before, after)]
+            seconds = motion.move(*moved, feed / 60.0, self.limits)[1] if feed and any(moved) else _dwell_s(line)
+            self.emit(line, seconds)
         self.x, self.y, self.z = tracker.state.x, tracker.state.y, tracker.state.z
         if not tracker.state.absolute_xyz:
             self.emit("G90")

@@ -1,14 +1,31 @@
-"""The brush beside the bed: after a block the nozzle primes over it and wipes the ooze off."""
+"""The brush beside the bed: after a block the nozzle primes over it and wipes the ooze off.
+
+On the paper's printer the brush sits at the far end of the X axis, whose gantry rises with Z:
+the nozzle reaches it at whatever height it travels and wipes across it along X (along Y the bed
+would move, not the nozzle against the brush). A brush on the bed stays at one height: the nozzle
+goes down to it and wipes along Y.
+"""
 
 from . import filament
 
 
 def wipe(w, s):
-    """Nozzle to the brush, prime the filament back (`filament.prime`), wipe along Y."""
+    """Nozzle to the brush, prime the filament back (`filament.prime`), wipe across it."""
     w.move(x=s["brush.x"], y=s["brush.y"], speed=s["injector.travel_speed"], why="to brush")
-    w.move(z=s["brush.z"], speed=s["injector.z_speed"], why="down to brush")
+    on_gantry = s["brush.mount"] == "gantry"
+    if not on_gantry:
+        w.move(z=s["brush.z"], speed=s["injector.z_speed"], why="down to brush")
     filament.prime(w, s)
     half = s["brush.wipe_length"] / 2.0
+    axis, centre = ("x", s["brush.x"]) if on_gantry else ("y", s["brush.y"])
     for _ in range(s["brush.wipes"]):
-        w.move(y=s["brush.y"] + half, speed=s["brush.wipe_speed"], why="brush wipe")
-        w.move(y=s["brush.y"] - half, speed=s["brush.wipe_speed"], why="brush wipe")
+        for end in (centre + half, centre - half):
+            w.move(speed=s["brush.wipe_speed"], why="brush wipe", **{axis: end})
+
+
+def places(s):
+    """[(x, y)] of the nozzle at the brush and the ends of its wipes."""
+    half = s["brush.wipe_length"] / 2.0
+    if s["brush.mount"] == "gantry":
+        return [(s["brush.x"] + d, s["brush.y"]) for d in (-half, 0.0, half)]
+    return [(s["brush.x"], s["brush.y"] + d) for d in (-half, 0.0, half)]
