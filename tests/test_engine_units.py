@@ -102,6 +102,46 @@ def test_order_cells_is_a_short_permutation():
     assert length(route) <= length(sorted(cells, key=lambda c: c.id))
     in_line = [_target(i, x, 0.0) for i, x in enumerate([30.0, 10.0, 20.0, 40.0])]
     assert [c.x for c in order_cells(in_line, (0.0, 0.0))] == [10.0, 20.0, 30.0, 40.0]
+    # where the head goes next is part of the tour: two cells on a line, the next place beyond the
+    # first cell from the start, are visited far one first
+    pair = [_target(0, 10.0, 0.0), _target(1, -10.0, 0.0)]
+    assert [c.id for c in order_cells(pair, (0.0, 0.0))] in ([0, 1], [1, 0])
+    assert [c.id for c in order_cells(pair, (0.0, 0.0), end=(100.0, 0.0))] == [1, 0]
+    assert [c.id for c in order_cells(pair, (0.0, 0.0), end=(-100.0, 0.0))] == [0, 1]
+    closed = order_cells(cells, (0.0, 0.0), end=(0.0, 0.0))
+    assert sorted(c.id for c in closed) == list(range(40))
+    loop = lambda order: length(order) + math.dist((order[-1].x, order[-1].y), (0.0, 0.0))  # noqa: E731
+    assert loop(closed) <= loop(route) + 1e-9
+
+
+@pytest.mark.parametrize("mount", ["gantry", "bed"])
+def test_the_brush_is_reached_as_it_is_mounted(mount):
+    """On the X gantry (the paper's) the brush rises with the nozzle: the nozzle wipes across it
+    along X at its travel height, never going down; on the bed the nozzle goes down to brush.z and
+    wipes along Y. The Marlin replay checks the liquid either way."""
+    s = Settings({"brush.mount": mount})
+    state = STATES["absolute E"]
+    lines, _ = render_block(_block([_target(7, 100.0, 100.0, 60.0, z=5.8)]), state, _plan(), s)
+    tracker = Tracker(state)
+    at_brush, strokes, lowest = [], 2 * s["brush.wipes"], state.z
+    for line in lines:
+        tracker.feed(line)
+        lowest = min(lowest, tracker.state.z)
+        if "filament purge" in line:
+            at_brush.append((tracker.state.x, tracker.state.y, tracker.state.z))
+        elif at_brush and strokes and line.startswith("G0"):
+            at_brush.append((tracker.state.x, tracker.state.y, tracker.state.z))
+            strokes -= 1
+    xs, ys, zs = ({round(p[k], 3) for p in at_brush} for k in range(3))
+    half = s["brush.wipe_length"] / 2.0
+    if mount == "gantry":
+        assert len(zs) == 1 and min(zs) > state.z, zs  # above the print, where the block travels
+        assert xs == {s["brush.x"], s["brush.x"] - half, s["brush.x"] + half} and ys == {s["brush.y"]}
+    else:
+        assert zs == {s["brush.z"]}
+        assert ys == {s["brush.y"], s["brush.y"] - half, s["brush.y"] + half} and xs == {s["brush.x"]}
+    # the nozzle never goes below the print's layer on the gantry; on the bed it goes down to the brush
+    assert lowest == (s["brush.z"] if mount == "bed" else state.z)
 
 
 class _Scan:
