@@ -51,7 +51,7 @@ ACCESS_HEIGHTS = (0.3, 1.0, 2.0, 3.0, 4.0)
 def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, needle_gauge=14, grid=1.0,
                 min_wall=cellgeom.MIN_WALL, seed=0, access=10.0, dump_tray=True, progress=None, region=None,
                 fine=None, layer_height=0.2, layout="spread", eraser=None, unerasable="warn", access_at=None,
-                painted=None):
+                painted=None, dump_side="front"):
     """Build the body and cells of a display from a closed mesh (trimesh.Trimesh, mm, on the bed).
 
     `access_at` ((3,) mm): the access opening goes in at the surface point nearest it, along the
@@ -63,6 +63,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     cells of their own; the shell covers the whole model either way. A cell too close to a
     neighbour is tapered at its outer end, then shrunk, but only into a shape that stays injectable
     with the needle at layers of `layer_height` mm; otherwise it is dropped.
+    `dump_tray`: a tray for the purges beside the model, on `dump_side` (panel.TRAY_SIDES).
 
     Returns
     -------
@@ -130,10 +131,10 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     placement = _on_bed(wall)
     model_bounds, dump, tray = placement[1], None, None
     if dump_tray:
-        from .panel import TRAY_GAP, TRAY_SIZE, tray
+        from .panel import tray, tray_origin
 
-        tray, dump = tray(float(model_bounds[0][0]), float(model_bounds[0][1]) - TRAY_GAP - TRAY_SIZE,
-                          float(model_bounds[1][2]))
+        x0, y0 = tray_origin(dump_side, model_bounds[0], model_bounds[1])
+        tray, dump = tray(float(x0), float(y0), float(model_bounds[1][2]))
     body, checks = _body(m3, wall, [k.solid for k in kept], placement, tray)
     del wall
     shift = placement[0]

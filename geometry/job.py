@@ -9,6 +9,7 @@ import functools
 
 from . import cells as cellgeom
 from . import needle
+from .panel import TRAY_SIDES
 from .schema import N_, Field, coerce
 
 #: Facing directions a region can select, as the editor and the CLI name them.
@@ -100,6 +101,12 @@ PARAMETERS = (
     Param("fine_box", None, kind="box", unit="mm", help="the fine cells inside this box of the placed model"),
     Param("dump_tray", True, kind="bool", help="print a tray beside the model for the needle's purges",
           label=N_("Dump tray"), hint=N_("Print a tray beside the model for the needle's purges")),
+    Param("dump_side", "front", choices=TRAY_SIDES,
+          help="where the dump tray stands beside the model: out of a side magnet's way, or on the side the blocks "
+               "come from",
+          label=N_("Dump tray side"), hint=N_("Where the tray stands beside the model: out of a side magnet's way "
+                                              "(it hides the cells behind it), or on the side of the fork and the "
+                                              "brush, which shortens every block's trip")),
     Param("grid", 1.0, 0.4, 2.0, 0.1, "mm", "offset grid spacing: the finest detail the shell follows (finer: slower)"),
 )
 #: What the choices read as in the editor (translated there).
@@ -108,6 +115,7 @@ CHOICE_TEXT = {
     "y": N_("Y is up (scans)"), "spread": N_("even spread"), "grid": N_("lattice"), "all": N_("everywhere"),
     "+x": N_("facing +X"), "-x": N_("facing -X"), "+y": N_("facing +Y (back)"), "-y": N_("facing -Y (front)"),
     "+z": N_("facing up"), "-z": N_("facing down"), "straight": N_("straight"), "flexible": N_("flexible"),
+    "front": N_("in front"), "back": N_("behind"), "left": N_("on the left"), "right": N_("on the right"),
     "warn": N_("kept, with a warning"), "drop": N_("left out"), "base": N_("the base"), "outline": N_("own outline"),
 }
 #: The parameters the editor shows, in its order (those with a label).
@@ -292,7 +300,8 @@ def run(mesh, params, out_dir, name, repairs=(), progress=None, model_name=None)
     body, cells, info = make_design(mesh, shape=shape, size=params["cell_size"], gap=params["gap"],
                                     depth=params["depth"], screen=params["screen"],
                                     needle_gauge=params["needle_gauge"], grid=params["grid"],
-                                    access=params["access"], dump_tray=params["dump_tray"], progress=progress,
+                                    access=params["access"], dump_tray=params["dump_tray"],
+                                    dump_side=params["dump_side"], progress=progress,
                                     region=region, fine=fine, layout=params["layout"], eraser=eraser_of(params),
                                     unerasable=params["unerasable"], access_at=access_point(params, mesh),
                                     painted=painted)

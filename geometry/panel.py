@@ -43,6 +43,22 @@ def grid_centres(shape, size, gap, width, height, margin):
     return np.array(pts, dtype=np.float64)
 
 
+#: Where the dump tray may stand beside a design's model (`tray_origin`).
+TRAY_SIDES = ("front", "back", "left", "right")
+
+
+def tray_origin(side, lo, hi):
+    """(x0, y0) of the tray's outer corner on `side` of the XY box `lo`..`hi` (mm): TRAY_GAP away,
+    at the box's front or left end (front, as designs always had it: the front left)."""
+    if side == "back":
+        return lo[0], hi[1] + TRAY_GAP
+    if side == "left":
+        return lo[0] - TRAY_GAP - TRAY_SIZE, lo[1]
+    if side == "right":
+        return hi[0] + TRAY_GAP, lo[1]
+    return lo[0], lo[1] - TRAY_GAP - TRAY_SIZE
+
+
 def tray(x0, y0, height):
     """Manifold of an open dump tray with its outer corner at (x0, y0) and its inner cavity bounds."""
     m3 = _require_manifold()

@@ -111,7 +111,7 @@ DESIGN_OPTIONS = (
     ("--fine-box", "fine_box"), ("--fine-dir", "fine_region"), ("--fine-angle", "fine_angle"),
     ("--fine-size", "fine_size"), ("--fine-shape", "fine_shape"),
     ("--eraser", "eraser"), ("--stick-diameter", "stick_diameter"), ("--erase-reach", "erase_reach"),
-    ("--unerasable", "unerasable"),
+    ("--unerasable", "unerasable"), ("--dump-side", "dump_side"),
 )
 
 

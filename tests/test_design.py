@@ -236,3 +236,40 @@ def test_the_access_opening_never_pierces_a_thin_base():
     thick.apply_translation([0, 0, 4.0])
     _, _, info = make_design(thick, shape="square", size=4.0, gap=1.0, depth=2.0, screen=0.6, grid=1.0, access=10.0)
     assert info["opening"] is not None and info["opening"]["radius"] == pytest.approx(5.0)
+
+
+def test_the_dump_tray_stands_on_the_side_asked():
+    """The tray beside the model on each side: clear of the model's box by the gap, a closed part of
+    the body; and the editor's time estimate follows it (the side nearest the fork and the brush,
+    where every block goes, costs the least travel)."""
+    from geometry.panel import TRAY_GAP, TRAY_SIDES, TRAY_SIZE
+    from octoprint_magnetophoretic.engine.estimate import added_seconds
+    from octoprint_magnetophoretic.engine.plan import after_cells
+    from octoprint_magnetophoretic.engine.settings import Settings
+
+    plate = trimesh.creation.box((30.0, 20.0, 4.0))
+    plate.apply_translation([0, 0, 2.0])
+    for side in TRAY_SIDES:
+        body, _, info = make_design(plate, shape="square", size=4.0, gap=1.0, depth=2.0, screen=0.6, grid=1.0,
+                                    access=0.0, dump_side=side)
+        lo, hi = np.asarray(info["model_bounds"])  # the shell's box: the model and its cells
+        cavity = np.array([info["dump"]["min"], info["dump"]["max"]])
+        centre = cavity.mean(axis=0)
+        outside = {"front": centre[1] < lo[1], "back": centre[1] > hi[1], "left": centre[0] < lo[0],
+                   "right": centre[0] > hi[0]}
+        assert outside[side] and sum(outside.values()) == 1, (side, centre)
+        gap = {"front": lo[1] - cavity[1, 1], "back": cavity[0, 1] - hi[1], "left": lo[0] - cavity[1, 0],
+               "right": cavity[0, 0] - hi[0]}[side]
+        assert gap == pytest.approx(TRAY_GAP + 1.6)  # the gap and the tray's wall
+        assert body.is_watertight and body.extents[2] == pytest.approx(hi[2] - lo[2], abs=0.05)
+        assert body.extents[0] + body.extents[1] >= (hi - lo)[:2].sum() + TRAY_GAP + TRAY_SIZE - 0.05
+    s = Settings()
+    xy = [(x, y) for x in (-10.0, 0.0, 10.0) for y in (-5.0, 5.0)]
+    seconds = {side: added_seconds([1.0] * 6, [20.0] * 6, 0.2, s, xy=xy, dump_side=side) for side in TRAY_SIDES}
+    fork = np.asarray(after_cells(s))  # the needle tip where the fork is, in the bed's frame
+    # the model at the bed's centre (as the estimate places it): the side facing the fork is cheapest
+    from octoprint_magnetophoretic.engine.estimate import BED_CENTRE
+    towards = fork - np.asarray(BED_CENTRE)
+    nearest = ("right" if towards[0] > 0 else "left") if abs(towards[0]) > abs(towards[1]) else \
+        ("back" if towards[1] > 0 else "front")
+    assert min(seconds, key=seconds.get) == nearest, seconds

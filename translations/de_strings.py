@@ -743,4 +743,10 @@ DE = {
     "Firmware's fastest E": "Schnellstes E der Firmware",
     "Firmware's travel acceleration": "Fahrbeschleunigung der Firmware",
     "Firmware's Z acceleration": "Z-Beschleunigung der Firmware",
+    "Dump tray side": "Seite der Auffangschale",
+    "Where the tray stands beside the model: out of a side magnet's way (it hides the cells behind it), or on the side of the fork and the brush, which shortens every block's trip": "Wo die Schale neben dem Modell steht: aus dem Weg eines seitlichen Magneten (sie verdeckt die Zellen dahinter) oder auf der Seite von Gabel und Bürste, was jede Blockfahrt verkürzt",
+    "in front": "vorne",
+    "behind": "hinten",
+    "on the left": "links",
+    "on the right": "rechts",
 }

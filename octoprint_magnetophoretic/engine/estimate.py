@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from geometry.panel import TRAY_GAP, TRAY_SIZE
+from geometry.panel import TRAY_SIZE, tray_origin
 
 from . import mixture
 from .plan import Block, Target, after_cells, order_cells
@@ -33,12 +33,12 @@ def groups(tops, layer_height):
     return dict(sorted(out.items()))
 
 
-def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacing=5.0):
+def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacing=5.0, dump_side="front"):
     """Estimated seconds the injection blocks add to a print: every block's phases on a counting
     writer, its cells in the plan's travel order (`plan.order_cells`).
 
     `tops` (mm) and `volumes_ul` (µl): one per injected cell; `xy` (n, 2) mm: the cells' centres in
-    the model's frame (the model stands at the bed centre, its dump tray in front of it as a design
+    the model's frame (the model stands at the bed centre, its dump tray on `dump_side` as a design
     places it), or None for cells in a row `cell_spacing` mm apart; `settings`: engine Settings.
     """
     cx, cy = BED_CENTRE
@@ -48,8 +48,8 @@ def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacin
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if n:
         xy = xy - (xy.min(axis=0) + xy.max(axis=0)) / 2.0 + (cx, cy)
-        lo = xy.min(axis=0)
-        dump_tip = (lo[0] + TRAY_SIZE / 2.0, lo[1] - TRAY_GAP - TRAY_SIZE / 2.0)
+        x0, y0 = tray_origin(dump_side, xy.min(axis=0), xy.max(axis=0))
+        dump_tip = (x0 + TRAY_SIZE / 2.0, y0 + TRAY_SIZE / 2.0)
     else:
         dump_tip = (cx, cy)
     plan = SimpleNamespace(dump_tip=dump_tip, dump_z=None, tray_top=math.inf)
@@ -68,7 +68,7 @@ def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacin
     return total
 
 
-def figures(tops, volumes_ul, layer_height, settings, xy=None):
+def figures(tops, volumes_ul, layer_height, settings, xy=None, dump_side="front"):
     """The editor's figures for the injectable cells (`tops` mm, `volumes_ul` µl, `xy` (n, 2) mm:
     one per cell): blocks, liquid in the cells and purged, the mixture to weigh out, the added time."""
     blocks = len(groups(tops, layer_height))
@@ -80,7 +80,8 @@ def figures(tops, volumes_ul, layer_height, settings, xy=None):
             "purge_at_most": settings["syringe.purge_mode"] != "fixed",
             "mixture_g": {k: round(v, 1) for k, v in mixture.grams(cell_ml + purge_ml, liquid).items()},
             "mixture": liquid, "mixture_ratio": mixture.ratio_text(liquid),
-            "added_time_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy), 1)}
+            "added_time_s": round(added_seconds(tops, volumes_ul, layer_height, settings, xy,
+                                                         dump_side=dump_side), 1)}
 
 
 def strategy(blocks, seconds, fills, settings, purge_ul=None):

@@ -136,7 +136,7 @@ def preview(mesh, params, settings=None, layer_height=None, surface=None, paint_
     kept = [i for i, s in enumerate(status) if s != "too_close"]
     injected = [i for i in kept if status[i] != "not_injectable"]
     figures = estimate(p["tops"][injected], p["volumes"][injected], float(layer_height or 0.2), s,
-                       xy=p["centres"][injected, :2])
+                       xy=p["centres"][injected, :2], dump_side=params.get("dump_side", "front"))
     figures.update({"cells": len(kept), "injectable": len(injected), "counts": {k: status.count(k) for k in STATUSES}})
     if painted is not None:  # the cells each painted region gets (the editor's region table shows them)
         regions = painted[0].region_at(p["centres"][kept]) if kept else np.zeros(0, dtype=int)
@@ -158,13 +158,14 @@ def _own_paint(mesh):
     return {"faces": int(len(mesh.faces)), "codes": {str(i): whole(r) for i, r in enumerate(regions.tolist()) if r}}
 
 
-def _strategy(chosen, layer_height, settings):
+def _strategy(chosen, layer_height, settings, dump_side="front"):
     """The figures of one choice of layers ({cell id: Injection}), as a processed file's report has them."""
     from ..engine.estimate import added_seconds, groups, strategy
 
     picks = list(chosen.values())
     tops = [i.z for i in picks]
-    seconds = added_seconds(tops, [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks])
+    seconds = added_seconds(tops, [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks],
+                            dump_side=dump_side)
     return strategy(len(groups(tops, layer_height)), seconds, [i.fill for i in picks], settings)
 
 
@@ -219,11 +220,13 @@ def outlook(design, summary, layer_height, gauge, settings):
             cells[-1]["erase"] = erased[c["id"]]  # why the eraser cannot reach it, or None
     summary["injectable"] = sum(1 for c in cells if c["status"] != "not_injectable")
     plans = {"highest": {cid: w[0] for cid, w in windows.items()}, "fewest_stops": fewest_stops(windows)}
-    summary["strategies"] = {name: _strategy(chosen, layer_height, settings) for name, chosen in plans.items()}
+    side = design.parameters.get("dump_side", "front")
+    summary["strategies"] = {name: _strategy(chosen, layer_height, settings, side) for name, chosen in plans.items()}
     # the editor's figures panel for this design, as the preview's: the strategy the settings pick
     picks = list(plans.get(settings["planning.strategy"], plans["highest"]).values())
     summary["figures"] = dict(
-        estimate([i.z for i in picks], [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks]),
+        estimate([i.z for i in picks], [i.volume for i in picks], layer_height, settings, [(i.x, i.y) for i in picks],
+                 dump_side=side),
         cells=len(cells), injectable=summary["injectable"], strategy=settings["planning.strategy"],
         counts={k: sum(1 for c in cells if c["status"] == k) for k in ("ok", "adjusted", "not_injectable")})
     if erased is not None:
