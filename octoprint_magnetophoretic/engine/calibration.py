@@ -173,9 +173,10 @@ def firmware_findings(fw, settings, profile_extruders):
                                "settings: Save the firmware's limits below"))
         else:
             out.append(Finding("limits", True, said + " The settings count the blocks' time with them."))
-        if s["injector.z_speed"] > limits.get("firmware.max_speed_z", s["firmware.max_speed_z"]) + 1e-6:
+        z_max = limits.get("firmware.max_speed_z", s["firmware.max_speed_z"])
+        if s["injector.z_speed"] > z_max + 1e-6:
             out.append(Finding("z_speed", True, "Blocks ask for Z at %s mm/s; the firmware moves Z at %s mm/s at most."
-                               % (num(s["injector.z_speed"], 1), num(limits["firmware.max_speed_z"], 1))))
+                               % (num(s["injector.z_speed"], 1), num(z_max, 1))))
     (x0, y0, _), (x1, y1, z1) = s.volume
     out.append(Finding("volume", True, "The printer profile's volume: X %s..%s, Y %s..%s, Z up to %s mm."
                        % (num(x0, 1), num(x1, 1), num(y0, 1), num(y1, 1), num(z1, 1))))

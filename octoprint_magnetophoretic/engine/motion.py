@@ -37,21 +37,20 @@ def ramp_seconds(distance, speed, accel):
 
 
 def move(dx, dy, dz, speed, lim):
-    """(speed the firmware moves at, seconds) for a straight move by (dx, dy, dz) asked at
-    `speed` mm/s: each axis's share of the speed and of the acceleration within its limit."""
+    """Seconds of a straight move by (dx, dy, dz) mm asked at `speed` mm/s: the speed and the
+    acceleration each as high as every axis's share of them allows."""
     dist = math.sqrt(dx * dx + dy * dy + dz * dz)
     if dist <= 0.0:
-        return speed, 0.0
+        return 0.0
     v, a = speed, lim.accel
     for d, vmax, amax in ((dx, lim.xy, lim.accel), (dy, lim.xy, lim.accel), (dz, lim.z, lim.z_accel)):
         share = abs(d) / dist
         if share > 0.0:
             v = min(v, vmax / share)
             a = min(a, amax / share)
-    return v, ramp_seconds(dist, v, a)
+    return ramp_seconds(dist, v, a)
 
 
 def extrude(de, speed, lim):
-    """(speed, seconds) of an E-only move of `de` E units asked at `speed` E units/s."""
-    v = min(speed, lim.e)
-    return v, ramp_seconds(abs(de), v, lim.accel)
+    """Seconds of an E-only move of `de` E units asked at `speed` E units/s."""
+    return ramp_seconds(abs(de), min(speed, lim.e), lim.accel)

@@ -275,7 +275,7 @@ def order_cells(cells, start, end=None):
 
 def after_cells(settings):
     """Needle-tip (x, y) the head goes to after a block's last cell: the fork's first X/Y move
-    (the needle is raised there), else the brush; None when neither is known."""
+    (the needle is raised there), else the brush."""
     xy = _first_xy(settings["injector.fork_up"])
     if xy is None:
         xy = (settings["brush.x"], settings["brush.y"])

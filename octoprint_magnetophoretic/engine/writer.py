@@ -108,14 +108,14 @@ class Writer:
         words.append("F%s" % num(speed * 60.0, 1))
         # the F asked for goes into the file (the firmware caps it itself); the time is the capped move's
         known = None not in (self.x, self.y, self.z, nx, ny, nz)
-        seconds = motion.move(nx - self.x, ny - self.y, nz - self.z, speed, self.limits)[1] if known else 0.0
+        seconds = motion.move(nx - self.x, ny - self.y, nz - self.z, speed, self.limits) if known else 0.0
         self.emit(" ".join(words), seconds)
         self.x, self.y, self.z = nx, ny, nz
 
     def lift(self, dz, speed):
         """Move Z by `dz` relative to wherever the head is (G91 ... G90): for when X/Y/Z are unknown."""
         self.emit("G91")
-        self.emit("G0 Z%s F%s" % (num(dz), num(speed * 60.0, 1)), motion.move(0.0, 0.0, dz, speed, self.limits)[1])
+        self.emit("G0 Z%s F%s" % (num(dz), num(speed * 60.0, 1)), motion.move(0.0, 0.0, dz, speed, self.limits))
         self.emit("G90")
         if self.z is not None:
             self.z += dz
@@ -126,9 +126,8 @@ class Writer:
     def extrude(self, units, speed_units_s, comment=""):
         """Relative E move (M83 active) of `units`, split to the firmware's per-move limit."""
         for i, step in enumerate(split_e(units, self.s.e_move_limit)):
-            self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""))
-        self._count(sum(motion.extrude(step, speed_units_s, self.limits)[1]
-                        for step in split_e(units, self.s.e_move_limit)))
+            self.emit("G1 E%s F%s%s" % (num(step, 5), num(speed_units_s * 60.0, 4), comment if i == 0 else ""),
+                      motion.extrude(step, speed_units_s, self.limits))
 
     def dwell(self, ms):
         if ms > 0:
@@ -153,7 +152,7 @@ class Writer:
             self.check(before, after, what)
             feed = tracker.state.f
             moved = [b - a for a, b in zip(before, after)]
-            seconds = motion.move(*moved, feed / 60.0, self.limits)[1] if feed and any(moved) else _dwell_s(line)
+            seconds = motion.move(*moved, feed / 60.0, self.limits) if feed and any(moved) else _dwell_s(line)
             self.emit(line, seconds)
         self.x, self.y, self.z = tracker.state.x, tracker.state.y, tracker.state.z
         if not tracker.state.absolute_xyz:
