@@ -276,14 +276,13 @@ def order_cells(cells, start, end=None):
 def after_cells(settings):
     """Needle-tip (x, y) the head goes to after a block's last cell: the fork's first X/Y move
     (the needle is raised there), else the brush."""
-    xy = _first_xy(settings["injector.fork_up"])
-    if xy is None:
-        xy = (settings["brush.x"], settings["brush.y"])
+    xy = next(_snippet_xy(settings["injector.fork_up"]), (settings["brush.x"], settings["brush.y"]))
     return xy[0] + settings["injector.tip_offset_x"], xy[1] + settings["injector.tip_offset_y"]
 
 
-def _first_xy(text):
-    """(x, y) of the first line of a G-code snippet by which both X and Y are set, or None."""
+def _snippet_xy(text):
+    """The nozzle's (x, y) after each line of a G-code snippet of absolute moves, from the first
+    line by which both X and Y are set."""
     x = y = None
     for line in text.splitlines():
         for axis, value in re.findall(r"(?i)\b([XY])(-?\d+(?:\.\d*)?)", line.split(";")[0]):
@@ -292,8 +291,7 @@ def _first_xy(text):
             else:
                 y = float(value)
         if x is not None and y is not None:
-            return x, y
-    return None
+            yield x, y
 
 
 def outside_volume(settings):
@@ -307,15 +305,7 @@ def outside_volume(settings):
         places.append(("dump.x/y", settings["dump.x"] - settings["injector.tip_offset_x"],
                        settings["dump.y"] - settings["injector.tip_offset_y"]))
     for key in ("injector.fork_down", "injector.fork_up"):
-        x = y = None
-        for line in settings[key].splitlines():
-            for axis, value in re.findall(r"(?i)\b([XY])(-?\d+(?:\.\d*)?)", line.split(";")[0]):
-                if axis.upper() == "X":
-                    x = float(value)
-                else:
-                    y = float(value)
-            if x is not None and y is not None:
-                places.append((key, x, y))
+        places.extend((key, x, y) for x, y in _snippet_xy(settings[key]))
     out = []
     for what, x, y in places:
         if not (x0 - 1e-6 <= x <= x1 + 1e-6 and y0 - 1e-6 <= y <= y1 + 1e-6) and (what, x, y) not in out:
