@@ -466,6 +466,16 @@ def test_the_calibration_steps_move_the_printer_and_save_only_when_asked(ready):
     found = {f["what"]: f for f in fw["findings"]}
     assert found["firmware"]["ok"] and "Marlin" in found["firmware"]["text"] and found["profile"]["ok"]
     assert all(f["text"] for f in fw["findings"]) and "M115" in ready.serial_log()
+    # the motion limits the Virtual Printer's EEPROM reports (M503: M203, M201, M204) are offered,
+    # where they differ from the settings, to be saved like any step's values
+    from octoprint_magnetophoretic.engine import calibration as cal
+    from octoprint_magnetophoretic.engine.settings import Settings
+
+    heard = cal.firmware_limits(cal.read_firmware(ready.serial_log().splitlines()))
+    assert heard, "the Virtual Printer reports its motion limits"
+    offered = {row["key"]: row["new"] for row in ready.get("/plugin/magnetophoretic/calibration").json()["proposal"] or []}
+    assert offered == {k: v for k, v in heard.items() if abs(v - Settings()[k]) > 1e-6} and offered, (offered, heard)
+    assert not found["limits"]["ok"] and found["limits"]["change"].startswith("settings:")
 
     r = _calibrate(ready, action="start_drop")
     assert r.status_code == 200, r.text
