@@ -8,6 +8,7 @@ they stray; so they stay valid in concave and high-curvature regions where movin
 normals self-intersects.
 """
 
+import gc
 from dataclasses import dataclass
 
 import numpy as np
@@ -194,6 +195,10 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
       only within `radius` of them.
     """
     m3 = _require_manifold()
+    # a trimesh mesh is a reference cycle (it and its ray, nearest and permutate helpers): one the
+    # caller dropped keeps its cached arrays (about 40 MB for the bunny's) until the cycle collector
+    # happens to run; collected here, before the design's highest memory, not maybe after it
+    gc.collect()
     sd = surface or SignedDistance(mesh)
     # a lattice node exactly on an offset (a flat face on the model's box, at a round offset)
     # would leave a dent that folds when the vertices go onto the offset: the lattice is shifted
