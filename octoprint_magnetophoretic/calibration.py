@@ -199,7 +199,9 @@ class Calibration:
             raise BadRequest("place must be one of %s" % ", ".join(PLACES))
         s = self._config.engine()
         if place == "brush":
-            point, needle_down = (s["brush.x"], s["brush.y"], s["brush.z"]), False
+            # a brush on the gantry rises with the nozzle: any height reaches it, so the park's
+            z = s["brush.z"] if s["brush.mount"] == "bed" else s["injector.travel_clearance"] + 5.0
+            point, needle_down = (s["brush.x"], s["brush.y"], z), False
         elif place == "park":
             point, needle_down = (s["syringe.park_x"], s["syringe.park_y"], s["injector.travel_clearance"] + 5.0), False
         else:
@@ -235,7 +237,10 @@ class Calibration:
             raise Conflict(gettext("Start a step that moves the head first."))
         s = self._config.engine()
         if step == "place:brush":
-            self._propose({"brush.x": position[0], "brush.y": position[1], "brush.z": position[2]})
+            at = {"brush.x": position[0], "brush.y": position[1]}
+            if s["brush.mount"] == "bed":
+                at["brush.z"] = position[2]
+            self._propose(at)
         elif step == "place:park":
             self._propose({"syringe.park_x": position[0], "syringe.park_y": position[1]})
         elif step == "place:dump":

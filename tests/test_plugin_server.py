@@ -515,6 +515,13 @@ def test_the_calibration_steps_move_the_printer_and_save_only_when_asked(ready):
         state = _calibrate(ready, action="finish").json()
         assert state["proposal"] is None and state["position"] is None
         assert ready.get("/api/plugin/magnetophoretic").json()["needle_down"] is False
+        # the brush on the gantry (the default): its place is found in X and Y only, at a safe height
+        state = _calibrate(ready, action="place", place="brush").json()
+        assert state["position"] == pytest.approx([228.0, 110.0, 2.0 + 5.0])
+        _calibrate(ready, action="jog", dx=0.5)
+        proposal = _calibrate(ready, action="found").json()["proposal"]
+        assert {p["key"]: p["new"] for p in proposal} == pytest.approx({"brush.x": 228.5, "brush.y": 110.0})
+        _calibrate(ready, action="finish")
         now = settings()
         assert now["injector"]["tip_offset_x"] == before["injector"]["tip_offset_x"]
         assert now["syringe"]["steps_per_ml"] == before["syringe"]["steps_per_ml"]
