@@ -2,8 +2,9 @@
  *
  * The compiled half of geometry.sdf (optional: sdf falls back to a KD-tree over surface samples
  * and numpy where this module was not built). Exact, unlike the sample search: every triangle
- * whose box is nearer than the best distance so far is tried. Queries run without the
- * interpreter lock, so sdf's batches use both cores.
+ * whose box is nearer than the best distance so far is tried, unless its flat disk (see
+ * leaf_test) proves it farther. Queries run without the interpreter lock, so sdf's batches use
+ * both cores.
  *
  *   build(tris)                                  -> tree   tris: float64 (m, 3, 3), C order
  *   closest(tree, points, q, face, region, dist) -> None   points (n, 3) float64; out: q (n, 3)
@@ -18,11 +19,13 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define LEAF 4        /* triangles per leaf, at most 8 (3 bits of a leaf's code) */
-#define STACK 128     /* traversal stack: a median split tree of 2^28 triangles is 27 deep */
+#define LEAF 12       /* triangles per leaf, at most 16 (4 bits of a leaf's code); the disk test
+                       * makes a leaf's triangles cheap, so fewer, larger leaves (4: 1.14x the time) */
+#define BALL 8        /* doubles per triangle in Tree.ball */
+#define STACK 128     /* traversal stack: a median split tree of 2^27 triangles is under 27 deep */
 
 /* An inner node holds its two children's boxes (one cache line read gives both distances), in
- * float rounded outward. A child code >= 0 is an inner node; < 0 a leaf: ~(start << 3 | count - 1),
+ * float rounded outward. A child code >= 0 is an inner node; < 0 a leaf: ~(start << 4 | count - 1),
  * its triangles at slots start .. start + count of the leaf-ordered arrays. */
 typedef struct {
     float lo[2][3], hi[2][3];
@@ -32,7 +35,9 @@ typedef struct {
 typedef struct {
     int64_t ntri;
     double *tri;      /* (ntri, 9) corners, in leaf order */
-    double *ball;     /* (ntri, 4) a bounding ball of each: centre, radius */
+    double *ball;     /* (ntri, BALL) per triangle: its centroid, the radius of a ball around that
+                       * holding it, a unit normal (or 0) and how far its corners stray from the
+                       * plane through the centroid along that normal */
     int32_t *order;   /* the input triangle of each slot */
     Node *nodes;
     int64_t nnodes;
@@ -89,7 +94,7 @@ static int32_t build_node(Tree *t, const double *tri, const double *cent, int64_
                     if (tr[3 * v + a] > hi[a]) hi[a] = tr[3 * v + a];
                 }
         }
-        return ~(int32_t)(start << 3 | (count - 1));
+        return ~(int32_t)(start << 4 | (count - 1));
     }
     /* split at the median of the centroids along their longest extent */
     double clo[3] = {INFINITY, INFINITY, INFINITY}, chi[3] = {-INFINITY, -INFINITY, -INFINITY};
@@ -207,13 +212,19 @@ static int closest_on_triangle(const double *p, const double *tr, double *q) {
 
 static double leaf_test(const Tree *t, int32_t code, const double *p, double best, double *q, int64_t *slot,
                         int8_t *region) {
-    int32_t bits = ~code, start = bits >> 3, count = (bits & 7) + 1;
+    int32_t bits = ~code, start = bits >> 4, count = (bits & 15) + 1;
     double cq[3], reach = sqrt(best);
     for (int32_t s = start; s < start + count; s++) {
         /* a triangle whose bounding ball lies beyond the best distance can't be nearer */
-        const double *b = t->ball + 4 * (int64_t)s;
+        const double *b = t->ball + BALL * (int64_t)s;
         double e[3] = {p[0] - b[0], p[1] - b[1], p[2] - b[2]}, far = reach + b[3];
-        if (e[0] * e[0] + e[1] * e[1] + e[2] * e[2] > far * far) continue;
+        double e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
+        if (e2 > far * far) continue;
+        /* nor one whose flat disk (the ball cut to a slab around the triangle's plane) does: far
+         * from a surface the ball passes some fifty triangles, the disk only those beneath p */
+        double h = fabs(e[0] * b[4] + e[1] * b[5] + e[2] * b[6]), rho2 = e2 - h * h;
+        double across = rho2 > b[3] * b[3] ? sqrt(rho2) - b[3] : 0.0, above = h > b[7] ? h - b[7] : 0.0;
+        if ((across * across + above * above) * (1.0 - 1e-9) >= best) continue;
         int r = closest_on_triangle(p, t->tri + 9 * (int64_t)s, cq);
         double d2 = (p[0] - cq[0]) * (p[0] - cq[0]) + (p[1] - cq[1]) * (p[1] - cq[1]) + (p[2] - cq[2]) * (p[2] - cq[2]);
         if (d2 < best) {
@@ -279,7 +290,7 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
         return NULL;
     }
     int64_t m = tris.len / (9 * sizeof(double));
-    if (m >= (1 << 28)) {
+    if (m >= (1 << 27)) {
         PyBuffer_Release(&tris);
         PyErr_SetString(PyExc_ValueError, "too many triangles");
         return NULL;
@@ -289,7 +300,7 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
     if (t) {
         t->ntri = m;
         t->tri = malloc((m ? m : 1) * 9 * sizeof(double));
-        t->ball = malloc((m ? m : 1) * 4 * sizeof(double));
+        t->ball = malloc((m ? m : 1) * BALL * sizeof(double));
         t->order = malloc((m ? m : 1) * sizeof(int32_t));
         t->nodes = malloc((m ? m : 1) * sizeof(Node));  /* fewer inner nodes than triangles */
     }
@@ -311,7 +322,7 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
     if (m > LEAF) build_node(t, input, cent, 0, m, lo, hi);
     /* the triangles in leaf order: a leaf's are read from one run of memory */
     for (int64_t s = 0; s < m; s++) {
-        double *tr = t->tri + 9 * s, *b = t->ball + 4 * s;
+        double *tr = t->tri + 9 * s, *b = t->ball + BALL * s;
         memcpy(tr, input + 9 * (int64_t)t->order[s], 9 * sizeof(double));
         b[3] = 0.0;
         for (int a = 0; a < 3; a++) b[a] = (tr[a] + tr[3 + a] + tr[6 + a]) / 3.0;
@@ -321,6 +332,24 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
             if (sqrt(r2) > b[3]) b[3] = sqrt(r2);
         }
         b[3] *= 1.0 + 1e-12;  /* (rounding: the ball must hold its corners) */
+        double u[3], v[3], n[3];
+        for (int a = 0; a < 3; a++) {
+            u[a] = tr[3 + a] - tr[a];
+            v[a] = tr[6 + a] - tr[a];
+        }
+        n[0] = u[1] * v[2] - u[2] * v[1];
+        n[1] = u[2] * v[0] - u[0] * v[2];
+        n[2] = u[0] * v[1] - u[1] * v[0];
+        double len = sqrt(dot(n, n));
+        /* any unit normal bounds the triangle soundly with its corners' measured stray (a sliver's
+         * may be far off its plane); none (0) leaves the ball */
+        for (int a = 0; a < 3; a++) b[4 + a] = len > 0.0 && isfinite(len) ? n[a] / len : 0.0;
+        b[7] = 0.0;
+        for (int k = 0; k < 3; k++) {
+            double off = fabs((tr[3 * k] - b[0]) * b[4] + (tr[3 * k + 1] - b[1]) * b[5] + (tr[3 * k + 2] - b[2]) * b[6]);
+            if (off > b[7]) b[7] = off;
+        }
+        b[7] = b[7] * (1.0 + 1e-9) + 1e-12 * b[3];
     }
     Py_END_ALLOW_THREADS
     free(cent);

@@ -58,6 +58,24 @@ def test_compiled_search_finds_the_closest_of_all_faces():
     flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [2, 0, 0], [5, 5, 5]], [[0, 1, 2], [3, 3, 3]], process=False)
     d = SignedDistance(flat, signs=False).unsigned(np.array([[1.0, 1, 0], [3, 0, 0], [0.5, 0, 2], [5, 5, 6]]))
     assert d == pytest.approx([1.0, 1.0, 2.0, 1.0])
+    # a soup of slivers (their corners a hair off one line) and ordinary triangles, many leaves
+    # of them, probed close by and far off: a face is skipped only where it is provably farther
+    # (a wrongly skipped one is off by about its size; a sliver's closest point is good to ~1e-7)
+    rng = np.random.default_rng(5)
+    base = rng.uniform(-10, 10, (600, 1, 3))
+    along = rng.normal(size=(600, 1, 3))
+    sliver = base + along * np.array([[0.0], [1.0], [2.0]]) + rng.normal(scale=1e-9, size=(600, 3, 3))
+    plain = base + rng.normal(scale=0.7, size=(600, 3, 3))
+    soup = np.concatenate([sliver, plain]).reshape(-1, 3)
+    mesh = trimesh.Trimesh(soup, np.arange(len(soup)).reshape(-1, 3), process=False)
+    near = soup[rng.integers(0, len(soup), 300)] + rng.normal(scale=1e-3, size=(300, 3))
+    p = np.concatenate([rng.uniform(-14, 14, (300, 3)), near])
+    got = SignedDistance(mesh, signs=False).unsigned(p)
+    tri = soup.reshape(-1, 3, 3)
+    rep = np.repeat(p, len(tri), axis=0)
+    t = np.tile(tri, (len(p), 1, 1))
+    brute = np.linalg.norm(rep - closest_on_triangles(rep, t[:, 0], t[:, 1], t[:, 2])[0], axis=1).reshape(len(p), -1)
+    assert got == pytest.approx(brute.min(axis=1), abs=1e-6)
 
 
 def test_sphere_and_torus_distances_and_signs(search):
