@@ -5,11 +5,13 @@ The 60 mm Stanford bunny (z up, base on the bed) with 4 mm hexagons, 1 mm gap, 4
 cells shrunk or dropped, the injectable share with a 14 Ga needle on 0.2 mm layers, the worst
 offset deviation, pairs closer than the minimum wall, and the body's triangle count and STL size.
 Targets (issue #30): the bunny's design (load to body) <= 0.1x the time CuraEngine takes to slice
-its body (0.2 mm, its defaults otherwise) on the same machine, printed beside it by `--baseline`,
+its body (0.2 mm, its defaults otherwise) on the same machine, printed beside it by `--baseline`
+(PAIRS designs and slices in turn, each pair's ratio and their median: on a VM whose speed drifts
+with other guests' load, one design against one slice minutes later moved 0.10-0.13x),
 and <= 300 MB peak; the preview <= 0.5 s. Earlier (issue #14): worst screen >= 0.55 mm, <= 200k
 triangles.
 
-    .venv/bin/python bench/design.py [--baseline] [--one-core] [--numpy] [model ...]
+    .venv/bin/python bench/design.py [--baseline[=PAIRS]] [--one-core] [--numpy] [model ...]
 
 `--one-core` pins the run (and the slice) to one core, the stand-in for a Raspberry Pi's budget;
 `--numpy` measures the fallback used where geometry._bvh (C) was not built.
@@ -75,7 +77,7 @@ def slice_seconds(body):
     return time.perf_counter() - t
 
 
-def run(name, up, size, baseline=False):
+def run(name, up, size, baseline=0):
     from scipy.spatial import cKDTree
 
     from geometry import needle
@@ -134,10 +136,24 @@ def run(name, up, size, baseline=False):
         print("%18s erasable from inside by a straight stick with a 3 mm magnet: %d of %d cells"
               % ("", info["erase"]["erasable"], len(cells)))
     if baseline:
-        sliced = slice_seconds(body)
-        if sliced:
-            print("%18s CuraEngine slices the body (0.2 mm) in %.1f s: the design takes %.3fx that (target <= 0.1x)"
-                  % ("", sliced, total / sliced))
+        ratios = []
+        for pair in range(baseline):
+            if pair:  # the design again, as timed above (load to body)
+                t = time.perf_counter()
+                again, _ = load_model(os.path.join(MODELS, name), size=size, up=up)
+                fresh = {"eraser": type(extra["eraser"])()} if extra else {}  # nothing carried over
+                make_design(again, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6, **fresh)
+                total = time.perf_counter() - t
+                del again
+            sliced = slice_seconds(body)
+            if not sliced:
+                break
+            ratios.append(total / sliced)
+            print("%18s pair %d: design %.1f s, CuraEngine slices the body (0.2 mm) in %.1f s: %.3fx"
+                  % ("", pair + 1, total, sliced, ratios[-1]))
+        if ratios:
+            print("%18s the design takes %.3fx CuraEngine's slice (median of %d pairs, %.3f-%.3f; target <= 0.1x)"
+                  % ("", float(np.median(ratios)), len(ratios), min(ratios), max(ratios)))
 
 
 def preview_time():
@@ -165,9 +181,13 @@ def main():
           "other guests' load)" % ("C (geometry._bvh)" if geometry.sdf._bvh else "numpy fallback"))
     preview_time()
     only = [a for a in sys.argv[1:] if not a.startswith("--")]
+    pairs = 0
+    for a in sys.argv[1:]:
+        if a == "--baseline" or a.startswith("--baseline="):
+            pairs = int(a.partition("=")[2] or 3)
     for name, up, size in CASES:
         if not only or any(name.startswith(o) for o in only):
-            run(name, up, size, baseline="--baseline" in sys.argv[1:] and name == CASES[0][0])
+            run(name, up, size, baseline=pairs if name == CASES[0][0] else 0)
 
 
 if __name__ == "__main__":
