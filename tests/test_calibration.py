@@ -2,6 +2,8 @@
 of firmware answers, what a weighing gives, where a jog may go, and the calibration prints and
 dips replayed by the Marlin simulator and, in the Klipper flavor, by the real Klipper host."""
 
+import math
+
 import pytest
 
 import klipper
@@ -36,7 +38,7 @@ def test_marlin_answers_are_read_with_extra_axes_and_per_tool_steps():
     # the stock Ender 3 Pro's limits are the defaults; the blocks' 8 mm/s Z is named as capped
     assert cal.firmware_limits(fw) == {"firmware.max_speed_xy": 500.0, "firmware.max_speed_z": 5.0,
                                        "firmware.max_speed_e": 25.0, "firmware.acceleration": 500.0,
-                                       "firmware.z_acceleration": 100.0}
+                                       "firmware.z_acceleration": 100.0, "firmware.e_acceleration": 500.0}
     assert "5 mm/s at most" in findings["z_speed"].text
 
 
@@ -49,7 +51,8 @@ def test_other_motion_limits_are_named_and_time_the_blocks():
                             "echo:  M203 T1 E2", "echo:  M201 X3000 Y2000 Z200 E10000", "echo:  M204 P1500 R1500 T2500"])
     limits = cal.firmware_limits(fw)
     assert limits == {"firmware.max_speed_xy": 300.0, "firmware.max_speed_z": 12.0, "firmware.max_speed_e": 120.0,
-                      "firmware.acceleration": 2000.0, "firmware.z_acceleration": 200.0}
+                      "firmware.acceleration": 2000.0, "firmware.z_acceleration": 200.0,
+                      "firmware.e_acceleration": 1500.0}
     bad = {f.what: f for f in cal.firmware_findings(fw, Settings(), profile_extruders=2) if not f.ok}
     assert "limits" in bad and "Z 12 mm/s" in bad["limits"].text and bad["limits"].change.startswith("settings:")
 
@@ -64,6 +67,15 @@ def test_other_motion_limits_are_named_and_time_the_blocks():
     # 30 mm at 5 mm/s (+ its ramps at 100 mm/s²) and 200 mm at 100 mm/s (+ ramps at 500 mm/s²)
     assert stock == pytest.approx(30 / 5 + 5 / 100 + 200 / 100 + 100 / 500)
     assert fast == pytest.approx(30 / 8 + 8 / 200 + 200 / 100 + 100 / 2000)
+    assert "E alone 1500 mm/s²" in bad["limits"].text
+
+    def retract(settings):  # a move of the extruder alone: at the retract acceleration (M204 R)
+        w = Writer(settings, x=10.0, y=10.0, z=1.0)
+        w.extrude(-6.0, 25.0)
+        return w.seconds
+    # 6 mm at 25 mm/s: too short to reach it at 100 mm/s² (a triangle), reached at 1500
+    assert retract(Settings({"firmware.e_acceleration": 100.0})) == pytest.approx(2 * math.sqrt(6 / 100))
+    assert retract(Settings(limits)) == pytest.approx(6 / 25 + 25 / 1500)
 
 
 def test_each_mismatch_says_what_to_change_and_where():

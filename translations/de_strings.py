@@ -743,6 +743,11 @@ DE = {
     "Firmware's fastest E": "Schnellstes E der Firmware",
     "Firmware's travel acceleration": "Fahrbeschleunigung der Firmware",
     "Firmware's Z acceleration": "Z-Beschleunigung der Firmware",
+    "Firmware's extruder-only acceleration": "Beschleunigung der Firmware für Extruderbewegungen allein",
+    "Acceleration of moves of the extruder alone: the injector's pushes and retractions, the filament's "
+    "retractions (Marlin M204 R, within M201 E; Klipper max_extrude_only_accel).":
+        "Beschleunigung von Bewegungen des Extruders allein: Vorschub und Rückzug des Injektors, Rückzug des "
+        "Filaments (Marlin M204 R, innerhalb von M201 E; Klipper max_extrude_only_accel).",
     "Dump tray side": "Seite der Auffangschale",
     "Where the tray stands beside the model: out of a side magnet's way (it hides the cells behind it), or on the side of the fork and the brush, which shortens every block's trip": "Wo die Schale neben dem Modell steht: aus dem Weg eines seitlichen Magneten (sie verdeckt die Zellen dahinter) oder auf der Seite von Gabel und Bürste, was jede Blockfahrt verkürzt",
     "in front": "vorne",

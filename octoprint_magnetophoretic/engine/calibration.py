@@ -89,7 +89,7 @@ def read_firmware(lines):
 
 #: The settings the firmware's motion limits give (`firmware_limits`), in the order a finding names them.
 LIMIT_KEYS = ("firmware.max_speed_xy", "firmware.max_speed_z", "firmware.max_speed_e", "firmware.acceleration",
-              "firmware.z_acceleration")
+              "firmware.z_acceleration", "firmware.e_acceleration")
 
 
 def firmware_limits(fw):
@@ -108,6 +108,10 @@ def firmware_limits(fw):
         out["firmware.acceleration"] = min(([travel] if travel is not None else []) + xy)
     if "Z" in accel:
         out["firmware.z_acceleration"] = accel["Z"]
+    # a move of the extruder alone (the injector's): the retract acceleration, within E's maximum
+    e_only = [v for v in (use.get("R"), accel.get("E")) if v is not None]
+    if e_only:
+        out["firmware.e_acceleration"] = min(e_only)
     # nothing the settings would refuse: a zero or absurd answer is left out
     return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
 
@@ -166,7 +170,7 @@ def firmware_findings(fw, settings, profile_extruders):
     limits = firmware_limits(fw)
     if fw.flavor == "marlin" and limits:
         differ = {k: v for k, v in limits.items() if abs(v - s[k]) > 1e-6}
-        said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s mm/s²." % tuple(
+        said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s, E alone %s mm/s²." % tuple(
             num(limits.get(k, s[k]), 1) for k in LIMIT_KEYS)
         if differ:
             out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",

@@ -1,6 +1,7 @@
 """How long the firmware takes for a move: the speed asked for, capped so that no axis exceeds its
 maximum feed rate (Marlin's M203, Klipper's max_velocity / max_z_velocity), reached and left at
-the acceleration the axes allow (M204 T and M201, max_accel / max_z_accel).
+the acceleration the axes allow (M204 T and M201, max_accel / max_z_accel; a move of the extruder
+alone at M204 R within M201 E, max_extrude_only_accel).
 
 Each move is timed from rest to rest (a trapezoid, or a triangle when it is too short to reach its
 speed): the blocks' moves mostly turn a corner or change axis, where the firmware slows down
@@ -16,15 +17,16 @@ class Limits(NamedTuple):
     xy: float         # fastest X or Y, mm/s
     z: float          # fastest Z, mm/s
     e: float          # fastest E-only move, E units/s
-    accel: float      # X/Y (and E-only) acceleration, mm/s²
+    accel: float      # X/Y acceleration, mm/s²
     z_accel: float    # Z acceleration, mm/s²
+    e_accel: float    # E-only acceleration, E units/s²
 
 
 def limits(settings):
     """`Limits` from the `firmware.*` settings."""
     return Limits(settings["firmware.max_speed_xy"], settings["firmware.max_speed_z"],
                   settings["firmware.max_speed_e"], settings["firmware.acceleration"],
-                  settings["firmware.z_acceleration"])
+                  settings["firmware.z_acceleration"], settings["firmware.e_acceleration"])
 
 
 def ramp_seconds(distance, speed, accel):
@@ -53,4 +55,4 @@ def move(dx, dy, dz, speed, lim):
 
 def extrude(de, speed, lim):
     """Seconds of an E-only move of `de` E units asked at `speed` E units/s."""
-    return ramp_seconds(abs(de), min(speed, lim.e), lim.accel)
+    return ramp_seconds(abs(de), min(speed, lim.e), lim.e_accel)

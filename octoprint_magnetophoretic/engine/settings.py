@@ -199,6 +199,9 @@ _ROWS = (
         "Acceleration of travel moves (Marlin M204 T, within M201 X Y; Klipper max_accel).")),
     Setting("firmware.z_acceleration", 100.0, "float", 1, 100000, "mm/s²", N_(
         "Acceleration of Z moves (Marlin M201 Z; Klipper max_z_accel).")),
+    Setting("firmware.e_acceleration", 500.0, "float", 1, 100000, "E units/s²", N_(
+        "Acceleration of moves of the extruder alone: the injector's pushes and retractions, the filament's "
+        "retractions (Marlin M204 R, within M201 E; Klipper max_extrude_only_accel).")),
     # -- calibration: the small prints of the calibration wizard
     Setting("calibration.target_x", 80.0, "float", -1000, 5000, "mm", N_("Nozzle X of the calibration target's centre.")),
     Setting("calibration.target_y", 40.0, "float", -1000, 5000, "mm", N_("Nozzle Y of the calibration target's centre.")),
@@ -288,6 +291,7 @@ LABELS = {
     "firmware.max_speed_e": N_("Firmware's fastest E"),
     "firmware.acceleration": N_("Firmware's travel acceleration"),
     "firmware.z_acceleration": N_("Firmware's Z acceleration"),
+    "firmware.e_acceleration": N_("Firmware's extruder-only acceleration"),
     "machine.width": N_("Printer width"),
     "machine.depth": N_("Printer depth"),
     "machine.height": N_("Printer height"),
