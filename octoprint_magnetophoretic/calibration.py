@@ -114,9 +114,8 @@ class Calibration:
             self._state["firmware"] = {"state": "done", "name": fw.name, "lines": lines[-40:],
                                        "findings": [f.__dict__ for f in findings]}
             # the motion limits Marlin reported, where the settings differ: saved by Save, as any step's
-            s = self._config.engine()
-            differ = {k: v for k, v in cal.firmware_limits(fw).items() if abs(v - s[k]) > 1e-6}
-            if differ and fw.flavor == "marlin":
+            differ = cal.limits_to_save(fw, self._config.engine())
+            if differ:
                 try:
                     self._propose(differ)
                 except BadRequest:

@@ -116,6 +116,13 @@ def firmware_limits(fw):
     return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
 
 
+def limits_to_save(fw, settings):
+    """{setting: value} of the motion limits Marlin reported that differ from `settings`."""
+    if fw.flavor != "marlin":
+        return {}
+    return {k: v for k, v in firmware_limits(fw).items() if abs(v - settings[k]) > 1e-6}
+
+
 @dataclass
 class Finding:
     """One thing the firmware check looked at: `ok`, and in the user's words what was found and,
@@ -169,7 +176,7 @@ def firmware_findings(fw, settings, profile_extruders):
             out.append(Finding("cold", True, "Cold extrusion can be switched (M302): now %s." % fw.cold_extrusion))
     limits = firmware_limits(fw)
     if fw.flavor == "marlin" and limits:
-        differ = {k: v for k, v in limits.items() if abs(v - s[k]) > 1e-6}
+        differ = limits_to_save(fw, s)
         said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s, E alone %s mm/s²." % tuple(
             num(limits.get(k, s[k]), 1) for k in LIMIT_KEYS)
         if differ:

@@ -188,9 +188,10 @@ def _blocks(scan, targets, start, settings):
             top = max(top, layer.top)
         tops[layer.index] = top
     last = None  # the layer of the block before
+    end = after_cells(settings)
     for index in sorted(by_layer):
         layer = scan.layers[index]
-        cells = order_cells(by_layer[index], start, after_cells(settings))
+        cells = order_cells(by_layer[index], start, end)
         volume = sum(c.volume for c in cells)
         if full + volume > capacity - reserve:
             raise PlanError("the block after layer %d needs %.1f ml, more than the syringe holds (%.1f ml less a %.1f ml "

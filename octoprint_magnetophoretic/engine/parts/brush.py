@@ -12,12 +12,10 @@ from . import filament
 def wipe(w, s):
     """Nozzle to the brush, prime the filament back (`filament.prime`), wipe across it."""
     w.move(x=s["brush.x"], y=s["brush.y"], speed=s["injector.travel_speed"], why="to brush")
-    on_gantry = s["brush.mount"] == "gantry"
-    if not on_gantry:
+    if s["brush.mount"] == "bed":
         w.move(z=s["brush.z"], speed=s["injector.z_speed"], why="down to brush")
     filament.prime(w, s)
-    half = s["brush.wipe_length"] / 2.0
-    axis, centre = ("x", s["brush.x"]) if on_gantry else ("y", s["brush.y"])
+    axis, centre, half = _stroke(s)
     for _ in range(s["brush.wipes"]):
         for end in (centre + half, centre - half):
             w.move(speed=s["brush.wipe_speed"], why="brush wipe", **{axis: end})
@@ -25,7 +23,14 @@ def wipe(w, s):
 
 def places(s):
     """[(x, y)] of the nozzle at the brush and the ends of its wipes."""
-    half = s["brush.wipe_length"] / 2.0
-    if s["brush.mount"] == "gantry":
-        return [(s["brush.x"] + d, s["brush.y"]) for d in (-half, 0.0, half)]
-    return [(s["brush.x"], s["brush.y"] + d) for d in (-half, 0.0, half)]
+    axis, centre, half = _stroke(s)
+    if axis == "x":
+        return [(centre + d, s["brush.y"]) for d in (-half, 0.0, half)]
+    return [(s["brush.x"], centre + d) for d in (-half, 0.0, half)]
+
+
+def _stroke(s):
+    """(axis, its value at the brush centre, half a stroke) of the wipes: along X on the gantry,
+    along Y on the bed."""
+    axis = "x" if s["brush.mount"] == "gantry" else "y"
+    return axis, s["brush." + axis], s["brush.wipe_length"] / 2.0
