@@ -8,6 +8,7 @@ import re
 import pytest
 
 from marlin_sim import Hardware, Marlin
+from octoprint_magnetophoretic.engine import prusa
 from octoprint_magnetophoretic.engine.clearance import ClearanceError, Obstacles
 from octoprint_magnetophoretic.engine.plan import Block, Plan, PlanError, Target, _blocks, _check_tray, order_cells
 from octoprint_magnetophoretic.engine.render import RenderError, num, render_block, split_e
@@ -169,6 +170,32 @@ def test_a_tray_that_would_overflow_is_refused():
     _check_tray(early[:1], dump, (0.0, 0.0, 0.0), s)          # 40 µl under a 50 µl rim
     with pytest.raises(PlanError, match="overflow"):
         _check_tray(early, dump, (0.0, 0.0, 0.0), s)          # 80 µl
+
+
+def test_a_prusaslicer_layer_without_a_clock_is_timed_by_its_moves():
+    """PrusaSlicer without M73: a layer's moves timed at their feed rates (the bare feed lines and
+    a travel's own), what PrusaSlicer's estimate of the print is shared out by; numbers that do
+    not read give no time, and then the layers no clock, rather than an error or a wrong wait."""
+    layer = (b"\n;LAYER_CHANGE\n;Z:0.4\nG1 Z.4 F720\nG1 X0 Y0 F6000\nG1 F1200\nG1 X3 Y4 E.2\n"
+             b"G1 X3 Y10 E.4 ; wall\nG1 E-.8 F2100\nG1 X3 Y70 F3600\n")
+    # 5 + 6 mm at 1200 mm/min, 60 mm at 3600 mm/min
+    assert prusa.moves_seconds(layer) == pytest.approx(11.0 / 20.0 + 1.0)
+    assert prusa.moves_seconds(b"\n;LAYER_CHANGE\n;Z:0.4\n") == 0.0
+    assert prusa.moves_seconds(layer.replace(b"X3 Y4", b"X3.1.2 Y4")) is None
+    layers = [Layer(index=i, number=i, group=0, end=0) for i in range(3)]
+    for layer_, took in zip(layers, (10.0, None, 30.0)):
+        layer_.moves_s = took
+    prusa.fill_clock(layers, 80.0)
+    assert [layer_.clock for layer_ in layers] == [20.0, 20.0, 80.0]
+    for layer_ in layers:
+        layer_.clock, layer_.moves_s = None, None
+    prusa.fill_clock(layers, 80.0)
+    assert [layer_.clock for layer_ in layers] == [None, None, None]
+    # with M73 lines, a short layer without one keeps the clock before it
+    for layer_, clock in zip(layers, (None, -600.0, None)):
+        layer_.clock = clock
+    prusa.fill_clock(layers, None)
+    assert [layer_.clock for layer_ in layers] == [-600.0, -600.0, -600.0]
 
 
 def test_the_purge_grows_with_the_time_the_needle_waited():

@@ -171,7 +171,9 @@ def test_cura_5_files_read_as_cura_4(curaengine, panel, tmp_path):
 def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, panel, tmp_path):
     """The wait between two blocks (the purge scaled by idle time) comes from the slicer's clock at
     each layer's end: PrusaSlicer's M73 remaining minutes (its `remaining_times`, which the plugin's
-    PrusaSlicer profile turns on), Cura's ;TIME_ELAPSED. Without M73 lines there is no clock."""
+    PrusaSlicer profile turns on), Cura's ;TIME_ELAPSED. Without M73 lines (PrusaSlicer's default,
+    so most users' own profiles) the slicer's estimate of the print is shared out by the time of
+    each layer's moves: the waits come out as the M73 clock's, not unknown (a full purge each)."""
     src = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "p.gcode"), layer_height=0.1,
                                    remaining_times=True)
     text = open(src, encoding="utf-8").read()
@@ -180,7 +182,18 @@ def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, pan
     assert None not in clocks and clocks == sorted(clocks), clocks[:10]
     assert clocks[0] >= -60.0 * total and clocks[-1] >= -60.0 and clocks[-1] > clocks[0]
     plain = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "q.gcode"), layer_height=0.1)
-    assert all(layer.clock is None for layer in scan.scan_file(plain).layers)
+    plain_text = open(plain, encoding="utf-8").read()
+    assert "\nM73 " not in plain_text
+    estimate = re.search(r"^; estimated printing time \(normal mode\) = (?:(\d+)h )?(?:(\d+)m )?(\d+)s", plain_text, re.M)
+    estimate = sum(int(v or 0) * k for v, k in zip(estimate.groups(), (3600, 60, 1)))
+    estimated = [layer.clock for layer in scan.scan_file(plain).layers]
+    assert len(estimated) == len(clocks) and None not in estimated and estimated == sorted(estimated)
+    assert estimated[-1] == pytest.approx(estimate)
+    # the wait from each layer to every later one, against the M73 clock (whole minutes)
+    for i in range(0, len(clocks), 5):
+        for j in range(i + 5, len(clocks), 5):
+            want = clocks[j] - clocks[i]
+            assert estimated[j] - estimated[i] == pytest.approx(want, rel=0.15, abs=90.0), (i, j)
     cura = curaengine.slice_models([body_path(panel)], str(tmp_path / "c.gcode"))
     elapsed = [float(v) for v in re.findall(r"^;TIME_ELAPSED:([\d.]+)", open(cura, encoding="utf-8").read(), re.M)]
     layers = scan.scan_file(cura).layers

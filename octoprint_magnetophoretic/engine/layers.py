@@ -30,7 +30,9 @@ class Layer:
     outline: list = None       # [minx, miny, maxx, maxy] of every outline-type extrusion
     height: float = None       # the layer's thickness as the slicer states it (PrusaSlicer's ;HEIGHT:), mm
     clock: float = None        # the slicer's print clock at the layer's end, s (only differences count:
-                               # Cura's ;TIME_ELAPSED, less PrusaSlicer's M73 remaining time; None: not given)
+                               # Cura's ;TIME_ELAPSED, less PrusaSlicer's M73 remaining time, or without
+                               # M73 its estimate of the print shared out by `moves_s`; None: not given)
+    moves_s: float = None      # PrusaSlicer without M73: the time of the layer's moves at their feed rates, s
 
 
 @dataclass

@@ -16,6 +16,8 @@ change modes; the exact line tracker reads the rest, with the same `marks`.
 
 import re
 
+import numpy as np
+
 from .layers import GcodeError, Layer
 from .sections import _EXTRUDE, SUPPORT_TYPES, SectionScanner
 from .text import shown
@@ -32,6 +34,12 @@ _NAMES = {b"prusaslicer": "PrusaSlicer", b"superslicer": "SuperSlicer", b"orcasl
 _HEIGHT = re.compile(rb"\n;HEIGHT:\s*(-?[\d.]+)")
 _TYPE = re.compile(rb"\n;TYPE:([^\r\n]*)")
 _CONFIG = re.compile(rb"^; ([a-z0-9_]+) = ([^\r\n]*)", re.M)
+# a layer's XY moves (X and Y, as these slicers write them, and the rest of the line, which may
+# end in a feed rate) and its feed-rate lines
+_MOVE = re.compile(rb"\nG1 (?:X(-?[\d.]+) Y(-?[\d.]+)([^\r\n]*)|F([\d.]+))")
+_FEED = re.compile(rb" F([\d.]+)")
+_ESTIMATE = re.compile(rb"^; estimated printing time \(normal mode\) = ([^\r\n]*)", re.M)
+_UNITS = {b"d": 86400, b"h": 3600, b"m": 60, b"s": 1}
 _OBJECT = re.compile(r"; printing object (.*?)(?: id:(\d+))?(?: copy (\d+))?\s*$")
 # their kinds of extrusion in the engine's words; the rest keep their own
 _KINDS = {
@@ -87,6 +95,79 @@ def _clock(data):
     return -60.0 * int(found.group(1)) if found else None
 
 
+def _estimate(tail):
+    """PrusaSlicer's estimate of the whole print ("; estimated printing time (normal mode) =
+    1d 2h 3m 4s" after the end G-code), s, or None."""
+    found = _ESTIMATE.search(tail)
+    if not found:
+        return None
+    parts = re.findall(rb"(\d+)\s*([dhms])", found.group(1))
+    total = sum(int(n) * _UNITS[u] for n, u in parts)
+    return float(total) if parts and total > 0 else None
+
+
+def moves_seconds(data):
+    """The time (s) the XY moves of the layer section `data` take at their feed rates, the
+    printer's accelerations left out (the slicer's estimate of the whole print scales it), or None
+    for numbers that do not read. The move into the layer (from where the last one ended) and
+    moves before its first feed rate are left out."""
+    found = _MOVE.findall(data)
+    if len(found) < 2:
+        return 0.0
+    words = np.array(found, dtype="S32")
+    x, y, f = (np.full(len(words), np.nan) for _ in range(3))
+    try:
+        xy = words[:, 0] != b""
+        x[xy], y[xy] = words[xy, 0].astype(np.float64), words[xy, 1].astype(np.float64)
+        bare = words[:, 3] != b""
+        f[bare] = words[bare, 3].astype(np.float64)
+        for i in np.flatnonzero(xy & (np.char.find(words[:, 2], b" F") >= 0)):
+            feed = _FEED.findall(words[i, 2].split(b";")[0])
+            if feed:
+                f[i] = float(feed[-1])
+    except ValueError:
+        return None
+    x, y, f = _carried(x), _carried(y), _carried(f)[1:]
+    with np.errstate(all="ignore"):
+        took = np.hypot(np.diff(x), np.diff(y)) / f * 60.0
+    took = took[np.isfinite(took) & (f > 0)]
+    return float(took.sum())
+
+
+def _carried(values):
+    """(n,) float: each NaN replaced by the last number before it (NaN before the first)."""
+    last = np.where(np.isnan(values), 0, np.arange(len(values)))
+    np.maximum.accumulate(last, out=last)
+    return values[last]
+
+
+def fill_clock(layers, total):
+    """Give every one of `layers` a print clock, so no block's wait is unknown (an unknown wait
+    purges in full).
+
+    With M73 lines, a layer without one (under a minute) keeps the clock of the layer before
+    (the first ones the first clock given). Without them (remaining times switched off), the
+    slicer's estimate of the whole print, `total` s, is shared out by the time each layer's moves
+    take at their feed rates (`Layer.moves_s`): on a 0.2 mm bunny the waits over 10 layers came
+    within 9 % of the same slice's M73 clock (shared out by bytes instead, 50 % short at its
+    small top layers). Without either, the layers keep no clock."""
+    if not layers:
+        return
+    known = [layer.clock for layer in layers if layer.clock is not None]
+    if known:
+        last = known[0]
+        for layer in layers:
+            if layer.clock is None:
+                layer.clock = last
+            last = layer.clock
+        return
+    took = np.array([layer.moves_s or 0.0 for layer in layers], dtype=np.float64)
+    if total is None or not np.isfinite(took).all() or took.sum() <= 0:
+        return
+    for layer, clock in zip(layers, np.cumsum(took) * (total / took.sum())):
+        layer.clock = float(clock)
+
+
 class Scanner(SectionScanner):
     """PrusaSlicer's G-code, one section at a time: the start G-code, each `;LAYER_CHANGE` layer
     (from its marker on), the last layer with the end G-code and the configuration."""
@@ -98,9 +179,22 @@ class Scanner(SectionScanner):
     NO_LAYERS = ("the file has no ;LAYER_CHANGE markers, so its layers cannot be found (truncated, sliced for a "
                  "Bambu printer, or not by PrusaSlicer)")
 
+    def __init__(self, info):
+        super().__init__(info)
+        self.estimate = None  # the slicer's estimate of the print, s
+
+    def export(self):
+        return dict(super().export(), estimate=self.estimate)
+
+    def join(self, other, handle, split, size, feed):
+        super().join(other, handle, split, size, feed)
+        if self.estimate is None:  # the child read the end of the file
+            self.estimate = other.get("estimate")
+
     def _new_layer(self, data):
+        clock = _clock(data)
         return Layer(index=len(self.layers), number=len(self.layers), group=0, end=0, height=_object_height(data),
-                     clock=_clock(data))
+                     clock=clock, moves_s=moves_seconds(data) if clock is None else None)
 
     def _last_end(self, data):
         # the last layer ends where the end G-code begins; the configuration comes after it
@@ -110,6 +204,7 @@ class Scanner(SectionScanner):
         return cut + 1
 
     def _settings(self, tail):
+        self.estimate = _estimate(tail)
         return {k.decode(): v.decode("utf-8", "replace").strip() for k, v in _CONFIG.findall(tail)}
 
     def result(self, size):
@@ -119,6 +214,7 @@ class Scanner(SectionScanner):
             raise GcodeError("%s G-code flavor %s is not supported; choose a Marlin flavor in Printer Settings > "
                              "General > Firmware" % (self.info["slicer"], shown(flavor)))
         scan.flavor = flavor
+        fill_clock(scan.layers, self.estimate)
         if self.settings.get("complete_objects") == "1":
             # sequential printing: each object printed whole, one after the other
             scan.groups = max(1, len([m for m in scan.meshes if m != UNLABELED]))
