@@ -9,7 +9,9 @@ purge, injections, nozzle wipe over the brush, return to the print). Beside them
 print's own time from the slicer's header, the liquid in the cells and the liquid purged, and the
 cells' fill.
 
-    .venv/bin/python bench/blocks.py [--settings FILE.yaml] [case ...]   (cases: bunny-0.2, bunny-0.06)
+    .venv/bin/python bench/blocks.py [--settings FILE.yaml] [case ...]
+    (cases: bunny-0.2, bunny-0.06, bunny-prusa-0.2, bunny-prusa-m73-0.2, spot-0.2, homer-0.2,
+    rocker-0.2; all by default)
 
 Targets (issue #30): added time <= 25 % of the plastic time with fewest_stops, <= 40 % with the
 paper's rule; purged liquid <= the liquid in the cells; no cell below planning.min_fill.
@@ -27,20 +29,54 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from inject import CACHE, build_bunny, slice_design  # noqa: E402  (bench/inject.py: the design, its slices)
 
+MODELS = os.path.join(os.path.dirname(ROOT), "shared", "models")
+
+#: name: (model, its design parameters, slicer, the slicer's settings); "bunny" is bench/inject.py's
 CASES = {
-    "bunny-0.2": {"layer_height": 0.2},
-    "bunny-0.06": {"layer_height": 0.06, "infill_sparse_density": 60, "wall_line_count": 4},
+    "bunny-0.2": ("bunny", None, "cura", {"layer_height": 0.2}),
+    "bunny-0.06": ("bunny", None, "cura", {"layer_height": 0.06, "infill_sparse_density": 60, "wall_line_count": 4}),
+    # other shapes and the other slicer family: the targets hold for any model, not one tuned case
+    # PrusaSlicer's default: no M73 remaining times, the clock from its estimate; and with them
+    "bunny-prusa-0.2": ("bunny", None, "prusa", {"layer_height": 0.2}),
+    "bunny-prusa-m73-0.2": ("bunny", None, "prusa", {"layer_height": 0.2, "remaining_times": True}),
+    "spot-0.2": ("spot.obj", {"model_size": 80, "up": "y"}, "cura", {"layer_height": 0.2}),
+    "homer-0.2": ("homer.obj", {"model_size": 100, "up": "y"}, "cura", {"layer_height": 0.2}),
+    "rocker-0.2": ("rocker-arm.obj", {"model_size": 80, "up": "z", "cell_size": 5.0}, "cura", {"layer_height": 0.2}),
 }
+
+
+def build(model, params):
+    """The design bundle (path) of a shared model with the editor's defaults and `params`."""
+    from geometry import job
+
+    if model == "bunny":
+        return build_bunny()
+    name = os.path.splitext(model)[0]
+    folder = os.path.join(CACHE, "%s-%s" % (name, "-".join("%s%s" % kv for kv in sorted(params.items()))))
+    path = os.path.join(folder, name + ".design.json")
+    if not os.path.isfile(path):
+        os.makedirs(folder, exist_ok=True)
+        checked = job.check_parameters(params)
+        mesh, repairs = job.load(os.path.join(MODELS, model), checked)
+        path = job.run(mesh, checked, folder, name, repairs=repairs)[0]
+    return path
 
 
 def plastic_seconds(gcode):
     """The slicer's own estimate of the print: CuraEngine's last ;TIME_ELAPSED (its ;TIME: header
-    is a placeholder, 6666, when it writes to a pipe, as the plugin and the tests run it)."""
+    is a placeholder, 6666, when it writes to a pipe, as the plugin and the tests run it), or
+    PrusaSlicer's "estimated printing time (normal mode) = 1d 2h 3m 4s"."""
     with open(gcode, "rb") as handle:
         handle.seek(max(0, os.path.getsize(gcode) - (1 << 20)))
         tail = handle.read().decode("utf-8", "replace")
     found = re.findall(r"^;TIME_ELAPSED:([0-9.]+)", tail, re.M)
-    return float(found[-1]) if found else None
+    if found:
+        return float(found[-1])
+    found = re.search(r"^; estimated printing time \(normal mode\) = (.+)$", tail, re.M)
+    if found:
+        units = {"d": 86400, "h": 3600, "m": 60, "s": 1}
+        return float(sum(int(n) * units[u] for n, u in re.findall(r"(\d+)([dhms])", found.group(1))))
+    return None
 
 
 def measure(gcode, design, settings):
@@ -73,14 +109,19 @@ def main(argv):
         base = load_file(argv[i + 1]).as_nested()
         del argv[i:i + 2]
     names = argv or list(CASES)
+    unknown = sorted(set(names) - set(CASES))
+    if unknown:
+        raise SystemExit("unknown case(s) %s; the cases: %s" % (", ".join(unknown), ", ".join(CASES)))
     os.makedirs(CACHE, exist_ok=True)
-    design_path = build_bunny()
-    design = load_design(design_path)
     for name in names:
-        gcode = slice_design(name, design_path, "cura", CASES[name], 0)
+        model, params, slicer, slicing = CASES[name]
+        design_path = build(model, params)
+        design = load_design(design_path)
+        gcode = slice_design(name, design_path, slicer, slicing, 0)
         plastic = plastic_seconds(gcode)
-        print("\n%s: %s, plastic print %.0f min (CuraEngine's estimate), %d cells in the design"
-              % (name, os.path.basename(gcode), plastic / 60.0, len(design.cells)))
+        print("\n%s: %s, plastic print %.0f min (%s's estimate), %d cells in the design"
+              % (name, os.path.basename(gcode), plastic / 60.0,
+                 "CuraEngine" if slicer == "cura" else "PrusaSlicer", len(design.cells)))
         for strategy in ("highest", "fewest_stops"):
             settings = Settings.from_mapping(dict(base, planning=dict(base.get("planning", {}), strategy=strategy)))
             t = time.time()
