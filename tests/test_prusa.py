@@ -9,7 +9,7 @@ import trimesh
 
 from verify import body_path, process
 from geometry.bundle import load_design
-from octoprint_magnetophoretic.engine import inject_file, scan, sections
+from octoprint_magnetophoretic.engine import inject_file, progress, scan, sections
 from octoprint_magnetophoretic.engine.registration import RegistrationError
 from octoprint_magnetophoretic.engine.settings import Settings
 
@@ -194,6 +194,17 @@ def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, pan
         for j in range(i + 5, len(clocks), 5):
             want = clocks[j] - clocks[i]
             assert estimated[j] - estimated[i] == pytest.approx(want, rel=0.15, abs=90.0), (i, j)
+    # processed, the file's blocks carry that clock to the print view: the time to the block as
+    # with M73 (a file of bytes alone shares its total out by bytes)
+    got, out = process(plain, panel, tmp_path)
+    begin = re.search(r"^;MAGNETOPHORETIC BEGIN layer=\S+ .* clock_s=(\d+)$", open(out, encoding="utf-8").read(), re.M)
+    assert begin is not None and float(begin.group(1)) == pytest.approx(estimated[got["blocks"][0]["layer_index"]], abs=1)
+    (tmp_path / "m73").mkdir()
+    want, twin = process(src, panel, tmp_path / "m73")
+    assert "clock_s=" not in open(twin, encoding="utf-8").read()  # the slicer's own clock is in the file
+    in_s = [progress.state_at(progress.index_file(path), 0)["next_block"]["in_s"] for path in (out, twin)]
+    assert in_s[0] == pytest.approx(float(begin.group(1)), abs=1)
+    assert in_s[0] == pytest.approx(in_s[1], rel=0.15, abs=90.0)
     cura = curaengine.slice_models([body_path(panel)], str(tmp_path / "c.gcode"))
     elapsed = [float(v) for v in re.findall(r"^;TIME_ELAPSED:([\d.]+)", open(cura, encoding="utf-8").read(), re.M)]
     layers = scan.scan_file(cura).layers

@@ -60,7 +60,8 @@ def added_seconds(tops, volumes_ul, layer_height, settings, xy=None, cell_spacin
         plan.tray_top = top  # the tray is at most as high as what is printed
         cells = [Target(i, xy[i, 0], xy[i, 1], top, float(volumes_ul[i]), k, 0.0, 1.0, layer_height)
                  for i in members]
-        block = Block(layer=SimpleNamespace(number=k), top=top, cells=order_cells(cells, dump_tip, end), liquid=0.0,
+        layer = SimpleNamespace(number=k, clock=None, moves_s=None)  # no slicer's clock in an estimate
+        block = Block(layer=layer, top=top, cells=order_cells(cells, dump_tip, end), liquid=0.0,
                       refill=False, syringe_before=0.0)
         w = Writer(settings, cx, cy, top, record=False)
         write_block(w, block, State(x=cx, y=cy, z=top, e=0.0), plan, settings)

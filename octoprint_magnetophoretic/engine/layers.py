@@ -32,7 +32,8 @@ class Layer:
     clock: float = None        # the slicer's print clock at the layer's end, s (only differences count:
                                # Cura's ;TIME_ELAPSED, less PrusaSlicer's M73 remaining time, or without
                                # M73 its estimate of the print shared out by `moves_s`; None: not given)
-    moves_s: float = None      # PrusaSlicer without M73: the time of the layer's moves at their feed rates, s
+    moves_s: float = None      # PrusaSlicer without M73: the time of the layer's moves at their feed rates, s;
+                               # kept only where the clock was estimated from it (None otherwise)
 
 
 @dataclass

@@ -155,6 +155,7 @@ def index_file(path):
     layers_at, layer_numbers, layer_z = [], [], []
     slicer_times = []           # (offset, seconds) from Cura's TIME_ELAPSED or M73 percentages
     m73 = []
+    block_clocks = []           # (offset, seconds) the engine estimated where the slicer gave no times
     total = None
     header = {}
     last_cell = None
@@ -171,6 +172,9 @@ def index_file(path):
                 block = Block(number=len(blocks) + 1, layer=int(_float(w, "layer", 0)), begin=at,
                               liquid_ul=_float(w, "liquid_ul", 0.0))
                 blocks.append(block)
+                clock = _float(w, "clock_s")
+                if clock is not None and math.isfinite(clock) and clock >= 0:
+                    block_clocks.append((at, clock))
                 last_cell = None
             elif block is None:
                 if word == b"syringe":
@@ -230,6 +234,9 @@ def index_file(path):
     _layer_heights(path, layers_at, layer_z)
     if not slicer_times and m73 and total:
         slicer_times = [(at, total * p / 100.0) for at, p in m73]
+    if not slicer_times and block_clocks:
+        # PrusaSlicer without M73: its total shared out by the moves' times, at each block
+        slicer_times = block_clocks
     index = PrintIndex(size=size, blocks=blocks, initial_ml=_float(header, "initial_ml"),
                        capacity_ml=_float(header, "capacity_ml"), reserve_ml=_float(header, "reserve_ml"),
                        layers=(layers_at, layer_numbers, layer_z))

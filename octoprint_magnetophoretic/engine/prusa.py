@@ -157,12 +157,15 @@ def fill_clock(layers, total):
     if known:
         last = known[0]
         for layer in layers:
+            layer.moves_s = None  # (only an estimated clock keeps it: the blocks' marks carry that one)
             if layer.clock is None:
                 layer.clock = last
             last = layer.clock
         return
     took = np.array([layer.moves_s or 0.0 for layer in layers], dtype=np.float64)
     if total is None or not np.isfinite(took).all() or took.sum() <= 0:
+        for layer in layers:
+            layer.moves_s = None
         return
     for layer, clock in zip(layers, np.cumsum(took) * (total / took.sum())):
         layer.clock = float(clock)

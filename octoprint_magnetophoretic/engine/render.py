@@ -100,7 +100,12 @@ def write_block(w, block, state, plan, settings):
     travel, zs = s["injector.travel_speed"], s["injector.z_speed"]
     cells = block.cells
 
-    w.mark("BEGIN layer=%d cells=%d liquid_ul=%s" % (block.layer.number, len(cells), num(block.liquid, 1)))
+    begin = "BEGIN layer=%d cells=%d liquid_ul=%s" % (block.layer.number, len(cells), num(block.liquid, 1))
+    if block.layer.moves_s is not None and block.layer.clock is not None:
+        # the file has no time marks of its own (PrusaSlicer without M73): the estimated clock
+        # here is what the print view times the print by
+        begin += " clock_s=%s" % num(block.layer.clock, 0)
+    w.mark(begin)
     if block.confirm:
         w.host(fork.HOST_CONFIRM)  # the plugin pauses the print here; other hosts pass it by
     if s.klipper:
