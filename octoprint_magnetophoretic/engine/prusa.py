@@ -106,32 +106,42 @@ def _estimate(tail):
     return float(total) if parts and total > 0 else None
 
 
-def moves_seconds(data):
+def moves_seconds(data, piece=1 << 22):
     """The time (s) the XY moves of the layer section `data` take at their feed rates, the
     printer's accelerations left out (the slicer's estimate of the whole print scales it), or None
     for numbers that do not read. The move into the layer (from where the last one ended) and
-    moves before its first feed rate are left out."""
-    found = _MOVE.findall(data)
-    if len(found) < 2:
-        return 0.0
-    words = np.array(found, dtype="S32")
-    x, y, f = (np.full(len(words), np.nan) for _ in range(3))
-    try:
-        xy = words[:, 0] != b""
-        x[xy], y[xy] = words[xy, 0].astype(np.float64), words[xy, 1].astype(np.float64)
-        bare = words[:, 3] != b""
-        f[bare] = words[bare, 3].astype(np.float64)
-        for i in np.flatnonzero(xy & (np.char.find(words[:, 2], b" F") >= 0)):
-            feed = _FEED.findall(words[i, 2].split(b";")[0])
-            if feed:
-                f[i] = float(feed[-1])
-    except ValueError:
-        return None
-    x, y, f = _carried(x), _carried(y), _carried(f)[1:]
-    with np.errstate(all="ignore"):
-        took = np.hypot(np.diff(x), np.diff(y)) / f * 60.0
-    took = took[np.isfinite(took) & (f > 0)]
-    return float(took.sum())
+    moves before its first feed rate are left out. Read `piece` bytes at a time (cut at a line's
+    start), so a huge layer costs no more memory than a small one."""
+    took = 0.0
+    last = np.full(3, np.nan)  # x, y, feed where the piece before ended
+    start = 0
+    while start < len(data):
+        stop = len(data) if start + piece >= len(data) else data.find(b"\n", start + piece)
+        stop = len(data) if stop < 0 else stop
+        found = _MOVE.findall(data, start, stop)
+        start = stop
+        if not found:
+            continue
+        words = np.array(found, dtype="S32")
+        moves = np.full((len(words) + 1, 3), np.nan)
+        moves[0] = last
+        try:
+            xy = words[:, 0] != b""
+            moves[1:][xy, 0], moves[1:][xy, 1] = words[xy, 0].astype(np.float64), words[xy, 1].astype(np.float64)
+            bare = words[:, 3] != b""
+            moves[1:][bare, 2] = words[bare, 3].astype(np.float64)
+            for i in np.flatnonzero(xy & (np.char.find(words[:, 2], b" F") >= 0)):
+                feed = _FEED.findall(words[i, 2].split(b";")[0])
+                if feed:
+                    moves[i + 1, 2] = float(feed[-1])
+        except ValueError:
+            return None
+        x, y, f = (_carried(moves[:, k]) for k in range(3))
+        with np.errstate(all="ignore"):
+            each = np.hypot(np.diff(x), np.diff(y)) / f[1:] * 60.0
+        took += float(each[np.isfinite(each) & (f[1:] > 0)].sum())
+        last = np.array([x[-1], y[-1], f[-1]])
+    return took
 
 
 def _carried(values):
