@@ -17,7 +17,7 @@ from geometry.schema import Field, coerce, nest
 from .engine import calibration as cal
 from .engine.parts.fork import lift as fork_lift
 from .engine.settings import BY_KEY, SettingsError, check_value
-from .engine.text import shown
+from .engine.text import printable, shown
 from .errors import BadRequest, Conflict
 
 #: The settings a calibration step may save (each through its row).
@@ -68,7 +68,7 @@ class Calibration:
     def received(self, line):
         heard = self._heard
         if heard is not None and len(heard) < 500:
-            heard.append(shown(line.strip(), 300))
+            heard.append(printable(line.strip(), 300))
 
     def _ready(self):
         if self._printer.is_printing() or self._printer.is_paused():
@@ -101,7 +101,7 @@ class Calibration:
         self._ready()
         self._heard = []
         self._state.update(step="firmware", firmware={"state": "asking"})
-        self._send(["M115", "M503", "M302"])
+        self._send(list(cal.ASK[self._config.engine()["firmware.flavor"]]))
         timer = threading.Timer(LISTEN_S, self._firmware_heard)
         timer.daemon = True
         timer.start()

@@ -1,5 +1,6 @@
 """The real Klipper host software (klippy in batch mode, `../shared/tools/klipper/klippy-check`)
-replaying a G-code file against an Ender 3 Pro-like printer.cfg with the syringe as [extruder1]."""
+replaying a G-code file against an Ender 3 Pro-like printer.cfg with the syringe as [extruder1];
+and the same klippy answering over a pseudo-terminal (`Host`), as a printer answers OctoPrint."""
 
 import os
 import re
@@ -103,3 +104,79 @@ def verdict(text):
         if m and not line.startswith("klippy"):
             found[m.group(2)] = int(m.group(1))
     return found
+
+
+CONFIG = os.path.join(os.path.dirname(CHECK), "printer.cfg")
+
+
+class Host:
+    """klippy (the one klippy-check built) answering G-code lines over a pseudo-terminal, as it
+    answers OctoPrint on a printer: `ask(line)` -> its answer lines up to its "ok". Its MCU
+    output goes to a file (klippy's -o), so no hardware is needed; `config` is a printer.cfg.
+    Without `attach`, the terminal (`tty`) is left for another program to talk over."""
+
+    def __init__(self, folder, config=CONFIG, timeout=60.0, attach=True):
+        import glob
+        import hashlib
+        import time
+
+        warm()
+        with open(os.path.join(os.path.dirname(CHECK), "klipper-src.tar.gz"), "rb") as handle:
+            stamp = hashlib.sha1(handle.read()).hexdigest()[:12]
+        cache = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "klippy-check", stamp)
+        if not glob.glob(os.path.join(cache, "klipper", "out", "klipper.dict")):
+            raise RuntimeError("klippy-check has not built Klipper in %s" % cache)
+        self.tty = os.path.join(str(folder), "printer-tty")
+        self.proc = subprocess.Popen(
+            [os.path.join(cache, "venv", "bin", "python"), "klippy/klippy.py", config, "-I", self.tty,
+             "-o", os.path.join(str(folder), "mcu.out"), "-d", "out/klipper.dict",
+             "-l", os.path.join(str(folder), "klippy.log")],
+            cwd=os.path.join(cache, "klipper"), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        end = time.time() + timeout
+        while not os.path.exists(self.tty):
+            if time.time() > end or self.proc.poll() is not None:
+                self.close()
+                raise RuntimeError("klippy did not open its terminal")
+            time.sleep(0.05)
+        self.fd = None
+        if not attach:  # (for another reader of the terminal: OctoPrint)
+            return
+        self.fd = os.open(self.tty, os.O_RDWR | os.O_NOCTTY)
+        self.pending = b""
+        while "Klipper state: Ready" not in " ".join(self.ask("M115", timeout)):
+            if time.time() > end:
+                self.close()
+                raise RuntimeError("klippy did not become ready")
+
+    def ask(self, line, timeout=10.0):
+        """klippy's answer lines (str) to one G-code `line`, its "ok" line last."""
+        import select
+        import time
+
+        os.write(self.fd, (line + "\n").encode())
+        out, end = [], time.time() + timeout
+        while time.time() < end:
+            while b"\n" in self.pending:
+                one, self.pending = self.pending.split(b"\n", 1)
+                out.append(one.decode("utf-8", "replace"))
+                if out[-1].startswith("ok"):
+                    return out
+            if select.select([self.fd], [], [], 0.2)[0]:
+                self.pending += os.read(self.fd, 4096)
+        raise RuntimeError("klippy did not answer %r: %r" % (line, out))
+
+    def close(self):
+        if getattr(self, "fd", None) is not None:
+            os.close(self.fd)
+            self.fd = None
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -3,6 +3,7 @@ of firmware answers, what a weighing gives, where a jog may go, and the calibrat
 dips replayed by the Marlin simulator and, in the Klipper flavor, by the real Klipper host."""
 
 import math
+import re
 
 import pytest
 
@@ -89,6 +90,33 @@ def test_each_mismatch_says_what_to_change_and_where():
     wrong = {f.what: f for f in cal.firmware_findings(klip, Settings(), profile_extruders=2)}
     assert not wrong["firmware"].ok and "Klipper" in wrong["firmware"].change
     assert cal.read_firmware(["<b>junk</b>", "ok"]).flavor == ""
+
+
+def test_klippers_own_limits_are_read_from_the_real_klippy_and_offered(klippy, tmp_path):
+    """On Klipper the firmware check asks SET_VELOCITY_LIMIT (it has no M503): the real klippy's
+    answer over its terminal gives printer.cfg's toolhead limits, offered to Save where they differ;
+    Z's and the extruders', which Klipper tells no G-code, are named for the user to type."""
+    text = open(klippy.CONFIG, encoding="utf-8").read()
+    config = tmp_path / "printer.cfg"
+    config.write_text(re.sub(r"(?m)^max_velocity: .*$", "max_velocity: 250",
+                             re.sub(r"(?m)^max_accel: .*$", "max_accel: 1800", text)), encoding="utf-8")
+    with klippy.Host(tmp_path, str(config)) as host:
+        lines = [line for command in cal.ASK["klipper"] for line in host.ask(command)]
+    fw = cal.read_firmware(lines)
+    assert fw.flavor == "klipper", lines
+    assert cal.firmware_limits(fw) == {"firmware.max_speed_xy": 250.0, "firmware.acceleration": 1800.0}
+    s = Settings({"firmware.flavor": "klipper"})
+    assert cal.limits_to_save(fw, s) == {"firmware.max_speed_xy": 250.0, "firmware.acceleration": 1800.0}
+    found = {f.what: f for f in cal.firmware_findings(fw, s, profile_extruders=2)}
+    assert found["firmware"].ok and not found["limits"].ok and found["limits"].change.startswith("settings:")
+    assert "250 mm/s, 1800 mm/s²" in found["limits"].text and "max_z_velocity" in found["limits"].text
+    saved = Settings({"firmware.flavor": "klipper", "firmware.max_speed_xy": 250.0, "firmware.acceleration": 1800.0})
+    assert cal.limits_to_save(fw, saved) == {}
+    assert {f.what: f for f in cal.firmware_findings(fw, saved, profile_extruders=2)}["limits"].ok
+    # a Klipper that did not answer: said, nothing offered
+    mute = cal.read_firmware(["FIRMWARE_NAME:Klipper FIRMWARE_VERSION:v0.12.0", "ok"])
+    assert cal.limits_to_save(mute, s) == {}
+    assert not {f.what: f for f in cal.firmware_findings(mute, s, profile_extruders=2)}["limits"].ok
 
 
 def test_weighing_gives_the_steps_and_refuses_impossible_readings():

@@ -539,6 +539,45 @@ def test_the_calibration_steps_move_the_printer_and_save_only_when_asked(ready):
     assert settings()["injector"]["tip_drop"] == 3.0
 
 
+def test_the_firmware_check_reads_a_real_klipper_hosts_limits(ready, klippy, tmp_path):
+    """OctoPrint connected to the real Klipper host (klippy answering over its terminal, as on a
+    printer): with the Klipper flavor the firmware check asks SET_VELOCITY_LIMIT, and printer.cfg's
+    toolhead limits (300 mm/s, 3000 mm/s²) are offered to Save; the printer's lines come back as
+    it wrote them (no quotes around them)."""
+    settings = lambda: ready.get("/api/settings").json()  # noqa: E731
+    ports = settings()["serial"]["additionalPorts"]
+    with klippy.Host(tmp_path, attach=False) as host:
+        try:
+            assert ready.post("/api/settings", json={"serial": {"additionalPorts": ports + [host.tty]}, "plugins": {
+                "magnetophoretic": {"firmware": {"flavor": "klipper"}}}}).status_code == 200
+            assert ready.post("/api/connection", json={"command": "disconnect"}).status_code == 204
+            ready.wait(lambda: ready.get("/api/connection").json()["current"]["state"] == "Closed", 30)
+            r = ready.post("/api/connection", json={"command": "connect", "port": host.tty, "baudrate": 250000,
+                                                    "printerProfile": "_default", "autoconnect": False})
+            assert r.status_code == 204, r.text
+            ready.wait(lambda: ready.get("/api/connection").json()["current"]["state"] == "Operational", 60)
+            assert _calibrate(ready, action="firmware").status_code == 200
+            ready.wait(lambda: ready.get("/plugin/magnetophoretic/calibration").json()["firmware"]["state"] == "done",
+                       30)
+            state = ready.get("/plugin/magnetophoretic/calibration").json()
+            found = {f["what"]: f for f in state["firmware"]["findings"]}
+            assert found["firmware"]["ok"] and "Klipper" in found["firmware"]["text"], found
+            assert "// max_velocity: 300.000000" in state["firmware"]["lines"], state["firmware"]["lines"]
+            assert "M503" not in " ".join(state["firmware"]["lines"])  # not asked: Klipper has none
+            offered = {row["key"]: row["new"] for row in state["proposal"] or []}
+            assert offered == {"firmware.max_speed_xy": 300.0, "firmware.acceleration": 3000.0}
+            assert not found["limits"]["ok"] and "max_z_velocity" in found["limits"]["text"]
+            assert _calibrate(ready, action="finish").status_code == 200
+            assert ready.get("/plugin/magnetophoretic/calibration").json()["proposal"] is None
+        finally:
+            ready.post("/api/connection", json={"command": "disconnect"})
+            ready.wait(lambda: ready.get("/api/connection").json()["current"]["state"] in ("Closed", "Offline"), 30)
+            ready.post("/api/settings", json={"serial": {"additionalPorts": ports}, "plugins": {
+                "magnetophoretic": {"firmware": {"flavor": "marlin"}}}})
+            ready.connect()
+    assert ready.get("/api/plugin/magnetophoretic").json()["firmware"] == "marlin"
+
+
 def test_calibration_waits_for_a_print_and_prints_its_target(ready):
     """The target is printed as a file of its own (not processed); while it prints, every step that
     moves the head is refused with the reason, and the state says why."""

@@ -35,6 +35,11 @@ _M92 = re.compile(r"\bM92\b(.*)", re.I)
 _LIMIT = re.compile(r"\b(M20[134])\b(.*)", re.I)
 _WORD = re.compile(r"\b([A-Z])(-?\d+(?:\.\d*)?)", re.I)
 _COLD = re.compile(r"cold extrudes are (enabled|disabled)", re.I)
+# Klipper's answer to SET_VELOCITY_LIMIT without parameters (over serial each line after "// ")
+_KLIPPER_LIMIT = re.compile(r"\b(max_velocity|max_accel):\s*(\d+(?:\.\d*)?)")
+#: What the firmware check sends: Marlin answers M115, M503 and M302; Klipper M115 and
+#: SET_VELOCITY_LIMIT (its other limits are only in printer.cfg).
+ASK = {"marlin": ("M115", "M503", "M302"), "klipper": ("M115", "SET_VELOCITY_LIMIT")}
 
 
 class CalibrationError(ValueError):
@@ -50,14 +55,15 @@ class Firmware:
     steps: dict = field(default_factory=dict)  # {tool: E steps per unit}; tool None: the shared E
     cold_extrusion: str = ""         # "enabled", "disabled" or "" (not asked or no answer)
     # M503's motion limits: {"M203": {axis: mm/s}, "M201": {axis: mm/s²}, "M204": {P/R/T: mm/s²}}
-    # (the shared E's; a per-tool `M203 T1 E…` line is passed over)
+    # (the shared E's; a per-tool `M203 T1 E…` line is passed over); Klipper's SET_VELOCITY_LIMIT:
+    # {"klipper": {"max_velocity": mm/s, "max_accel": mm/s²}}
     limits: dict = field(default_factory=dict)
 
 
 def read_firmware(lines):
     """`Firmware` from the printer's answer lines (str) to M115, M503 and M302: Marlin's `M92`
     lines with or without `echo:`, extra axes (I J K U V W) and per-tool `M92 T1 E…` lines;
-    Klipper's M115. Lines that say nothing of these are passed over."""
+    Klipper's M115 and SET_VELOCITY_LIMIT. Lines that say nothing of these are passed over."""
     fw = Firmware()
     for raw in lines:
         line = str(raw).strip()
@@ -84,6 +90,9 @@ def read_firmware(lines):
         cold = _COLD.search(line)
         if cold:
             fw.cold_extrusion = cold.group(1).lower()
+        m = _KLIPPER_LIMIT.search(line)
+        if m:
+            fw.limits.setdefault("klipper", {})[m.group(1)] = float(m.group(2))
     return fw
 
 
@@ -93,9 +102,17 @@ LIMIT_KEYS = ("firmware.max_speed_xy", "firmware.max_speed_z", "firmware.max_spe
 
 
 def firmware_limits(fw):
-    """{setting: value} of the motion limits Marlin reported (M203, M201, M204), the ones it said."""
-    feed, accel, use = fw.limits.get("M203", {}), fw.limits.get("M201", {}), fw.limits.get("M204", {})
+    """{setting: value} of the motion limits the firmware reported, the ones it said: Marlin's
+    M203, M201 and M204; Klipper's toolhead velocity and acceleration (SET_VELOCITY_LIMIT)."""
     out = {}
+    if fw.flavor == "klipper":
+        told = fw.limits.get("klipper", {})
+        if "max_velocity" in told:
+            out["firmware.max_speed_xy"] = told["max_velocity"]
+        if "max_accel" in told:
+            out["firmware.acceleration"] = told["max_accel"]
+        return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
+    feed, accel, use = fw.limits.get("M203", {}), fw.limits.get("M201", {}), fw.limits.get("M204", {})
     if "X" in feed and "Y" in feed:
         out["firmware.max_speed_xy"] = min(feed["X"], feed["Y"])
     if "Z" in feed:
@@ -117,8 +134,8 @@ def firmware_limits(fw):
 
 
 def limits_to_save(fw, settings):
-    """{setting: value} of the motion limits Marlin reported that differ from `settings`."""
-    if fw.flavor != "marlin":
+    """{setting: value} of the motion limits the firmware reported that differ from `settings`."""
+    if fw.flavor not in ("marlin", "klipper"):
         return {}
     return {k: v for k, v in firmware_limits(fw).items() if abs(v - settings[k]) > 1e-6}
 
@@ -175,6 +192,20 @@ def firmware_findings(fw, settings, profile_extruders):
         else:
             out.append(Finding("cold", True, "Cold extrusion can be switched (M302): now %s." % fw.cold_extrusion))
     limits = firmware_limits(fw)
+    if fw.flavor == "klipper":
+        differ = limits_to_save(fw, s)
+        said = ("Its toolhead limits: %s mm/s, %s mm/s² (SET_VELOCITY_LIMIT); Z's and the extruders' are only in "
+                "printer.cfg (max_z_velocity, max_z_accel, max_extrude_only_velocity, max_extrude_only_accel): type "
+                "them under Firmware." % tuple(num(limits.get(k, s[k]), 1) for k in ("firmware.max_speed_xy",
+                                                                                   "firmware.acceleration")))
+        if not limits:
+            out.append(Finding("limits", False, "The printer did not say its velocity limits (SET_VELOCITY_LIMIT).",
+                               "settings: type printer.cfg's max_velocity and max_accel under Firmware"))
+        elif differ:
+            out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",
+                               "settings: Save the firmware's limits below"))
+        else:
+            out.append(Finding("limits", True, said))
     if fw.flavor == "marlin" and limits:
         differ = limits_to_save(fw, s)
         said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s, E alone %s mm/s²." % tuple(

@@ -14,3 +14,12 @@ def shown(text, limit=60):
     if len(text) > limit:
         return repr(text[:limit]) + "…"
     return repr(text)
+
+
+def printable(text, limit=300):
+    """`text` (str or bytes, decoded leniently) as it reads, every character that does not print
+    (control characters, a terminal's escapes) as U+FFFD, cut to `limit` characters: a line a
+    printer said, kept to be read again (repr would quote it)."""
+    if isinstance(text, bytes):
+        text = text.decode("utf-8", "replace")
+    return "".join(ch if ch.isprintable() else "\ufffd" for ch in str(text)[:limit])
