@@ -113,6 +113,12 @@ def test_klippers_own_limits_are_read_from_the_real_klippy_and_offered(klippy, t
     saved = Settings({"firmware.flavor": "klipper", "firmware.max_speed_xy": 250.0, "firmware.acceleration": 1800.0})
     assert cal.limits_to_save(fw, saved) == {}
     assert {f.what: f for f in cal.firmware_findings(fw, saved, profile_extruders=2)}["limits"].ok
+    # a Marlin printer checked with the Klipper flavor set: the flavor is what to change; what was
+    # not asked (M503's steps, M302) is not reported missing
+    marlin = cal.read_firmware(["FIRMWARE_NAME:Marlin 2.1.2 EXTRUDER_COUNT:2",
+                                'echo:Unknown command: "SET_VELOCITY_LIMIT"'])
+    told = {f.what: f for f in cal.firmware_findings(marlin, s, profile_extruders=2)}
+    assert not told["firmware"].ok and "Marlin" in told["firmware"].change and not {"steps", "cold"} & set(told)
     # a Klipper that did not answer: said, nothing offered
     mute = cal.read_firmware(["FIRMWARE_NAME:Klipper FIRMWARE_VERSION:v0.12.0", "ok"])
     assert cal.limits_to_save(mute, s) == {}

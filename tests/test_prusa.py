@@ -184,7 +184,8 @@ def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, pan
     plain = prusaslicer.slice_models([body_path(panel)], str(tmp_path / "q.gcode"), layer_height=0.1)
     plain_text = open(plain, encoding="utf-8").read()
     assert "\nM73 " not in plain_text
-    estimate = re.search(r"^; estimated printing time \(normal mode\) = (?:(\d+)h )?(?:(\d+)m )?(\d+)s", plain_text, re.M)
+    estimate = re.search(r"^; estimated printing time \(normal mode\) = (?:(\d+)h )?(?:(\d+)m )?(\d+)s", plain_text,
+                         re.M)
     estimate = sum(int(v or 0) * k for v, k in zip(estimate.groups(), (3600, 60, 1)))
     estimated = [layer.clock for layer in scan.scan_file(plain).layers]
     assert len(estimated) == len(clocks) and None not in estimated and estimated == sorted(estimated)
@@ -198,7 +199,8 @@ def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, pan
     # with M73 (a file of bytes alone shares its total out by bytes)
     got, out = process(plain, panel, tmp_path)
     begin = re.search(r"^;MAGNETOPHORETIC BEGIN layer=\S+ .* clock_s=(\d+)$", open(out, encoding="utf-8").read(), re.M)
-    assert begin is not None and float(begin.group(1)) == pytest.approx(estimated[got["blocks"][0]["layer_index"]], abs=1)
+    first = got["blocks"][0]["layer_index"]
+    assert begin is not None and float(begin.group(1)) == pytest.approx(estimated[first], abs=1)
     (tmp_path / "m73").mkdir()
     want, twin = process(src, panel, tmp_path / "m73")
     assert "clock_s=" not in open(twin, encoding="utf-8").read()  # the slicer's own clock is in the file

@@ -176,7 +176,8 @@ def firmware_findings(fw, settings, profile_extruders):
                            % (profile_extruders, tool), "settings: the printer profile's extruders → %d" % need))
     else:
         out.append(Finding("profile", True, "The printer profile has %d extruders." % profile_extruders))
-    if fw.flavor == "marlin" and s["syringe.e_steps_mode"] == "per_tool":
+    asked = ASK.get(flavor, ())  # what the check sent: no finding on what it did not ask
+    if fw.flavor == "marlin" and "M503" in asked and s["syringe.e_steps_mode"] == "per_tool":
         if tool in fw.steps:
             out.append(Finding("steps", True, "Steps are kept per tool (M92 T%d E%s)." % (tool, num(fw.steps[tool], 2))))
         elif fw.steps:
@@ -185,7 +186,7 @@ def firmware_findings(fw, settings, profile_extruders):
         else:
             out.append(Finding("steps", False, "The printer did not report its steps (M503 / M92).",
                                "printer: enable EEPROM_SETTINGS or M503"))
-    if fw.flavor == "marlin" and s["injector.cold_extrusion"] == "block":
+    if fw.flavor == "marlin" and "M302" in asked and s["injector.cold_extrusion"] == "block":
         if fw.cold_extrusion == "":
             out.append(Finding("cold", False, "The printer did not say whether it allows cold extrusion (M302).",
                                "printer: PREVENT_COLD_EXTRUSION must be built in so M302 P1 can lift it"))
