@@ -181,6 +181,7 @@ def test_a_prusaslicer_layer_without_a_clock_is_timed_by_its_moves():
     # 5 + 6 mm at 1200 mm/min, 60 mm at 3600 mm/min
     assert prusa.moves_seconds(layer) == pytest.approx(11.0 / 20.0 + 1.0)
     assert prusa.moves_seconds(layer, piece=8) == pytest.approx(11.0 / 20.0 + 1.0)  # a huge layer, in pieces
+    assert prusa.moves_seconds(layer.replace(b"G1 X3 Y70", b"G0 X3 Y70")) == pytest.approx(11.0 / 20.0 + 1.0)
     assert prusa.moves_seconds(b"\n;LAYER_CHANGE\n;Z:0.4\n") == 0.0
     assert prusa.moves_seconds(layer.replace(b"X3 Y4", b"X3.1.2 Y4")) is None
     layers = [Layer(index=i, number=i, group=0, end=0) for i in range(3)]

@@ -35,8 +35,8 @@ _HEIGHT = re.compile(rb"\n;HEIGHT:\s*(-?[\d.]+)")
 _TYPE = re.compile(rb"\n;TYPE:([^\r\n]*)")
 _CONFIG = re.compile(rb"^; ([a-z0-9_]+) = ([^\r\n]*)", re.M)
 # a layer's XY moves (X and Y, as these slicers write them, and the rest of the line, which may
-# end in a feed rate) and its feed-rate lines
-_MOVE = re.compile(rb"\nG1 (?:X(-?[\d.]+) Y(-?[\d.]+)([^\r\n]*)|F([\d.]+))")
+# end in a feed rate; G0 for travel where a fork writes it) and its feed-rate lines
+_MOVE = re.compile(rb"\nG[01] (?:X(-?[\d.]+) Y(-?[\d.]+)([^\r\n]*)|F([\d.]+))")
 _FEED = re.compile(rb" F([\d.]+)")
 _ESTIMATE = re.compile(rb"^; estimated printing time \(normal mode\) = ([^\r\n]*)", re.M)
 _UNITS = {b"d": 86400, b"h": 3600, b"m": 60, b"s": 1}
