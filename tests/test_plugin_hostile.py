@@ -493,7 +493,7 @@ def _during(server, kinds, files, key):
 def test_no_request_thread_waits_on_heavy_work(server, owned):
     """20 bundle uploads at once, 20 uploads over another user's design, 20 uploads of a design's
     G-code: OctoPrint serves requests from a few threads, and none of them waits for the work (a
-    slot is free or the answer comes at once), so the job API and a pause answer in 0.5 s, or
+    slot is free or the answer comes at once), so the job API and a pause answer in 1 s, or
     about as fast as while OctoPrint takes 20 uploads of G-code of no design (up to 1 s on a busy
     host: it reads every upload in its own loop); the foreign overwrites are refused as soon as
     the record is read, and every G-code file is processed once a slot is free."""
@@ -516,11 +516,13 @@ def test_no_request_thread_waits_on_heavy_work(server, owned):
         server.wait(lambda: os.path.isfile(server.uploads("burst-%d.mag.gcode" % i)), 240)
     print("bursts of 20, slowest answers: %s" % json.dumps(figures))
     # a request that waited for the work would take seconds (one panel processes in 2-3 s; 11-22 s
-    # were measured before): the bound is 0.5 s, or OctoPrint's own cost with room for a busy host
+    # were measured before): the bound is 1 s, or OctoPrint's own cost with room for a busy host
+    # (while the processing children and the other test worker share the two cores, a job request
+    # that waited on nothing took 0.84 s in a fresh CI run, the floor burst's slowest 0.36 s)
     floor = max(figures["gcode of no design"].values())
     for burst, slowest in figures.items():
         for what, seconds in slowest.items():
-            assert seconds <= max(0.5, 1.5 * floor + 0.25), (burst, what, seconds, floor)
+            assert seconds <= max(1.0, 1.5 * floor + 0.5), (burst, what, seconds, floor)
 
 
 def test_a_copied_processed_mark_is_not_a_processed_file(server, tmp_path):
