@@ -64,6 +64,18 @@ def _canvas_colours(page):
     }""")
 
 
+def _canvas_shows(page, enough, timeout=15.0):
+    """`_canvas_colours` once `enough(colours)` holds, or the last read after `timeout` s: the view
+    draws the answer on its next frames, later on a busy host (a fixed 300 ms wait read a frame
+    without the dark cells in one fresh CI run)."""
+    end = time.time() + timeout
+    while True:
+        colours = _canvas_colours(page)
+        if enough(colours) or time.time() > end:
+            return colours
+        page.wait_for_timeout(200)
+
+
 def _drawn(page, picture):
     """Wait until the Draw step shows its answer for `picture` (checkerboard, upload:NAME…)."""
     try:
@@ -232,8 +244,7 @@ def test_bunny_from_upload_to_a_print(page, server, curaengine):
     # too few cells for the picture: said before anything is drawn
     reach = counts["dark"] + counts["light"]
     assert page.is_visible("#mag-draw-too-few") == (reach < 49), (reach, page.inner_text("#mag-draw-too-few"))
-    page.wait_for_timeout(300)
-    colours = _canvas_colours(page)
+    colours = _canvas_shows(page, lambda c: c["amber"] > 0.01 * c["total"])
     assert colours["amber"] > 0.01 * colours["total"], colours
     page.locator("#mag-editor-view").screenshot(path=os.path.join(ARTIFACTS, "editor-draw-bunny.png"))
     assert not page.errors, page.errors
@@ -456,8 +467,7 @@ def test_a_picture_drawn_on_the_panel(page, server, tmp_path):
         page.inner_text("#mag-draw-error")
     assert [page.inner_text("#mag-draw-count-" + s) for s in ("dark", "light", "unreachable_dark", "unreachable")] \
         == ["25", "24", "0", "0"]
-    page.wait_for_timeout(300)
-    colours = _canvas_colours(page)
+    colours = _canvas_shows(page, lambda c: c["dark"] > 0.005 * c["total"])
     assert colours["dark"] > 0.005 * colours["total"] and colours["red"] == 0, colours
     page.locator("#mag-editor-view").screenshot(path=os.path.join(ARTIFACTS, "editor-draw-view.png"))
     # the picture beside the cells it becomes: the checkerboard over the cells' box, and the cells
