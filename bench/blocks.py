@@ -72,11 +72,9 @@ def plastic_seconds(gcode):
     found = re.findall(r"^;TIME_ELAPSED:([0-9.]+)", tail, re.M)
     if found:
         return float(found[-1])
-    found = re.search(r"^; estimated printing time \(normal mode\) = (.+)$", tail, re.M)
-    if found:
-        units = {"d": 86400, "h": 3600, "m": 60, "s": 1}
-        return float(sum(int(n) * units[u] for n, u in re.findall(r"(\d+)([dhms])", found.group(1))))
-    return None
+    from octoprint_magnetophoretic.engine.prusa import print_estimate
+
+    return print_estimate(tail.encode("utf-8"))
 
 
 def measure(gcode, design, settings):

@@ -17,13 +17,14 @@ import os
 import re
 from dataclasses import dataclass, field
 
+from .prusa import duration_seconds
+
 MARK = rb";MAGNETOPHORETIC "
 #: What one pass looks for: our marks, Cura's layer and time marks, PrusaSlicer's layer marks,
 #: M73 progress lines and the estimate comment at its end.
 _LINE = re.compile(rb"^(?:;MAGNETOPHORETIC [^\r\n]*|;TIME_ELAPSED:[^\r\n]*|;TIME:[^\r\n]*|;LAYER:-?\d+|;LAYER_CHANGE"
                    rb"|;Z:[^\r\n]*|M73 [^\r\n]*|; estimated printing time \(normal mode\)[^\r\n]*)", re.M)
 _WORDS = re.compile(rb"(\w+)=(\S+)")
-_DURATION = re.compile(rb"(\d+)\s*([dhms])")
 CHUNK = 1 << 20  # one regex call per MB: the serial thread is never held long (the GIL)
 #: A file with more marks than this is not followed (a hostile or broken file; the print goes on).
 MAX_MARKS = 2_000_000
@@ -121,12 +122,6 @@ def _float(words, key, default=None):
     return _number(words.get(key), default)
 
 
-def _duration(text):
-    """Seconds of PrusaSlicer's '1d 2h 3m 4s'."""
-    scale = {b"d": 86400, b"h": 3600, b"m": 60, b"s": 1}
-    return sum(int(n) * scale[u] for n, u in _DURATION.findall(text)) or None
-
-
 def _lines(path):
     """(offset, line) of every line `_LINE` matches, the file read in chunks cut at line ends."""
     with open(path, "rb") as f:
@@ -172,8 +167,8 @@ def index_file(path):
                 block = Block(number=len(blocks) + 1, layer=int(_float(w, "layer", 0)), begin=at,
                               liquid_ul=_float(w, "liquid_ul", 0.0))
                 blocks.append(block)
-                clock = _float(w, "clock_s")
-                if clock is not None and math.isfinite(clock) and clock >= 0:
+                clock = _float(w, "clock_s")  # (a finite number or None)
+                if clock is not None and clock >= 0:
                     block_clocks.append((at, clock))
                 last_cell = None
             elif block is None:
@@ -225,7 +220,7 @@ def index_file(path):
             if p:
                 m73.append((at, float(p.group(1))))
         elif line.startswith(b"; estimated printing time"):
-            total = _duration(line) or total
+            total = duration_seconds(line) or total
     if not blocks:
         raise ProgressError("the file has no injection blocks")
     if any(b.end == 0 for b in blocks):

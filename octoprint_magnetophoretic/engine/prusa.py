@@ -39,6 +39,7 @@ _CONFIG = re.compile(rb"^; ([a-z0-9_]+) = ([^\r\n]*)", re.M)
 _MOVE = re.compile(rb"\nG[01] (?:X(-?[\d.]+) Y(-?[\d.]+)([^\r\n]*)|F([\d.]+))")
 _FEED = re.compile(rb" F([\d.]+)")
 _ESTIMATE = re.compile(rb"^; estimated printing time \(normal mode\) = ([^\r\n]*)", re.M)
+_DURATION = re.compile(rb"(\d+)\s*([dhms])")
 _UNITS = {b"d": 86400, b"h": 3600, b"m": 60, b"s": 1}
 _OBJECT = re.compile(r"; printing object (.*?)(?: id:(\d+))?(?: copy (\d+))?\s*$")
 # their kinds of extrusion in the engine's words; the rest keep their own
@@ -95,15 +96,17 @@ def _clock(data):
     return -60.0 * int(found.group(1)) if found else None
 
 
-def _estimate(tail):
+def duration_seconds(text):
+    """Seconds (float) of a duration as these slicers write it ("1d 2h 3m 4s", bytes), None for
+    none or zero."""
+    return float(sum(int(n) * _UNITS[u] for n, u in _DURATION.findall(text))) or None
+
+
+def print_estimate(tail):
     """PrusaSlicer's estimate of the whole print ("; estimated printing time (normal mode) =
     1d 2h 3m 4s" after the end G-code), s, or None."""
     found = _ESTIMATE.search(tail)
-    if not found:
-        return None
-    parts = re.findall(rb"(\d+)\s*([dhms])", found.group(1))
-    total = sum(int(n) * _UNITS[u] for n, u in parts)
-    return float(total) if parts and total > 0 else None
+    return duration_seconds(found.group(1)) if found else None
 
 
 def moves_seconds(data, piece=1 << 22):
@@ -217,7 +220,7 @@ class Scanner(SectionScanner):
         return cut + 1
 
     def _settings(self, tail):
-        self.estimate = _estimate(tail)
+        self.estimate = print_estimate(tail)
         return {k.decode(): v.decode("utf-8", "replace").strip() for k, v in _CONFIG.findall(tail)}
 
     def result(self, size):
