@@ -193,29 +193,24 @@ def firmware_findings(fw, settings, profile_extruders):
         else:
             out.append(Finding("cold", True, "Cold extrusion can be switched (M302): now %s." % fw.cold_extrusion))
     limits = firmware_limits(fw)
-    if fw.flavor == "klipper":
-        differ = limits_to_save(fw, s)
+    said = None  # what the firmware told of its limits
+    if fw.flavor == "klipper" and not limits:
+        out.append(Finding("limits", False, "The printer did not say its velocity limits (SET_VELOCITY_LIMIT).",
+                           "settings: type printer.cfg's max_velocity and max_accel under Firmware"))
+    elif fw.flavor == "klipper":
         said = ("Its toolhead limits: %s mm/s, %s mm/s² (SET_VELOCITY_LIMIT); Z's and the extruders' are only in "
                 "printer.cfg (max_z_velocity, max_z_accel, max_extrude_only_velocity, max_extrude_only_accel): type "
                 "them under Firmware." % tuple(num(limits.get(k, s[k]), 1) for k in ("firmware.max_speed_xy",
                                                                                    "firmware.acceleration")))
-        if not limits:
-            out.append(Finding("limits", False, "The printer did not say its velocity limits (SET_VELOCITY_LIMIT).",
-                               "settings: type printer.cfg's max_velocity and max_accel under Firmware"))
-        elif differ:
-            out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",
-                               "settings: Save the firmware's limits below"))
-        else:
-            out.append(Finding("limits", True, said))
-    if fw.flavor == "marlin" and limits:
-        differ = limits_to_save(fw, s)
+    elif fw.flavor == "marlin" and limits:
         said = "Its limits: X/Y %s mm/s, Z %s mm/s, E %s/s; travel acceleration %s, Z %s, E alone %s mm/s²." % tuple(
             num(limits.get(k, s[k]), 1) for k in LIMIT_KEYS)
-        if differ:
-            out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",
-                               "settings: Save the firmware's limits below"))
-        else:
-            out.append(Finding("limits", True, said + " The settings count the blocks' time with them."))
+    if said and limits_to_save(fw, s):
+        out.append(Finding("limits", False, said + " The settings count the blocks' time with other limits.",
+                           "settings: Save the firmware's limits below"))
+    elif said:
+        out.append(Finding("limits", True, said + " The settings count the blocks' time with them."))
+    if fw.flavor == "marlin" and limits:
         z_max = limits.get("firmware.max_speed_z", s["firmware.max_speed_z"])
         if s["injector.z_speed"] > z_max + 1e-6:
             out.append(Finding("z_speed", True, "Blocks ask for Z at %s mm/s; the firmware moves Z at %s mm/s at most."
