@@ -184,6 +184,9 @@ def test_a_prusaslicer_layer_without_a_clock_is_timed_by_its_moves():
     assert prusa.moves_seconds(layer.replace(b"G1 X3 Y70", b"G0 X3 Y70")) == pytest.approx(11.0 / 20.0 + 1.0)
     assert prusa.moves_seconds(b"\n;LAYER_CHANGE\n;Z:0.4\n") == 0.0
     assert prusa.moves_seconds(layer.replace(b"X3 Y4", b"X3.1.2 Y4")) is None
+    # the estimate it shares out: PrusaSlicer's words; absurd digit runs are no duration, not an error
+    assert prusa.duration_seconds(b"1d 2h 3m 4s") == 93784.0 and prusa.duration_seconds(b"0s") is None
+    assert prusa.duration_seconds(b"9" * 500 + b"d") is None and prusa.duration_seconds(b"9" * 5000 + b"d") is None
     layers = [Layer(index=i, number=i, group=0, end=0) for i in range(3)]
     for layer_, took in zip(layers, (10.0, None, 30.0)):
         layer_.moves_s = took

@@ -39,7 +39,9 @@ _CONFIG = re.compile(rb"^; ([a-z0-9_]+) = ([^\r\n]*)", re.M)
 _MOVE = re.compile(rb"\nG[01] (?:X(-?[\d.]+) Y(-?[\d.]+)([^\r\n]*)|F([\d.]+))")
 _FEED = re.compile(rb" F([\d.]+)")
 _ESTIMATE = re.compile(rb"^; estimated printing time \(normal mode\) = ([^\r\n]*)", re.M)
-_DURATION = re.compile(rb"(\d+)\s*([dhms])")
+# (a run of more digits than any print's duration is no number: a hostile file's 5 000 digits
+# would not even convert)
+_DURATION = re.compile(rb"(?<!\d)(\d{1,9})\s*([dhms])")
 _UNITS = {b"d": 86400, b"h": 3600, b"m": 60, b"s": 1}
 _OBJECT = re.compile(r"; printing object (.*?)(?: id:(\d+))?(?: copy (\d+))?\s*$")
 # their kinds of extrusion in the engine's words; the rest keep their own
@@ -98,7 +100,7 @@ def _clock(data):
 
 def duration_seconds(text):
     """Seconds (float) of a duration as these slicers write it ("1d 2h 3m 4s", bytes), None for
-    none or zero."""
+    none or zero; a part of ten digits or more is left out."""
     return float(sum(int(n) * _UNITS[u] for n, u in _DURATION.findall(text))) or None
 
 
