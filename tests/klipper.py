@@ -116,7 +116,6 @@ class Host:
     Without `attach`, the terminal (`tty`) is left for another program to talk over."""
 
     def __init__(self, folder, config=CONFIG, timeout=60.0, attach=True):
-        import glob
         import hashlib
         import time
 
@@ -124,7 +123,7 @@ class Host:
         with open(os.path.join(os.path.dirname(CHECK), "klipper-src.tar.gz"), "rb") as handle:
             stamp = hashlib.sha1(handle.read()).hexdigest()[:12]
         cache = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "klippy-check", stamp)
-        if not glob.glob(os.path.join(cache, "klipper", "out", "klipper.dict")):
+        if not os.path.isfile(os.path.join(cache, "klipper", "out", "klipper.dict")):
             raise RuntimeError("klippy-check has not built Klipper in %s" % cache)
         self.tty = os.path.join(str(folder), "printer-tty")
         self.proc = subprocess.Popen(
@@ -143,10 +142,13 @@ class Host:
             return
         self.fd = os.open(self.tty, os.O_RDWR | os.O_NOCTTY)
         self.pending = b""
-        while "Klipper state: Ready" not in " ".join(self.ask("M115", timeout)):
-            if time.time() > end:
-                self.close()
-                raise RuntimeError("klippy did not become ready")
+        try:
+            while "Klipper state: Ready" not in " ".join(self.ask("M115", timeout)):
+                if time.time() > end:
+                    raise RuntimeError("klippy did not become ready")
+        except RuntimeError:
+            self.close()  # (no klippy left running behind a failed start)
+            raise
 
     def ask(self, line, timeout=10.0):
         """klippy's answer lines (str) to one G-code `line`, its "ok" line last."""
