@@ -21,9 +21,12 @@ setup(
     package_data={"octoprint_magnetophoretic": ["templates/*", "static/**/*", "translations/**/*"]},
     zip_safe=False,
     # closest points on a mesh in C (about 3x the numpy search's speed); optional: where it does
-    # not build (no compiler), geometry.sdf falls back to numpy
+    # not build (no compiler), geometry.sdf falls back to numpy; and the time of G-code's moves at
+    # their feeds (about 10x the regular expressions' speed), where engine.prusa falls back the same way
     ext_modules=[Extension("geometry._bvh", ["geometry/_bvh.c"], optional=True, extra_compile_args=["-O3"],
-                           libraries=[] if os.name == "nt" else ["m"])],
+                           libraries=[] if os.name == "nt" else ["m"]),
+                 Extension("octoprint_magnetophoretic.engine._moves", ["octoprint_magnetophoretic/engine/_moves.c"],
+                           optional=True, extra_compile_args=["-O3"], libraries=[] if os.name == "nt" else ["m"])],
     # lower bounds: the versions .ci/oldest.txt pins, tested by .ci/run on Python 3.9; upper
     # bounds: below the next major nobody has tested (a fresh install takes the newest allowed,
     # which .ci/run tests too)

@@ -3,6 +3,7 @@ the clearance field, the planner's order and syringe accounting, and the block w
 block hands back the exact state the slicer's next line assumes)."""
 
 import math
+import os
 import re
 
 import pytest
@@ -172,18 +173,42 @@ def test_a_tray_that_would_overflow_is_refused():
         _check_tray(early, dump, (0.0, 0.0, 0.0), s)          # 80 µl
 
 
-def test_a_prusaslicer_layer_without_a_clock_is_timed_by_its_moves():
+@pytest.fixture(params=["compiled", "regex"])
+def moves_reader(request, monkeypatch):
+    """Each test with the C reader of the moves (engine._moves) and with its fallback."""
+    if request.param == "compiled":
+        if prusa._moves is None:
+            if os.environ.get("CI"):
+                pytest.fail("octoprint_magnetophoretic.engine._moves was not built (setup.py compiles it)")
+            pytest.skip("octoprint_magnetophoretic.engine._moves is not built")
+    else:
+        monkeypatch.setattr(prusa, "_moves", None)
+    return request.param
+
+
+def test_a_layers_moves_are_timed_at_their_feed_rates(moves_reader):
     """PrusaSlicer without M73: a layer's moves timed at their feed rates (the bare feed lines and
     a travel's own), what PrusaSlicer's estimate of the print is shared out by; numbers that do
     not read give no time, and then the layers no clock, rather than an error or a wrong wait."""
     layer = (b"\n;LAYER_CHANGE\n;Z:0.4\nG1 Z.4 F720\nG1 X0 Y0 F6000\nG1 F1200\nG1 X3 Y4 E.2\n"
-             b"G1 X3 Y10 E.4 ; wall\nG1 E-.8 F2100\nG1 X3 Y70 F3600\n")
-    # 5 + 6 mm at 1200 mm/min, 60 mm at 3600 mm/min
-    assert prusa.moves_seconds(layer) == pytest.approx(11.0 / 20.0 + 1.0)
-    assert prusa.moves_seconds(layer, piece=8) == pytest.approx(11.0 / 20.0 + 1.0)  # a huge layer, in pieces
-    assert prusa.moves_seconds(layer.replace(b"G1 X3 Y70", b"G0 X3 Y70")) == pytest.approx(11.0 / 20.0 + 1.0)
+             b"G1 X3 Y10 E.4 ; wall F9\nG1 E-.8 F2100\nG1 X3 Y70 F3600\n")
+    # 5 + 6 mm at 1200 mm/min, 60 mm at 3600 mm/min (a feed in a comment is none, an E-only one
+    # no XY move's)
+    took = 11.0 / 20.0 + 1.0
+    assert prusa.moves_seconds(layer) == pytest.approx(took)
+    assert prusa.moves_seconds(layer, piece=8) == pytest.approx(took)  # a huge layer, in pieces
+    assert prusa.moves_seconds(layer.replace(b"G1 X3 Y70", b"G0 X3 Y70")) == pytest.approx(took)
+    assert prusa.moves_seconds(layer.replace(b"\n", b"\r\n")) == pytest.approx(took)
+    back = (5.0 + 72 ** 0.5) / 20.0 + 3636 ** 0.5 / 60.0  # via X-3 Y10
+    assert prusa.moves_seconds(layer.replace(b"X3 Y10", b"X-3 Y10")) == pytest.approx(back)
+    assert prusa.moves_seconds(layer.replace(b"X3 Y70 F3600", b"X3 Y70 F0")) == pytest.approx(11.0 / 20.0)
     assert prusa.moves_seconds(b"\n;LAYER_CHANGE\n;Z:0.4\n") == 0.0
-    assert prusa.moves_seconds(layer.replace(b"X3 Y4", b"X3.1.2 Y4")) is None
+    for broken in (b"X3.1.2 Y4", b"X. Y4", b"X3 Y4 F1.2.3", b"X3 Y4 F."):
+        assert prusa.moves_seconds(layer.replace(b"X3 Y4", broken)) is None, broken
+    assert prusa.moves_seconds(layer.replace(b"G1 F1200", b"G1 F.")) is None
+
+
+def test_the_slicers_estimate_is_shared_out_by_the_moves():
     # the estimate it shares out: PrusaSlicer's words; absurd digit runs are no duration, not an error
     assert prusa.duration_seconds(b"1d 2h 3m 4s") == 93784.0 and prusa.duration_seconds(b"0s") is None
     assert prusa.duration_seconds(b"9" * 500 + b"d") is None and prusa.duration_seconds(b"9" * 5000 + b"d") is None

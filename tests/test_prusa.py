@@ -9,7 +9,7 @@ import trimesh
 
 from verify import body_path, process
 from geometry.bundle import load_design
-from octoprint_magnetophoretic.engine import inject_file, progress, scan, sections
+from octoprint_magnetophoretic.engine import inject_file, progress, prusa, scan, sections
 from octoprint_magnetophoretic.engine.registration import RegistrationError
 from octoprint_magnetophoretic.engine.settings import Settings
 
@@ -190,6 +190,12 @@ def test_each_layer_carries_the_slicers_print_clock(prusaslicer, curaengine, pan
     estimated = [layer.clock for layer in scan.scan_file(plain).layers]
     assert len(estimated) == len(clocks) and None not in estimated and estimated == sorted(estimated)
     assert estimated[-1] == pytest.approx(estimate)
+    if prusa._moves is not None:  # the C reader of the moves and its fallback read the file alike
+        layers = plain_text.encode().split(b"\n;LAYER_CHANGE")[1:]
+        compiled = [prusa.moves_seconds(b"\n;LAYER_CHANGE" + layer) for layer in layers]
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(prusa, "_moves", None)
+            assert [prusa.moves_seconds(b"\n;LAYER_CHANGE" + layer) for layer in layers] == pytest.approx(compiled)
     # the wait from each layer to every later one, against the M73 clock (whole minutes)
     for i in range(0, len(clocks), 5):
         for j in range(i + 5, len(clocks), 5):

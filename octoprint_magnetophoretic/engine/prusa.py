@@ -22,6 +22,11 @@ from .layers import GcodeError, Layer
 from .sections import _EXTRUDE, SUPPORT_TYPES, SectionScanner
 from .text import shown
 
+try:
+    from . import _moves  # the moves' time in C, compiled by setup.py where a compiler is at hand (optional)
+except ImportError:
+    _moves = None
+
 #: Where each section after the start G-code begins.
 SECTION = b"\n;LAYER_CHANGE"
 #: The object name of extrusions in a file without object labels.
@@ -115,8 +120,11 @@ def moves_seconds(data, piece=1 << 22):
     """The time (s) the XY moves of the layer section `data` take at their feed rates, the
     printer's accelerations left out (the slicer's estimate of the whole print scales it), or None
     for numbers that do not read. The move into the layer (from where the last one ended) and
-    moves before its first feed rate are left out. Read `piece` bytes at a time (cut at a line's
-    start), so a huge layer costs no more memory than a small one."""
+    moves before its first feed rate are left out. In C (`_moves`) where it was built; otherwise
+    read `piece` bytes at a time (cut at a line's start), so a huge layer costs no more memory
+    than a small one."""
+    if _moves is not None:
+        return _moves.seconds(data)
     took = 0.0
     last = np.full(3, np.nan)  # x, y, feed where the piece before ended
     start = 0
