@@ -1,66 +1,121 @@
-"""Closed surfaces where a sampled field crosses a level: marching tetrahedra in bulk (numpy).
+"""Closed surfaces where a sampled field crosses a level: marching cubes in bulk (numpy).
 
-The field is sampled on a body-centred cubic lattice (the sampling manifold3d's own level set
-uses): corner nodes A at lo + i h and centre nodes B at lo + (j - 1/2) h. Its tetrahedra each
-join one A-A edge to the B-B edge across it; every tetrahedron is cut by one triangle or a quad,
-with one vertex per cut lattice edge, so neighbouring tetrahedra share their vertices and the
-result is a closed 2-manifold (the lattice's border counts as outside). manifold3d's level set
-asks a Python callback for each node instead (about a million calls per offset of a 60 mm model),
-which cost more than the rest of the shell.
+The field is sampled on a cubic lattice, nodes at lo + i h. Each cube is cut by polygons with one
+vertex per cut lattice edge, so neighbouring cubes share their vertices. A cube face whose
+diagonal corners are inside and its other two outside (the ambiguous case) is cut the same way
+from both cubes that share it, each inside corner cut off on its own, so the polygons close up
+across every face; and each polygon is fanned into triangles from a vertex whose chords cross the
+cube's inside, never along a face (where a neighbour's triangle could use the same pair of
+vertices). The result is a closed, consistently wound 2-manifold (the lattice's border counts as
+outside).
+
+Marching tetrahedra on a body-centred lattice (manifold3d's own level set) cut each cube into
+twelve tetrahedra, about three times the triangles, two thirds of which a simplification then
+took out again (on the bunny's offsets that was most of the shell's time); manifold3d's level set
+also asks a Python callback for every node.
 """
 
 import numpy as np
 
-# a tetrahedron's nodes: 0, 1 the A-A edge; 2, 3 the B-B edge. Its edges, by local number:
-EDGES = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
-# B-node offsets (in B indices, along the two axes across the A-A edge) of the four tetrahedra
-# around an A-A edge, in turn
-AROUND = ((0, 0), (1, 0), (1, 1), (0, 1))
+#: A cube's corners: bit k of the corner's number is its offset along axis k.
+CORNERS = np.array([[c & 1, c >> 1 & 1, c >> 2 & 1] for c in range(8)])
+#: A cube's twelve edges, as (corner, corner) whose numbers differ in one bit.
+EDGES = tuple((a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1)
+_EDGE_NO = {e: k for k, e in enumerate(EDGES)}
+
+
+def _edge(a, b):
+    return _EDGE_NO[(min(a, b), max(a, b))]
+
+
+def _faces():
+    """The cube's six faces, each its four corners counter-clockwise seen from outside."""
+    faces = []
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        for side in (0, 1):
+            ring = []
+            for du, dv in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                corner = np.zeros(3, dtype=int)
+                corner[axis], corner[u], corner[v] = side, du, dv
+                ring.append(int(corner @ (1, 2, 4)))
+            # (u, v) turns about +axis when u comes before v (cyclically): outward on side 1
+            if ((v - u) % 3 == 1) != (side == 1):
+                ring = ring[::-1]
+            faces.append(ring)
+    return faces
+
+
+FACES = _faces()
+_FACE_EDGES = [{_edge(ring[i], ring[(i + 1) % 4]) for i in range(4)} for ring in FACES]
+
+
+def _on_one_face(a, b):
+    return any(a in edges and b in edges for edges in _FACE_EDGES)
+
+
+def _loops(code):
+    """The closed loops (lists of local edge numbers) that cut a cube whose corners inside are the
+    set bits of `code`: on each face, a segment from the edge where the boundary (walked counter-
+    clockwise from outside) leaves a run of inside corners to the edge where it entered that run."""
+    inside = [code >> c & 1 for c in range(8)]
+    after = {}
+    for ring in FACES:
+        for i in range(4):
+            a, b = ring[i], ring[(i + 1) % 4]
+            if inside[a] and not inside[b]:
+                j = i
+                while inside[ring[(j - 1) % 4]]:
+                    j -= 1
+                after[_edge(a, b)] = _edge(ring[(j - 1) % 4], ring[j % 4])
+    loops, seen = [], set()
+    for start in after:
+        if start in seen:
+            continue
+        loop = [start]
+        seen.add(start)
+        while after[loop[-1]] != start:
+            loop.append(after[loop[-1]])
+            seen.add(loop[-1])
+        loops.append(loop)
+    return loops
 
 
 def _table():
-    """For each of the 16 inside/outside codes of a tetrahedron (bit n set: node n inside), its
-    triangles as local edge numbers, wound so the normal points outward (from inside nodes to
-    outside ones) on a positively oriented tetrahedron."""
-    ref = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)  # det > 0
-    edge_no = {e: k for k, e in enumerate(EDGES)}
-
-    def edge(u, v):
-        return edge_no[(min(u, v), max(u, v))]
-
-    mids = np.array([ref[list(e)].mean(axis=0) for e in EDGES])
+    """(256, k, 3) local edge numbers of each inside/outside code's triangles (-1: none), wound
+    so their normals point outward (from inside corners to outside ones)."""
     table = []
-    for code in range(16):
-        inside = [n for n in range(4) if code >> n & 1]
-        outside = [n for n in range(4) if not code >> n & 1]
-        if len(inside) in (1, 3):
-            lone, others = (inside[0], outside) if len(inside) == 1 else (outside[0], inside)
-            tris = [[edge(lone, o) for o in others]]
-        elif len(inside) == 2:
-            (a, b), (c, d) = inside, outside
-            ac, ad, bd, bc = edge(a, c), edge(a, d), edge(b, d), edge(b, c)
-            tris = [[ac, ad, bd], [ac, bd, bc]]
-        else:
-            tris = []
-        if tris:
-            p = mids[tris[0]]
-            normal = np.cross(p[1] - p[0], p[2] - p[0])
-            if np.dot(normal, ref[outside[0]] - ref[inside[0]]) < 0:
-                tris = [t[::-1] for t in tris]
+    for code in range(256):
+        tris = []
+        for loop in _loops(code):
+            for r in range(len(loop)):
+                turned = loop[r:] + loop[:r]
+                if not any(_on_one_face(turned[0], turned[k]) for k in range(2, len(turned) - 1)):
+                    break
+            else:  # (every loop of the 256 codes has such a vertex)
+                raise AssertionError("no fan for code %d" % code)
+            tris += [(turned[0], turned[k], turned[k + 1]) for k in range(1, len(turned) - 1)]
         table.append(tris)
-    return table
+    # the winding of all by one case: corner 0 alone inside, its triangle must face away from it
+    mids = np.array([CORNERS[list(EDGES[e])].mean(axis=0) for e in table[1][0]])
+    if np.dot(np.cross(mids[1] - mids[0], mids[2] - mids[0]), mids.mean(axis=0) - CORNERS[0]) < 0:
+        table = [[t[::-1] for t in tris] for tris in table]
+    out = np.full((256, max(len(t) for t in table), 3), -1, dtype=np.int64)
+    for code, tris in enumerate(table):
+        if tris:
+            out[code, :len(tris)] = tris
+    return out
 
 
 TABLE = _table()
 
 
-def level_set(a_values, b_values, lo, h, level):
+def level_set(values, lo, h, level):
     """The closed surface where a field sampled on the lattice equals `level`.
 
     Parameters
     ----------
-    a_values : (nx + 1, ny + 1, nz + 1) float, the field at the corner nodes lo + i h
-    b_values : (nx + 2, ny + 2, nz + 2) float, the field at the centre nodes lo + (j - 1/2) h
+    values : (nx, ny, nz) float, the field at the nodes lo + i h
     lo : (3,) float, mm
     h : float, lattice spacing, mm
     level : float; the inside is where the field exceeds it
@@ -70,23 +125,46 @@ def level_set(a_values, b_values, lo, h, level):
     vertices : (k, 3) float64, mm, each on a cut lattice edge (interpolated linearly)
     faces : (m, 3) int64, wound counter-clockwise seen from outside
     """
-    a_values = np.asarray(a_values)
-    b_values = np.asarray(b_values)
+    values = np.asarray(values)
     lo = np.asarray(lo, dtype=np.float64)
-    grid = _Numbering(np.array(a_values.shape), np.array(b_values.shape))
-    inside = (_inside(a_values, level), _inside(b_values, level))
-    faces, edge_ids, points = [], [], []
+    inside = _inside(values, level)
+    shape = np.array(values.shape)
+    # one vertex per cut lattice edge, numbered per axis
+    numbers, points, count = [], [], 0
     for axis in range(3):
-        for turn in range(4):
-            _cut_tetrahedra(axis, turn, inside, (a_values, b_values), level, lo, h, grid, faces, edge_ids, points)
-    if not faces:
+        low = tuple(slice(0, -1) if k == axis else slice(None) for k in range(3))
+        high = tuple(slice(1, None) if k == axis else slice(None) for k in range(3))
+        cut = np.nonzero(inside[low] != inside[high])
+        number = np.full(inside[low].shape, -1, dtype=np.int64)
+        number[cut] = count + np.arange(len(cut[0]))
+        count += len(cut[0])
+        fa = values[low][cut].astype(np.float64) - level
+        fb = values[high][cut].astype(np.float64) - level
+        at = np.column_stack(cut).astype(np.float64)
+        # clamped off the nodes: a node exactly at the level would put two vertices on it (and
+        # a node of the border, outside whatever its value, can hold the same value as its
+        # neighbour: halfway)
+        step = np.divide(fa, fa - fb, out=np.full(len(fa), 0.5), where=fa != fb)
+        at[:, axis] += np.clip(step, 0.01, 0.99)
+        numbers.append(number)
+        points.append(lo + at * h)
+    code = np.zeros(tuple(shape - 1), dtype=np.uint8)
+    for c, (dx, dy, dz) in enumerate(CORNERS):
+        code |= inside[dx:shape[0] - 1 + dx, dy:shape[1] - 1 + dy, dz:shape[2] - 1 + dz].astype(np.uint8) << c
+    cut = (code != 0) & (code != 255)
+    cubes = np.argwhere(cut)
+    if not len(cubes):
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    # one vertex per cut lattice edge (shared by every tetrahedron around that edge)
-    edge_ids = np.concatenate(edge_ids)
-    unique_ids, first = np.unique(edge_ids, return_index=True)
-    vertices = np.concatenate(points)[first]
-    faces = np.searchsorted(unique_ids, np.concatenate(faces))
-    return vertices, faces
+    # each cut cube's twelve edges' vertex numbers
+    local = np.empty((len(cubes), 12), dtype=np.int64)
+    for k, (a, b) in enumerate(EDGES):
+        axis = int(np.argmax(CORNERS[b] - CORNERS[a]))
+        at = cubes + CORNERS[a]
+        local[:, k] = numbers[axis][at[:, 0], at[:, 1], at[:, 2]]
+    tris = TABLE[code[cut]]
+    cube, slot = np.nonzero(tris[:, :, 0] >= 0)
+    faces = np.take_along_axis(local[cube], tris[cube, slot], axis=1)
+    return np.concatenate(points), faces
 
 
 def _inside(values, level):
@@ -99,87 +177,3 @@ def _inside(values, level):
             index[k] = end
             flags[tuple(index)] = False
     return flags
-
-
-class _Numbering:
-    """Global numbers of lattice edges: A-A by (A node, axis), B-B by (B node, axis), A-B by (A node,
-    which of its 8 B neighbours); `na`, `nb` are the node counts per axis ((3,) each)."""
-
-    def __init__(self, na, nb):
-        self.na = na
-        self.base_bb = 3 * int(na.prod())
-        self.base_ab = self.base_bb + 3 * int(nb.prod())
-        self.a_stride = np.array([na[1] * na[2], na[2], 1])
-        self.b_stride = np.array([nb[1] * nb[2], nb[2], 1])
-
-    def edge(self, n0, n1):
-        return _edge_id(n0, n1, self.a_stride, self.b_stride, self.base_bb, self.base_ab)
-
-
-def _cut_tetrahedra(axis, turn, inside, values, level, lo, h, grid, faces, edge_ids, points):
-    """The triangles of the tetrahedra around the A-A edges along `axis` whose two B nodes are the
-    `turn`-th pair around it: appended to `faces` (by edge number), with each cut edge's number
-    and point to `edge_ids` and `points`."""
-    a_in, b_in = inside
-    across = [k for k in range(3) if k != axis]
-    span = grid.na.copy()
-    span[axis] -= 1  # A-A edges start at these A nodes
-    e = np.zeros(3, dtype=int)
-    e[axis] = 1
-
-    def window(flags, off):
-        return flags[tuple(slice(off[k], off[k] + span[k]) for k in range(3))]
-
-    o2, o3 = e.copy(), e.copy()  # B index along the edge: its midpoint's, p + 1
-    o2[across] = AROUND[turn]
-    o3[across] = AROUND[(turn + 1) % 4]
-    code = (window(a_in, np.zeros(3, dtype=int)).astype(np.uint8) | window(a_in, e).astype(np.uint8) << 1
-            | window(b_in, o2).astype(np.uint8) << 2 | window(b_in, o3).astype(np.uint8) << 3)
-    cut = (code != 0) & (code != 15)
-    p = np.argwhere(cut)
-    if not len(p):
-        return
-    code = code[cut]
-    nodes = [(0, p), (0, p + e), (1, p + o2), (1, p + o3)]  # (0 = A / 1 = B, indices)
-    # each node's position and field, once for the six edges
-    pos = [_position(kind, idx, lo, h) for kind, idx in nodes]
-    field = [_value(node, *values) - level for node in nodes]
-    # the lattice is translation invariant: one orientation for all tetrahedra of this turn
-    positive = np.linalg.det(np.array([pos[n][0] - pos[0][0] for n in (1, 2, 3)])) > 0
-    tet_ids = np.empty((len(p), 6), dtype=np.int64)
-    for k, (u, v) in enumerate(EDGES):
-        tet_ids[:, k] = grid.edge(nodes[u], nodes[v])
-        fu, fv = field[u], field[v]
-        crossed = (fu > 0) != (fv > 0)
-        pu, pv = pos[u][crossed], pos[v][crossed]
-        # clamped off the nodes: a node exactly at the level would put two vertices on it
-        s = np.clip(fu[crossed] / (fu[crossed] - fv[crossed]), 0.01, 0.99)[:, None]
-        edge_ids.append(tet_ids[crossed, k])
-        points.append(pu + (pv - pu) * s)
-    for c in np.unique(code):
-        rows = code == c
-        for tri in TABLE[c]:
-            faces.append(tet_ids[rows][:, tri if positive else tri[::-1]])
-
-
-def _position(kind, index, lo, h):
-    return lo + (np.asarray(index, dtype=np.float64) - 0.5 * kind) * h
-
-
-def _value(node, a_values, b_values):
-    kind, idx = node
-    grid = a_values if kind == 0 else b_values
-    return grid[idx[:, 0], idx[:, 1], idx[:, 2]].astype(np.float64)
-
-
-def _edge_id(nu, nv, a_stride, b_stride, base_bb, base_ab):
-    (ku, iu), (kv, iv) = nu, nv
-    if ku == kv:  # along an axis
-        axis = int(np.argmax(np.abs(iv[0] - iu[0])))
-        low = np.minimum(iu, iv)
-        if ku == 0:
-            return (low @ a_stride) * 3 + axis
-        return base_bb + (low @ b_stride) * 3 + axis
-    (ia, ib) = (iu, iv) if ku == 0 else (iv, iu)
-    d = ib - ia  # each 0 or 1: B node j lies at A node j - 1/2
-    return base_ab + (ia @ a_stride) * 8 + d[:, 0] + 2 * d[:, 1] + 4 * d[:, 2]

@@ -9,6 +9,7 @@ normals self-intersects.
 """
 
 import gc
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,17 +17,19 @@ from scipy import ndimage
 
 from .levelset import level_set
 from .meshes import _require_manifold, face_parts, to_manifold, to_trimesh
-from .sdf import SignedDistance
+from .sdf import THREADS, SignedDistance
 from .winding import grid_winding
 
 
 #: Faces of each offset measured for the deviation and screen figures: as many drawn at random
 #: as bent most.
 MEASURED = 10000
-#: Tolerance of the offsets' simplification, in grid spacings.
-SIMPLIFY = 0.02
+#: The lattice's spacing, in `grid`s: a cubic lattice 0.8 grid apart has about the nodes of a
+#: body-centred one `grid` apart (what the offsets were sampled on before), and follows as fine
+#: a detail.
+SPACING = 0.8
 #: Largest sag (mm) of an offset's edge across a crease before it is split.
-CREASE_SAG = 0.03
+CREASE_SAG = 0.025
 #: Shift of the lattice from the model's box, in spacings (see make_shell).
 LATTICE_SHIFT = 0.3183
 
@@ -43,20 +46,15 @@ class Shell:
 
 
 class _Grid:
-    """Signed distance on a body-centred cubic lattice over a box: corner nodes lo + i h
-    (i = 0..counts) and centre nodes lo + (j - 1/2) h (j = 0..counts + 1)."""
+    """Signed distance on a cubic lattice over a box: nodes lo + i h (i = 0..counts)."""
 
     def __init__(self, sd, lo, counts, h, band, inner_band=None):
         self.lo = np.asarray(lo, dtype=np.float64)
         self.h = float(h)
         self.counts = np.asarray(counts)
-        self.values = []
-        self.overlap = 0  # lattice nodes inside more than one part of a self-overlapping model
-        for kind in (0, 1):
-            axes = [self.lo[k] + (np.arange(n + 1 + kind) - 0.5 * kind) * self.h for k, n in enumerate(self.counts)]
-            values, overlap = banded_distance(sd, axes, band, inner_band)
-            self.values.append(values)
-            self.overlap += overlap
+        axes = [self.lo[k] + np.arange(n + 1) * self.h for k, n in enumerate(self.counts)]
+        # (overlap: lattice nodes inside more than one part of a self-overlapping model)
+        self.values, self.overlap = banded_distance(sd, axes, band, inner_band)
 
     def level_set(self, level, box=None):
         """(vertices (k, 3), faces (m, 3)) of the closed surface where the distance is `level`
@@ -65,10 +63,8 @@ class _Grid:
         if box is not None:
             lo_i = np.clip(np.floor((np.asarray(box[0]) - self.lo) / self.h).astype(int) - 2, 0, self.counts)
             hi_i = np.clip(np.ceil((np.asarray(box[1]) - self.lo) / self.h).astype(int) + 2, 0, self.counts)
-        a, b = self.values
-        a = a[tuple(slice(l, u + 1) for l, u in zip(lo_i, hi_i))]
-        b = b[tuple(slice(l, u + 2) for l, u in zip(lo_i, hi_i))]
-        return level_set(a, b, self.lo + lo_i * self.h, self.h, level)
+        values = self.values[tuple(slice(l, u + 1) for l, u in zip(lo_i, hi_i))]
+        return level_set(values, self.lo + lo_i * self.h, self.h, level)
 
 
 def banded_distance(sd, axes, band, inner_band=None):
@@ -187,8 +183,8 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     screen : float
       Screen thickness H_os, mm, on both sides of the cells.
     grid : float
-      Spacing of the signed-distance grid, mm: the offsets' resolution (how fine a detail they
-      follow); time and triangle count grow as it shrinks.
+      The offsets' resolution, mm (how fine a detail they follow; the signed-distance lattice is
+      `SPACING` grid apart); time and triangle count grow as it shrinks.
     surface : sdf.SignedDistance of `mesh`, if the caller has one (it is built otherwise).
     cells : ((k, 3) points, radius) in mm, where the cells' outer ends will be, if known: M' only
       bounds cells (it is not printed elsewhere), so it is refined, and the outer screen measured,
@@ -203,22 +199,29 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     # a lattice node exactly on an offset (a flat face on the model's box, at a round offset)
     # would leave a dent that folds when the vertices go onto the offset: the lattice is shifted
     # off round multiples of the spacing
-    pad = depth + screen + (2 + LATTICE_SHIFT) * grid
+    h = SPACING * grid
+    pad = depth + screen + (2 + LATTICE_SHIFT) * h
     lo = mesh.bounds[0] - pad
-    counts = np.ceil((mesh.bounds[1] + pad - lo) / grid).astype(int)
-    g = _Grid(sd, lo, counts, grid, band=depth + screen + 2 * grid, inner_band=screen + 2 * grid)
+    counts = np.ceil((mesh.bounds[1] + pad - lo) / h).astype(int)
+    g = _Grid(sd, lo, counts, h, band=depth + screen + 2 * h, inner_band=screen + 2 * h)
     near = None
     if cells is not None:
         from scipy.spatial import cKDTree
 
         tree, radius = cKDTree(np.asarray(cells[0], dtype=np.float64).reshape(-1, 3)), float(cells[1])
         near = lambda x: np.isfinite(tree.query(x, distance_upper_bound=radius)[0])  # noqa: E731
-    # the screens thin where M' bulges out between its vertices (over concave regions) and where
-    # the inner offset bulges toward M (in concave corners); the outer screen's own surface only
-    # strays inward over convex regions, by grid^2 / 8R, so it is left as it is
-    outer, outer_at = _offset(mesh, sd, g, -depth, where=near)
-    outer_screen, screen_at = _offset(mesh, sd, g, -(depth + screen), refine=False)
-    inner, inner_at = _offset(mesh, sd, g, screen)
+    # the screens thin where a flat face strays from its offset toward the screen's other side:
+    # M' bulging out (over concave regions of the model), the outer screen's surface dipping in
+    # (over convex ones), the inner offset bulging toward M (in concave corners). Each is split
+    # where it strays more than CREASE_SAG, so the outer screen keeps screen - 2 CREASE_SAG
+    # over the cells (0.55 of 0.6 mm), the inner one screen - CREASE_SAG.
+    # on threads: the closest-point search and numpy let go of the interpreter, so one offset's
+    # projections run while another's mesh is made (on two cores the shell 0.3 s sooner)
+    with ThreadPoolExecutor(min(3, THREADS)) as pool:
+        jobs = [pool.submit(_offset, mesh, sd, g, -depth, where=near),
+                pool.submit(_offset, mesh, sd, g, -(depth + screen), where=near, stray=-1),
+                pool.submit(_offset, mesh, sd, g, screen)]
+        (outer, outer_at), (outer_screen, screen_at), (inner, inner_at) = [job.result() for job in jobs]
     _check(m3, "outer offset", outer)
     # measured before the wall is made, so the two are not held at once (memory)
     dev = _deviation(sd, depth, screen, (outer, outer_at), (outer_screen, screen_at), inner_at, near)
@@ -233,37 +236,33 @@ def _check(m3, name, solid):
     return solid
 
 
-def _offset(mesh, sd, g, level, refine=True, where=None):
+def _offset(mesh, sd, g, level, where=None, stray=1):
     """The offset of `mesh` at `level` (mm, negative outwards) from the lattice `g` as a Manifold,
     with its measured points (see `_measured`).
 
     Each vertex is moved onto the exact offset surface (the lattice's linear interpolation is off
     by up to a third of the spacing in creases, which would thin the screens there), then the
     solid is cleaned of voids and crumbs (where parts of a model overlap, the inner offset also
-    keeps its distance to the buried faces). `where`: a mask of points, the only ones refined.
+    keeps its distance to the buried faces). `where`: a mask of points, the only ones refined;
+    `stray`: which way a face may not stray (`refine_creases`).
     """
-    grid = g.h
     # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
     box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
-    try:
-        solid = to_manifold(g.level_set(level, box))
-    except ValueError as exc:
-        raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
-    # marching tetrahedra leave slivers: collapse the edges whose removal keeps the surface
-    # within a fiftieth of the spacing (about half the triangles go)
-    mesh_gl = solid.simplify(SIMPLIFY * grid).to_mesh()
-    del solid  # (three times the simplified one)
+    verts, faces = g.level_set(level, box)
+    if not len(faces):
+        raise ValueError("the offset by %.2f mm is empty" % -level)
     # an offset farther than a lattice step lies wholly on its side of the model; nearer
     # ones take each point's side from its closest face
-    side = np.sign(level) if abs(level) > grid else None
-    verts, dirs = sd.project(np.asarray(mesh_gl.vert_properties, dtype=np.float64)[:, :3], level,
-                             directions=True, side=side)
-    faces = np.asarray(mesh_gl.tri_verts, dtype=np.int64)
-    if refine:
-        verts, faces, dirs = refine_creases(verts, faces, dirs, level,
-                                            lambda x: sd.project(x, level, directions=True, side=side),
-                                            where=where)
-    return _clean(verts, faces), _measured(verts, faces, dirs)
+    side = np.sign(level) if abs(level) > g.h else None
+    verts, dirs = sd.project(verts, level, directions=True, side=side)
+    verts, faces, dirs = refine_creases(verts, faces, dirs, level,
+                                        lambda x: sd.project(x, level, directions=True, side=side),
+                                        where=where, stray=stray)
+    try:
+        solid = _clean(verts, faces)
+    except ValueError as exc:
+        raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
+    return solid, _measured(verts, faces, dirs)
 
 
 def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
@@ -292,7 +291,7 @@ def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
     return dev
 
 
-def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3, where=None):
+def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3, where=None, stray=1):
     """Split the faces of an offset surface that stray from it, with new vertices on it.
 
     Where an offset bends sharply (outward, over a concave region of the model; inward, around a
@@ -303,8 +302,9 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     over half of `tol` (mm), whichever way the edge bends (on a saddle, a face across a convex
     bend can still stray outward: the rocker arm's inner screen thinned to 0.547 mm where only
     concave bends were looked at), get their centroid projected; where it lies more than `tol`
-    outward of the offset, the face's edges are halved at their projected midpoints, up to
-    `rounds` times.
+    outward of the offset (inward, for `stray` -1: the outer screen's surface thins it by dipping
+    toward the model), the face's edges are halved at their projected midpoints, up to `rounds`
+    times.
     Neighbours split 1-to-2 or 3 so the surface stays closed.
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
@@ -322,7 +322,7 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
         if not len(maybe):
             break
         on, out = project(centroids)
-        far = np.einsum("ij,ij->i", centroids - on, out) > tol  # strays outward
+        far = stray * np.einsum("ij,ij->i", centroids - on, out) > tol  # strays the way it may not
         if not far.any():
             break
         # the edges of the straying faces are halved, in every face that has one of them

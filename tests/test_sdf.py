@@ -187,30 +187,33 @@ def test_projections_that_pass_the_medial_axis_land_on_the_offset(search):
     exact = np.abs(SignedDistance(block)(out, k=64))
     assert np.abs(exact - 2.0).max() < 1e-4
 
-def test_marching_tetrahedra_close_every_surface():
-    """Level sets of rough fields, with lattice nodes exactly on the level and solids cut by the
-    lattice's border, are closed and consistently wound (manifold3d accepts them)."""
+def test_marching_cubes_close_every_surface():
+    """Level sets of rough fields (ambiguous faces everywhere), with lattice nodes exactly on the
+    level and solids cut by the lattice's border, are closed 2-manifolds, consistently wound
+    outward (manifold3d accepts them; no edge has more than two faces)."""
     import manifold3d as m3
 
     from geometry.levelset import level_set
 
     rng = np.random.default_rng(5)
-    for trial in range(5):
-        n = rng.integers(6, 14, size=3)
-        a = np.round(rng.normal(size=tuple(n + 1)), 1)  # many nodes exactly at 0.0
-        b = np.round(rng.normal(size=tuple(n + 2)), 1)
-        verts, faces = level_set(a, b, np.zeros(3), 1.0, 0.0)
+    for trial in range(8):
+        n = rng.integers(6, 16, size=3)
+        values = np.round(rng.normal(size=tuple(n)), 1)  # many nodes exactly at 0.0
+        verts, faces = level_set(values, np.zeros(3), 1.0, 0.0)
         solid = m3.Manifold(m3.Mesh(vert_properties=verts.astype(np.float32), tri_verts=faces.astype(np.uint32)))
         assert len(faces) and solid.status() == m3.Error.NoError, trial
         assert solid.volume() > 0
+        mesh = trimesh.Trimesh(verts, faces, process=False)
+        assert mesh.is_watertight and mesh.is_winding_consistent, trial
+        edges = np.sort(mesh.edges, axis=1)
+        assert np.unique(edges, axis=0, return_counts=True)[1].max() == 2, trial
     # a ball: the volume of the extracted solid approaches the ball's
-    axes = [np.arange(-8, 9) * 1.0, np.arange(-9, 9) * 1.0 + 0.5]
-    ga = np.stack(np.meshgrid(*[axes[0]] * 3, indexing="ij"), axis=-1)
-    gb = np.stack(np.meshgrid(*[axes[1]] * 3, indexing="ij"), axis=-1)
-    verts, faces = level_set(6.0 - np.linalg.norm(ga, axis=-1), 6.0 - np.linalg.norm(gb, axis=-1),
-                             np.full(3, -8.0), 1.0, 0.0)
+    axis = np.arange(-8, 9) * 1.0
+    grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1)
+    verts, faces = level_set(6.0 - np.linalg.norm(grid, axis=-1), np.full(3, -8.0), 1.0, 0.0)
     ball = trimesh.Trimesh(verts, faces, process=False)
     assert ball.is_watertight and ball.volume == pytest.approx(4 / 3 * math.pi * 6.0 ** 3, rel=0.03)
+    assert np.abs(np.linalg.norm(verts, axis=1) - 6.0).max() < 0.1  # on the lattice's cut edges
 
 
 def test_reported_screens_are_the_thinnest_over_all_faces():
