@@ -65,8 +65,9 @@ class SignedDistance:
         self.area = np.linalg.norm(cross, axis=1)
         self.fn = cross / np.maximum(self.area, 1e-300)[:, None]
         self.spacing = spacing
-        if signs:  # (without them, only unsigned distances)
-            self._pseudonormals(tri)
+        # (without signs, only unsigned distances; with them, the pseudonormals are made on the
+        # first signed query: an erasability check's search asks none on most models)
+        self._signs, self.vn, self.en = signs, None, None
         self._bvh = _bvh.build(np.ascontiguousarray(tri)) if _bvh is not None else None
         self.tree = None
         if self._bvh is None:
@@ -98,6 +99,13 @@ class SignedDistance:
         """(s, 3) points on the surface, about one per spacing^2 and one per face, mm."""
         return self._sampled[0]
 
+    def _need_signs(self):
+        """Make the pseudonormals that signed queries need, once (before the query's threads)."""
+        if self.vn is None:
+            if not self._signs:
+                raise ValueError("this SignedDistance was made without signs")
+            self._pseudonormals(self.v[self.f])
+
     def _pseudonormals(self, tri):
         nf = len(self.f)
         # vertex pseudonormals: angle-weighted face normals
@@ -125,6 +133,7 @@ class SignedDistance:
         """(n,) signed distances of (n, 3) points, mm (positive inside)."""
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         dist = np.empty(len(points))
+        self._need_signs()
 
         def work(lo, hi, workers):
             p = points[lo:hi]
@@ -187,6 +196,7 @@ class SignedDistance:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         out = np.empty_like(points)
         dirs = np.empty_like(points)
+        self._need_signs()
 
         def work(lo, hi, workers):
             p = points[lo:hi]
