@@ -32,7 +32,7 @@ setup(
     # which .ci/run tests too)
     install_requires=[
         "trimesh>=4.0,<6",
-        "manifold3d>=3.4,<5",  # 3.4: the first that takes marching tetrahedra with nodes on the level
+        "manifold3d>=3.4,<5",  # 3.4: the oldest .ci/oldest.txt tests
         "numpy>=1.22,<3",
         "scipy>=1.8,<2",
         "shapely>=2.0,<3",
