@@ -33,6 +33,8 @@ CREASE_SAG = 0.025
 #: Shift of the lattice from the model's box, in spacings (see make_shell).
 LATTICE_SHIFT = 0.3183
 
+_TOO_THIN = "the model is too thin for its screens: nothing of it lies %.2f mm inside its surface"
+
 
 @dataclass
 class Shell:
@@ -214,7 +216,7 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     # M' bulging out (over concave regions of the model), the outer screen's surface dipping in
     # (over convex ones), the inner offset bulging toward M (in concave corners). Each is split
     # where it strays more than CREASE_SAG, so the outer screen keeps screen - 2 CREASE_SAG
-    # over the cells (0.55 of 0.6 mm), the inner one screen - CREASE_SAG.
+    # over the cells (0.55 of 0.6 mm), the inner one screen - CREASE_SAG, where the splits reach.
     # on threads: the closest-point search and numpy let go of the interpreter, so one offset's
     # projections run while another's mesh is made (on two cores the shell 0.3 s sooner)
     with ThreadPoolExecutor(min(3, THREADS)) as pool:
@@ -250,7 +252,7 @@ def _offset(mesh, sd, g, level, where=None, stray=1):
     box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
     verts, faces = g.level_set(level, box)
     if not len(faces):
-        raise ValueError("the offset by %.2f mm is empty" % -level)
+        raise ValueError(_TOO_THIN % level if level > 0 else "the offset by %.2f mm is empty" % -level)
     # an offset farther than a lattice step lies wholly on its side of the model; nearer
     # ones take each point's side from its closest face
     side = np.sign(level) if abs(level) > g.h else None
@@ -275,8 +277,7 @@ def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
     """
     (outer, outer_at), (outer_screen, screen_at) = outer, outer_screen
     if not len(inner_at[0]):
-        raise ValueError("the model is too thin for its screens: nothing of it lies %.2f mm inside its surface"
-                         % screen)
+        raise ValueError(_TOO_THIN % screen)
     inner_d = sd.unsigned(inner_at[0])
     wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
     dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),

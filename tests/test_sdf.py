@@ -260,3 +260,13 @@ def test_an_offset_keeps_its_solid_parts_and_drops_voids_and_crumbs():
     assert len(solid.decompose()) == 2  # the big sphere (solid, no void) and the second one
     # a clean surface comes through whole
     assert _clean(big.vertices, big.faces).volume() == pytest.approx(big.volume, rel=1e-6)
+
+
+def test_a_model_too_thin_for_its_screens_is_told_so():
+    """A plate thinner than twice the screen has no inner offset: the design says the model is too
+    thin for its screens (not that some offset came out empty)."""
+    from geometry.shell import make_shell
+
+    plate = trimesh.creation.box(extents=(30.0, 30.0, 1.0))
+    with pytest.raises(ValueError, match="too thin for its screens: nothing of it lies 0.60 mm inside"):
+        make_shell(plate, depth=2.0, screen=0.6, grid=1.0)
