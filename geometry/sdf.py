@@ -9,6 +9,7 @@ inside.
 """
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from functools import cached_property
 
@@ -68,6 +69,7 @@ class SignedDistance:
         # (without signs, only unsigned distances; with them, the pseudonormals are made on the
         # first signed query: an erasability check's search asks none on most models)
         self._signs, self.vn, self.en = signs, None, None
+        self._signs_made = threading.Lock()  # (the shell's offsets query one search on threads)
         self._bvh = _bvh.build(np.ascontiguousarray(tri)) if _bvh is not None else None
         self.tree = None
         if self._bvh is None:
@@ -100,11 +102,13 @@ class SignedDistance:
         return self._sampled[0]
 
     def _need_signs(self):
-        """Make the pseudonormals that signed queries need, once (before the query's threads)."""
-        if self.vn is None:
-            if not self._signs:
-                raise ValueError("this SignedDistance was made without signs")
-            self._pseudonormals(self.v[self.f])
+        """Make the pseudonormals that signed queries need, once (before the query's threads; a
+        query on another thread waits until both kinds are made)."""
+        with self._signs_made:
+            if self.en is None:
+                if not self._signs:
+                    raise ValueError("this SignedDistance was made without signs")
+                self._pseudonormals(self.v[self.f])
 
     def _pseudonormals(self, tri):
         nf = len(self.f)

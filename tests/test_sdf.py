@@ -270,3 +270,36 @@ def test_a_model_too_thin_for_its_screens_is_told_so():
     plate = trimesh.creation.box(extents=(30.0, 30.0, 1.0))
     with pytest.raises(ValueError, match="too thin for its screens: nothing of it lies 0.60 mm inside"):
         make_shell(plate, depth=2.0, screen=0.6, grid=1.0)
+
+
+def test_signed_queries_on_threads_share_one_making_of_the_pseudonormals(monkeypatch):
+    """The shell's offsets query one search on three threads; its pseudonormals are made at the
+    first signed query, so a query that comes while they are half made waits for them, and every
+    thread gets what one thread alone gets."""
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    points = np.random.default_rng(3).uniform(-12.0, 12.0, size=(300, 3))
+    alone = SignedDistance(ball).project(points, -1.0)
+    made, making = SignedDistance._pseudonormals, threading.Event()
+
+    def slowly(self, tri):  # the vertex normals first, the edge normals a while later
+        made(self, tri)
+        en, self.en = self.en, None
+        making.set()
+        time.sleep(0.3)
+        self.en = en
+
+    monkeypatch.setattr(SignedDistance, "_pseudonormals", slowly)
+    shared = SignedDistance(ball)
+
+    def after_the_start():
+        making.wait(5.0)
+        return shared.project(points, -1.0)
+
+    with ThreadPoolExecutor(3) as pool:
+        jobs = [pool.submit(shared.project, points, -1.0)] + [pool.submit(after_the_start) for _ in range(2)]
+        for job in jobs:
+            assert np.allclose(job.result(), alone)
