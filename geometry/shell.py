@@ -33,8 +33,6 @@ CREASE_SAG = 0.025
 #: Shift of the lattice from the model's box, in spacings (see make_shell).
 LATTICE_SHIFT = 0.3183
 
-_TOO_THIN = "the model is too thin for its screens: nothing of it lies %.2f mm inside its surface"
-
 
 @dataclass
 class Shell:
@@ -252,14 +250,19 @@ def _offset(mesh, sd, g, level, where=None, stray=1):
     box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
     verts, faces = g.level_set(level, box)
     if not len(faces):
-        raise ValueError(_TOO_THIN % level if level > 0 else "the offset by %.2f mm is empty" % -level)
+        if level > 0:
+            raise ValueError("the model is too thin for its screens: nothing of it lies %.2f mm inside its "
+                             "surface" % level)
+        raise ValueError("the offset by %.2f mm is empty" % -level)
     # an offset farther than a lattice step lies wholly on its side of the model; nearer
     # ones take each point's side from its closest face
     side = np.sign(level) if abs(level) > g.h else None
-    verts, dirs = sd.project(verts, level, directions=True, side=side)
-    verts, faces, dirs = refine_creases(verts, faces, dirs, level,
-                                        lambda x: sd.project(x, level, directions=True, side=side),
-                                        where=where, stray=stray)
+
+    def project(points):
+        return sd.project(points, level, directions=True, side=side)
+
+    verts, dirs = project(verts)
+    verts, faces, dirs = refine_creases(verts, faces, dirs, level, project, where=where, stray=stray)
     try:
         solid = _clean(verts, faces)
     except ValueError as exc:
@@ -276,8 +279,6 @@ def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
     offsets' sides are known anyway). `outer` and `outer_screen` are (Manifold, measured points).
     """
     (outer, outer_at), (outer_screen, screen_at) = outer, outer_screen
-    if not len(inner_at[0]):
-        raise ValueError(_TOO_THIN % screen)
     inner_d = sd.unsigned(inner_at[0])
     wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
     dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),

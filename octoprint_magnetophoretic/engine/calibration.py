@@ -111,24 +111,24 @@ def firmware_limits(fw):
             out["firmware.max_speed_xy"] = told["max_velocity"]
         if "max_accel" in told:
             out["firmware.acceleration"] = told["max_accel"]
-        return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
-    feed, accel, use = fw.limits.get("M203", {}), fw.limits.get("M201", {}), fw.limits.get("M204", {})
-    if "X" in feed and "Y" in feed:
-        out["firmware.max_speed_xy"] = min(feed["X"], feed["Y"])
-    if "Z" in feed:
-        out["firmware.max_speed_z"] = feed["Z"]
-    if "E" in feed:
-        out["firmware.max_speed_e"] = feed["E"]
-    travel = use.get("T", use.get("P", use.get("S")))  # Marlin 1.x's M204 S: one for all moves
-    xy = [accel[a] for a in ("X", "Y") if a in accel]
-    if travel is not None or xy:
-        out["firmware.acceleration"] = min(([travel] if travel is not None else []) + xy)
-    if "Z" in accel:
-        out["firmware.z_acceleration"] = accel["Z"]
-    # a move of the extruder alone (the injector's): the retract acceleration, within E's maximum
-    e_only = [v for v in (use.get("R"), accel.get("E")) if v is not None]
-    if e_only:
-        out["firmware.e_acceleration"] = min(e_only)
+    else:
+        feed, accel, use = fw.limits.get("M203", {}), fw.limits.get("M201", {}), fw.limits.get("M204", {})
+        if "X" in feed and "Y" in feed:
+            out["firmware.max_speed_xy"] = min(feed["X"], feed["Y"])
+        if "Z" in feed:
+            out["firmware.max_speed_z"] = feed["Z"]
+        if "E" in feed:
+            out["firmware.max_speed_e"] = feed["E"]
+        travel = use.get("T", use.get("P", use.get("S")))  # Marlin 1.x's M204 S: one for all moves
+        xy = [accel[a] for a in ("X", "Y") if a in accel]
+        if travel is not None or xy:
+            out["firmware.acceleration"] = min(([travel] if travel is not None else []) + xy)
+        if "Z" in accel:
+            out["firmware.z_acceleration"] = accel["Z"]
+        # a move of the extruder alone (the injector's): the retract acceleration, within E's maximum
+        e_only = [v for v in (use.get("R"), accel.get("E")) if v is not None]
+        if e_only:
+            out["firmware.e_acceleration"] = min(e_only)
     # nothing the settings would refuse: a zero or absurd answer is left out
     return {k: v for k, v in out.items() if math.isfinite(v) and v > 0}
 
