@@ -7,9 +7,14 @@
  * both cores.
  *
  *   build(tris)                                  -> tree   tris: float64 (m, 3, 3), C order
- *   closest(tree, points, q, face, region, dist) -> None   points (n, 3) float64; out: q (n, 3)
+ *   closest(tree, points, q, face, region, dist[, hints])  points (n, 3) float64; out: q (n, 3)
  *                                                           float64, face (n,) int64, region
- *                                                           (n,) int8, dist (n,) float64
+ *                                                           (n,) int8, dist (n,) float64;
+ *                                                           hints (n,) int64: a face near each
+ *                                                           point, tried first (-1: none)
+ *   to_faces(tree, points, faces, dist)          -> None   the distance of each point to the
+ *                                                           nearest of its own candidate faces
+ *                                                           (n, c) int64 (-1: none), into dist
  * Region codes as sdf.closest_on_triangles: 0 face; 1, 2, 3 edges AB, BC, CA; 4, 5, 6 corners.
  */
 #define PY_SSIZE_T_CLEAN
@@ -39,6 +44,7 @@ typedef struct {
                        * holding it, a unit normal (or 0) and how far its corners stray from the
                        * plane through the centroid along that normal */
     int32_t *order;   /* the input triangle of each slot */
+    int32_t *slot;    /* the slot of each input triangle (order's inverse) */
     Node *nodes;
     int64_t nnodes;
 } Tree;
@@ -49,6 +55,7 @@ static void tree_free(PyObject *capsule) {
     free(t->tri);
     free(t->ball);
     free(t->order);
+    free(t->slot);
     free(t->nodes);
     free(t);
 }
@@ -302,13 +309,14 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
         t->tri = malloc((m ? m : 1) * 9 * sizeof(double));
         t->ball = malloc((m ? m : 1) * BALL * sizeof(double));
         t->order = malloc((m ? m : 1) * sizeof(int32_t));
+        t->slot = malloc((m ? m : 1) * sizeof(int32_t));
         t->nodes = malloc((m ? m : 1) * sizeof(Node));  /* fewer inner nodes than triangles */
     }
-    if (!t || !cent || !input || !t->tri || !t->ball || !t->order || !t->nodes) {
+    if (!t || !cent || !input || !t->tri || !t->ball || !t->order || !t->slot || !t->nodes) {
         PyBuffer_Release(&tris);
         free(cent);
         free(input);
-        if (t) { free(t->tri); free(t->ball); free(t->order); free(t->nodes); free(t); }
+        if (t) { free(t->tri); free(t->ball); free(t->order); free(t->slot); free(t->nodes); free(t); }
         return PyErr_NoMemory();
     }
     memcpy(input, tris.buf, m * 9 * sizeof(double));
@@ -323,6 +331,7 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
     /* the triangles in leaf order: a leaf's are read from one run of memory */
     for (int64_t s = 0; s < m; s++) {
         double *tr = t->tri + 9 * s, *b = t->ball + BALL * s;
+        t->slot[t->order[s]] = (int32_t)s;
         memcpy(tr, input + 9 * (int64_t)t->order[s], 9 * sizeof(double));
         b[3] = 0.0;
         for (int a = 0; a < 3; a++) b[a] = (tr[a] + tr[3 + a] + tr[6 + a]) / 3.0;
@@ -355,22 +364,23 @@ static PyObject *py_build(PyObject *self, PyObject *args) {
     free(cent);
     free(input);
     PyObject *capsule = PyCapsule_New(t, "geometry._bvh.Tree", tree_free);
-    if (!capsule) { free(t->tri); free(t->ball); free(t->order); free(t->nodes); free(t); }
+    if (!capsule) { free(t->tri); free(t->ball); free(t->order); free(t->slot); free(t->nodes); free(t); }
     return capsule;
 }
 
 static PyObject *py_closest(PyObject *self, PyObject *args) {
     PyObject *capsule;
-    Py_buffer pts, q, face, region, dist;
-    if (!PyArg_ParseTuple(args, "Oy*w*w*w*w*", &capsule, &pts, &q, &face, &region, &dist)) return NULL;
+    Py_buffer pts, q, face, region, dist, hints = {0};
+    if (!PyArg_ParseTuple(args, "Oy*w*w*w*w*|y*", &capsule, &pts, &q, &face, &region, &dist, &hints)) return NULL;
     PyObject *result = NULL;
     Tree *t = (Tree *)PyCapsule_GetPointer(capsule, "geometry._bvh.Tree");
     if (!t) goto done;
     Py_ssize_t n = pts.len / (3 * sizeof(double));
     if (pts.len != n * 3 * (Py_ssize_t)sizeof(double) || q.len != pts.len || face.len != n * (Py_ssize_t)sizeof(int64_t)
-        || region.len != n || dist.len != n * (Py_ssize_t)sizeof(double)) {
+        || region.len != n || dist.len != n * (Py_ssize_t)sizeof(double)
+        || (hints.buf && hints.len != n * (Py_ssize_t)sizeof(int64_t))) {
         PyErr_SetString(PyExc_ValueError, "closest: points (n, 3) float64; q (n, 3) float64, face (n,) int64, "
-                                          "region (n,) int8, dist (n,) float64");
+                                          "region (n,) int8, dist (n,) float64, hints (n,) int64");
         goto done;
     }
     const double *p = pts.buf;
@@ -379,7 +389,11 @@ static PyObject *py_closest(PyObject *self, PyObject *args) {
     int8_t *r = region.buf;
     Py_BEGIN_ALLOW_THREADS
     int64_t hint = -1;
+    const int64_t *given = hints.buf;
     for (Py_ssize_t i = 0; i < n; i++) {
+        /* the caller's hint for this point (its face found before it moved), else the previous
+         * point's: the nearer the first bound, the fewer boxes the search opens */
+        if (given && given[i] >= 0 && given[i] < t->ntri) hint = t->slot[given[i]];
         query(t, p + 3 * i, hint, qo + 3 * i, f + i, r + i, d + i);
         hint = f[i];
         if (f[i] >= 0) f[i] = t->order[f[i]];  /* the caller's triangle number */
@@ -393,13 +407,57 @@ done:
     PyBuffer_Release(&face);
     PyBuffer_Release(&region);
     PyBuffer_Release(&dist);
+    if (hints.buf) PyBuffer_Release(&hints);
+    return result;
+}
+
+static PyObject *py_to_faces(PyObject *self, PyObject *args) {
+    PyObject *capsule;
+    Py_buffer pts, faces, dist;
+    if (!PyArg_ParseTuple(args, "Oy*y*w*", &capsule, &pts, &faces, &dist)) return NULL;
+    PyObject *result = NULL;
+    Tree *t = (Tree *)PyCapsule_GetPointer(capsule, "geometry._bvh.Tree");
+    if (!t) goto done;
+    Py_ssize_t n = pts.len / (3 * sizeof(double));
+    Py_ssize_t c = n ? faces.len / (n * (Py_ssize_t)sizeof(int64_t)) : 0;
+    if (pts.len != n * 3 * (Py_ssize_t)sizeof(double) || dist.len != n * (Py_ssize_t)sizeof(double)
+        || faces.len != n * c * (Py_ssize_t)sizeof(int64_t)) {
+        PyErr_SetString(PyExc_ValueError, "to_faces: points (n, 3) float64, faces (n, c) int64, dist (n,) float64");
+        goto done;
+    }
+    const double *p = pts.buf;
+    const int64_t *f = faces.buf;
+    double *d = dist.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double best = INFINITY, q[3];
+        for (Py_ssize_t k = 0; k < c; k++) {
+            int64_t face = f[i * c + k];
+            if (face < 0 || face >= t->ntri) continue;  /* no candidate (or not one of this tree's) */
+            closest_on_triangle(p + 3 * i, t->tri + 9 * (int64_t)t->slot[face], q);
+            double e0 = p[3 * i] - q[0], e1 = p[3 * i + 1] - q[1], e2 = p[3 * i + 2] - q[2];
+            double d2 = e0 * e0 + e1 * e1 + e2 * e2;
+            if (d2 < best) best = d2;
+        }
+        d[i] = sqrt(best);
+    }
+    Py_END_ALLOW_THREADS
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&pts);
+    PyBuffer_Release(&faces);
+    PyBuffer_Release(&dist);
     return result;
 }
 
 static PyMethodDef methods[] = {
     {"build", py_build, METH_VARARGS, "build(tris: float64 (m, 3, 3)) -> tree"},
     {"closest", py_closest, METH_VARARGS,
-     "closest(tree, points (n, 3) f8, q (n, 3) f8, face (n,) i8, region (n,) i1, dist (n,) f8): fills the outputs"},
+     "closest(tree, points (n, 3) f8, q (n, 3) f8, face (n,) i8, region (n,) i1, dist (n,) f8[, hints (n,) i8]): "
+     "fills the outputs"},
+    {"to_faces", py_to_faces, METH_VARARGS,
+     "to_faces(tree, points (n, 3) f8, faces (n, c) i8, dist (n,) f8): each point's distance to its nearest face"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_bvh", "Closest points on a triangle mesh (BVH).", -1,

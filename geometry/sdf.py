@@ -58,13 +58,6 @@ class SignedDistance:
         self.v = np.asarray(mesh.vertices, dtype=np.float64)
         self.f = np.asarray(mesh.faces, dtype=np.int64)
         tri = self.v[self.f]
-        # per face, in one row for _closest: a corner, its two edges and their dot products
-        ab, ac = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
-        dots = [np.einsum("ij,ij->i", u, w)[:, None] for u, w in ((ab, ab), (ab, ac), (ac, ac))]
-        self.packed = np.hstack([tri[:, 0], ab, ac] + dots)
-        cross = np.cross(ab, ac)
-        self.area = np.linalg.norm(cross, axis=1)
-        self.fn = cross / np.maximum(self.area, 1e-300)[:, None]
         self.spacing = spacing
         # (without signs, only unsigned distances; with them, the pseudonormals are made on the
         # first signed query: an erasability check's search asks none on most models)
@@ -74,6 +67,34 @@ class SignedDistance:
         self.tree = None
         if self._bvh is None:
             self.tree = cKDTree(self.samples, balanced_tree=False, compact_nodes=False)
+
+    @cached_property
+    def _normals(self):
+        """((m,) twice the faces' areas, (m, 3) their unit normals)."""
+        tri = self.v[self.f]
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = np.linalg.norm(cross, axis=1)
+        return area, cross / np.maximum(area, 1e-300)[:, None]
+
+    @property
+    def area(self):
+        """(m,) twice each face's area, mm^2."""
+        return self._normals[0]
+
+    @property
+    def fn(self):
+        """(m, 3) each face's unit normal (made when first asked: an unsigned search never does)."""
+        return self._normals[1]
+
+    @cached_property
+    def packed(self):
+        """(m, 12) per face, in one row for _closest: a corner, its two edges and their dot
+        products (the closest points on given faces; made when first asked: a search by `_bvh`
+        for unsigned distances never does)."""
+        tri = self.v[self.f]
+        ab, ac = tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+        dots = [np.einsum("ij,ij->i", u, w)[:, None] for u, w in ((ab, ab), (ab, ac), (ac, ac))]
+        return np.hstack([tri[:, 0], ab, ac] + dots)
 
     @cached_property
     def packed32(self):
@@ -164,6 +185,9 @@ class SignedDistance:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         faces = np.asarray(faces, dtype=np.int64).reshape(len(points), -1)
         out = np.empty(len(points))
+        if self._bvh is not None:  # (in C: ten times numpy's time, which had the interpreter all along)
+            _bvh.to_faces(self._bvh, points, np.ascontiguousarray(faces), out)
+            return out
 
         def work(lo, hi, workers):
             out[lo:hi] = self._best(points[lo:hi], faces[lo:hi])[3]
@@ -219,12 +243,15 @@ class SignedDistance:
                 out[lo + at[shift]], dirs[lo + at[shift]] = moved[shift], dirs_moved[shift]
                 todo = np.concatenate([at[shift], np.nonzero(away & ~near)[0]])
             todo = todo + lo
+            faces = found[1][todo - lo]  # (each point's face so far: where its new search starts)
             for _ in range(3):  # those that moved: search anew, until they stay
                 if not len(todo):
                     break
                 before = out[todo]
-                out[todo], dirs[todo], _ = self._project(before, level, side, *self._nearest(before, k, workers))
-                todo = todo[np.linalg.norm(out[todo] - before, axis=1) > 1e-6]
+                again = self._nearest(before, k, workers, hints=faces)
+                out[todo], dirs[todo], _ = self._project(before, level, side, *again)
+                moved = np.linalg.norm(out[todo] - before, axis=1) > 1e-6
+                todo, faces = todo[moved], again[1][moved]
             # still moving: no point of the offset is near (a part thinner than twice an inward
             # level), so the point stays where it was
             out[todo] = points[todo]
@@ -246,15 +273,19 @@ class SignedDistance:
         away = (inside != (level > 0)) | (dist < abs(level))
         return q - out_dir * level, out_dir, away
 
-    def _nearest(self, p, k, workers=-1):
+    def _nearest(self, p, k, workers=-1, hints=None):
         """(closest points (n, 3), faces (n,), regions (n,), distances (n,), candidate faces (n, k))
         of points p (n, 3): the best of the faces of the k nearest surface samples; with `_bvh`,
-        the closest of all faces (and None for the candidates)."""
+        the closest of all faces (and None for the candidates), starting from `hints` ((n,)
+        faces near the points, if known)."""
         if self._bvh is not None:
             p = np.ascontiguousarray(p, dtype=np.float64)
             q, face = np.empty_like(p), np.empty(len(p), dtype=np.int64)
             reg, d = np.empty(len(p), dtype=np.int8), np.empty(len(p))
-            _bvh.closest(self._bvh, p, q, face, reg, d)
+            if hints is None:
+                _bvh.closest(self._bvh, p, q, face, reg, d)
+            else:
+                _bvh.closest(self._bvh, p, q, face, reg, d, np.ascontiguousarray(hints, dtype=np.int64))
             return q, face, reg, d, None
         _, idx = self.tree.query(p, k=k, workers=workers)
         return self._best(p, self._sampled[1][idx.reshape(len(p), -1)])

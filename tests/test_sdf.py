@@ -78,6 +78,24 @@ def test_compiled_search_finds_the_closest_of_all_faces():
     assert got == pytest.approx(brute.min(axis=1), abs=1e-6)
 
 
+def test_distance_to_candidate_faces_is_to_the_nearest_of_them(search):
+    """`distance_to_faces` (the shell's exact distances beyond the surface's own nodes): each
+    point's distance to the nearest of its own candidate faces, not to the whole mesh."""
+    torus = trimesh.creation.torus(major_radius=10.0, minor_radius=3.0, major_sections=48, minor_sections=24)
+    sd = SignedDistance(torus, signs=False)
+    rng = np.random.default_rng(6)
+    p = rng.uniform(-16, 16, (400, 3))
+    cands = rng.integers(0, len(torus.faces), (400, 5))
+    tri = torus.vertices[torus.faces[cands.ravel()]]
+    rep = np.repeat(p, 5, axis=0)
+    brute = np.linalg.norm(rep - closest_on_triangles(rep, tri[:, 0], tri[:, 1], tri[:, 2])[0], axis=1)
+    assert sd.distance_to_faces(p, cands) == pytest.approx(brute.reshape(400, 5).min(axis=1), abs=1e-5)
+    # a candidate list that holds the closest face gives the true distance
+    _, face = sd.closest(p)
+    with_it = np.column_stack([cands[:, :2], face])
+    assert sd.distance_to_faces(p, with_it) == pytest.approx(sd.unsigned(p), abs=1e-9)
+
+
 def test_sphere_and_torus_distances_and_signs(search):
     rng = np.random.default_rng(3)
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=10.0)
