@@ -12,7 +12,7 @@ import numpy as np
 
 
 def grid_winding(vertices, faces, x, y, z):
-    """(len(x), len(y), len(z)) int winding numbers at the nodes of the grid x * y * z.
+    """(len(x), len(y), len(z)) int32 winding numbers at the nodes of the grid x * y * z.
 
     vertices (n, 3) float, mm; faces (m, 3) int, wound outward; x, y, z ascending, evenly spaced
     1-d coordinates, mm. A ray through a mesh edge or vertex could be counted twice: the columns
@@ -37,25 +37,24 @@ def grid_winding(vertices, faces, x, y, z):
     cj = j0[owner] + k % np.maximum(nj[owner], 1)
     hit, zc = _vertical_hits(tri[owner], x[ci], y[cj])
     zc = zc[hit]
-    sign = nz_sign[owner[hit]].astype(np.int64)
+    sign = nz_sign[owner[hit]]
     column = ci[hit] * len(y) + cj[hit]
-    # per column, the sum of the signs of the crossings above each node
-    order = np.lexsort((zc, column))
-    column, zc, sign = column[order], zc[order], sign[order]
-    total = np.bincount(column, weights=sign, minlength=len(x) * len(y)).astype(np.int64)
-    below = np.cumsum(sign)  # running sum over the sorted crossings, across columns
-    first = np.searchsorted(column, np.arange(len(x) * len(y)))
-    base = np.concatenate([[0], below])[first]  # running sum before each column's first crossing
-    # crossings of a column at or below each node: searchsorted within the column's run
-    cols = np.repeat(np.arange(len(x) * len(y)), len(z))
-    zz = np.tile(z, len(x) * len(y))
-    key_span = (z[-1] - z[0]) + 1.0 + (np.ptp(zc) if len(zc) else 0.0)
-    zmin = min(z[0], zc.min()) if len(zc) else z[0]
-    keys = column * key_span + (zc - zmin)
-    at = np.searchsorted(keys, cols * key_span + (zz - zmin), side="right")
-    upto = np.concatenate([[0], below])[at] - base[cols]
-    winding = (total[cols] - upto).reshape(len(x), len(y), len(z))
-    return winding, (total != 0).reshape(len(x), len(y))
+    # a crossing at height zc counts for the nodes of its column below it (z < zc): +sign on a
+    # run of nodes from the column's first, as a difference at its two ends summed up the column
+    # (no sort of the crossings, and no per-node array wider than the winding itself)
+    nz = len(z)
+    hz = z[1] - z[0] if nz > 1 else 1.0
+    below = np.clip(np.ceil((zc - z[0]) / hz), 0, nz).astype(np.int64)
+    below += (below < nz) & (z[np.minimum(below, nz - 1)] < zc)  # (rounding: z[below] must not be < zc)
+    below -= (below > 0) & (z[np.maximum(below - 1, 0)] >= zc)
+    start = column * (nz + 1)
+    runs = np.bincount(np.concatenate([start, start + below]), weights=np.concatenate([sign, -sign]),
+                       minlength=len(x) * len(y) * (nz + 1)).astype(np.int32).reshape(-1, nz + 1)
+    np.cumsum(runs, axis=1, out=runs)
+    winding = runs[:, :nz].reshape(len(x), len(y), nz)
+    # (a closed mesh's crossings cancel over each whole column; those that do not are unsure)
+    unsure = np.bincount(column, weights=sign, minlength=len(x) * len(y)) != 0
+    return winding, unsure.reshape(len(x), len(y))
 
 
 def point_winding(vertices, faces, points, chunk=2_000_000):

@@ -136,6 +136,14 @@ def test_winding_numbers_count_overlapping_parts():
     pts = np.stack(np.meshgrid(x, y, z, indexing="ij"), axis=-1).reshape(-1, 3)
     expected = (SignedDistance(a)(pts) > 0).astype(int) + (SignedDistance(b)(pts) > 0)
     assert not unsure.any() and np.array_equal(winding.ravel(), expected) and (expected == 2).sum() > 100
+    # faces exactly at node heights: a node on the top face is outside, one on the bottom inside
+    # (a crossing counts for the nodes strictly below it), in every column
+    cube = trimesh.creation.box(extents=[2.0, 2.0, 2.0])
+    x, y = np.arange(-1.75, 1.8, 0.5), np.arange(-1.65, 1.8, 0.5)  # (no ray along a face's diagonal)
+    z = np.arange(-2.0, 2.01, 0.25)
+    winding, unsure = grid_winding(cube.vertices, cube.faces, x, y, z)
+    inside = (np.abs(x)[:, None, None] < 1) & (np.abs(y)[None, :, None] < 1) & ((z >= -1) & (z < 1))[None, None, :]
+    assert not unsure.any() and np.array_equal(winding, inside.astype(int))
     some = pts[::37]
     assert np.array_equal(point_winding(both.vertices, both.faces, some), expected[::37])
 
