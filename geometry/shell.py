@@ -218,16 +218,22 @@ def make_shell(mesh, depth, screen, grid=1.0, surface=None, cells=None):
     # on threads: the closest-point search and numpy let go of the interpreter, so one offset's
     # projections run while another's mesh is made (on two cores the shell 0.3 s sooner)
     with ThreadPoolExecutor(min(3, THREADS)) as pool:
-        jobs = [pool.submit(_offset, mesh, sd, g, -depth, where=near),
-                pool.submit(_offset, mesh, sd, g, -(depth + screen), where=near, stray=-1),
+        jobs = [pool.submit(_offset, mesh, sd, g, -depth, where=near, surface=True),
+                pool.submit(_offset, mesh, sd, g, -(depth + screen), where=near, stray=-1, surface=True),
                 pool.submit(_offset, mesh, sd, g, screen)]
-        (outer, outer_at), (outer_screen, screen_at), (inner, inner_at) = [job.result() for job in jobs]
-    _check(m3, "outer offset", outer)
-    # measured before the wall is made, so the two are not held at once (memory)
-    dev = _deviation(sd, depth, screen, (outer, outer_at), (outer_screen, screen_at), inner_at, near)
-    wall = _check(m3, "wall", outer_screen - inner)
+        outer, outer_screen = jobs[0].result(), jobs[1].result()
+        # the outer screen's thinnest, measured while the inner offset is made: each surface's
+        # points against the other (over the cells only), one after the other (memory)
+        thinnest = pool.submit(lambda: [_nearest_to(pts if near is None else pts[near(pts)], to.surface)
+                                        for pts, to in ((outer_screen.points, outer), (outer.points, outer_screen))])
+        inner = jobs[2].result()
+        thinnest = thinnest.result()
+        outer.surface = outer_screen.surface = None
+    _check(m3, "outer offset", outer.solid)
+    dev = _deviation(depth, screen, outer, outer_screen, inner, thinnest)
+    wall = _check(m3, "wall", outer_screen.solid - inner.solid)
     del outer_screen, inner
-    return Shell(wall=wall, outer=outer, deviation=dev, grid=grid, overlap=g.overlap)
+    return Shell(wall=wall, outer=outer.solid, deviation=dev, grid=grid, overlap=g.overlap)
 
 
 def _check(m3, name, solid):
@@ -236,15 +242,25 @@ def _check(m3, name, solid):
     return solid
 
 
-def _offset(mesh, sd, g, level, where=None, stray=1):
-    """The offset of `mesh` at `level` (mm, negative outwards) from the lattice `g` as a Manifold,
-    with its measured points (see `_measured`).
+@dataclass
+class _Offset:
+    """An offset as `_offset` makes it: the solid, and where it was measured."""
+    solid: object           # manifold3d.Manifold
+    points: np.ndarray      # (n, 3) mm, where it is measured (see `_measured`)
+    drawn: np.ndarray       # (n,) bool: the point was drawn at random (else: where it bends most)
+    distance: np.ndarray    # (n,) mm, the points' unsigned distances to the model
+    surface: tuple          # (verts (k, 3), faces (m, 3)) of the solid's surface, where asked for
+
+
+def _offset(mesh, sd, g, level, where=None, stray=1, surface=False):
+    """The offset of `mesh` at `level` (mm, negative outwards) from the lattice `g`, as an `_Offset`.
 
     Each vertex is moved onto the exact offset surface (the lattice's linear interpolation is off
     by up to a third of the spacing in creases, which would thin the screens there), then the
     solid is cleaned of voids and crumbs (where parts of a model overlap, the inner offset also
     keeps its distance to the buried faces). `where`: a mask of points, the only ones refined;
-    `stray`: which way a face may not stray (`refine_creases`).
+    `stray`: which way a face may not stray (`refine_creases`); `surface`: keep the surface's
+    arrays (to measure against).
     """
     # an offset reaches at most |level| beyond the model's box (inward ones stay inside it)
     box = mesh.bounds + np.array([[-1.0], [1.0]]) * max(-level, 0.0)
@@ -261,39 +277,52 @@ def _offset(mesh, sd, g, level, where=None, stray=1):
     def project(points):
         return sd.project(points, level, directions=True, side=side)
 
+    def height(points):
+        # (one search a point: the projection's second, for points moved away from the surface,
+        # only places them, and the centroids tested are not placed)
+        return level - (side * sd.unsigned(points) if side is not None else sd(points))
+
     verts, dirs = project(verts)
-    verts, faces, dirs = refine_creases(verts, faces, dirs, level, project, where=where, stray=stray)
+    verts, faces, dirs = refine_creases(verts, faces, dirs, project, height, where=where, stray=stray)
+    points, drawn = _measured(verts, faces, dirs)
     try:
-        solid = _clean(verts, faces)
+        solid, kept = _clean(verts, faces)
     except ValueError as exc:
         raise ValueError("the offset by %.2f mm: %s" % (-level, exc)) from None
-    return solid, _measured(verts, faces, dirs)
+    # (measured here, on the offset's thread: the unsigned search lets go of the interpreter)
+    return _Offset(solid, points, drawn, sd.unsigned(points), kept if surface else None)
 
 
-def _deviation(sd, depth, screen, outer, outer_screen, inner_at, near):
+def _nearest_to(points, surface):
+    """The least distance (mm) of (n, 3) points to the surface (verts, faces), or None for no points."""
+    if not len(points):
+        return None
+    from types import SimpleNamespace
+
+    search = SignedDistance(SimpleNamespace(vertices=surface[0], faces=surface[1]), signs=False)
+    # (nanmin: a broken model's degenerate faces)
+    return float(np.nanmin(search.unsigned(points)))
+
+
+def _deviation(depth, screen, outer, outer_screen, inner, thinnest):
     """How far the shell's surfaces stray from their offsets and how thin its screens come out.
 
     The wall is the outer screen's surface and the inner offset's: each measured once, for its
     deviation and its screen (outer screen surface to M' over the cells, inner surface to M),
     unsigned (where parts of a model overlap, a closest face can point the wrong way, and the
-    offsets' sides are known anyway). `outer` and `outer_screen` are (Manifold, measured points).
+    offsets' sides are known anyway). `outer`, `outer_screen`, `inner` are `_Offset`s; `thinnest`
+    the outer screen's least thickness measured from each side (None: no points over the cells).
     """
-    (outer, outer_at), (outer_screen, screen_at) = outer, outer_screen
-    inner_d = sd.unsigned(inner_at[0])
-    wall_err = np.concatenate([_off(sd.unsigned(screen_at[0]), depth + screen), _off(inner_d, screen)])
-    dev = {"outer": _summary(_off(sd.unsigned(outer_at[0]), depth), outer_at[1]),
-           "wall": _summary(wall_err, np.concatenate([screen_at[1], inner_at[1]]))}
-    # the outer screen is thinnest where M' bulges out or the outer screen's surface dips in: each
-    # surface's points measured against the other (over the cells only), the thinner taken
-    # (nanmin: a broken model's degenerate faces)
-    thinnest = [np.nanmin(SignedDistance(to_trimesh(to), signs=False).unsigned(pts))
-                for pts, to in ((screen_at[0], outer), (outer_at[0], outer_screen))
-                for pts in [pts if near is None else pts[near(pts)]] if len(pts)]
-    dev["screens"] = {"outer": float(min(thinnest, default=screen)), "inner": float(np.nanmin(inner_d))}
+    wall_err = np.concatenate([_off(outer_screen.distance, depth + screen), _off(inner.distance, screen)])
+    dev = {"outer": _summary(_off(outer.distance, depth), outer.drawn),
+           "wall": _summary(wall_err, np.concatenate([outer_screen.drawn, inner.drawn]))}
+    # the outer screen is thinnest where M' bulges out or the outer screen's surface dips in
+    dev["screens"] = {"outer": float(min([t for t in thinnest if t is not None], default=screen)),
+                      "inner": float(np.nanmin(inner.distance))}
     return dev
 
 
-def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3, where=None, stray=1):
+def refine_creases(verts, faces, dirs, project, height, tol=CREASE_SAG, rounds=3, where=None, stray=1):
     """Split the faces of an offset surface that stray from it, with new vertices on it.
 
     Where an offset bends sharply (outward, over a concave region of the model; inward, around a
@@ -310,7 +339,9 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
     Neighbours split 1-to-2 or 3 so the surface stays closed.
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
-    to (points on the offset, their directions); `where`, if given, maps (k, 3) points to a (k,)
+    to (points on the offset, their directions); `height` maps (k, 3) points to (k,) how far (mm)
+    they lie outward of the offset (the offset's level minus their signed distance: what thins a
+    screen is how near the model they come); `where`, if given, maps (k, 3) points to a (k,)
     bool mask of where to refine. Returns (verts, faces, dirs).
     """
     todo = np.arange(len(faces))  # faces to look at: all, then those that came of a split
@@ -323,8 +354,7 @@ def refine_creases(verts, faces, dirs, level, project, tol=CREASE_SAG, rounds=3,
             maybe, centroids = maybe[keep], centroids[keep]
         if not len(maybe):
             break
-        on, out = project(centroids)
-        far = stray * np.einsum("ij,ij->i", centroids - on, out) > tol  # strays the way it may not
+        far = stray * height(centroids) > tol  # strays the way it may not
         if not far.any():
             break
         # the edges of the straying faces are halved, in every face that has one of them
@@ -388,8 +418,9 @@ def _split_faces(faces, mids):
 
 def _clean(verts, faces, crumb=0.01):
     """The closed surface (verts (n, 3), faces (m, 3)) as a Manifold of its solid parts (volume
-    above `crumb` of the largest), its voids dropped. The parts are found on the arrays, so a clean
-    offset (one part, the usual case) becomes a Manifold once."""
+    above `crumb` of the largest), its voids dropped, and the (verts, faces) of what was kept. The
+    parts are found on the arrays, so a clean offset (one part, the usual case) becomes a Manifold
+    once."""
     _, face_label, volume = face_parts(verts, faces)
     solid = volume > 0
     if solid.any():
@@ -397,7 +428,7 @@ def _clean(verts, faces, crumb=0.01):
         if not keep[np.unique(face_label)].all():
             used, faces = np.unique(faces[keep[face_label]], return_inverse=True)
             verts, faces = verts[used], faces.reshape(-1, 3)
-    return to_manifold((verts, faces))
+    return to_manifold((verts, faces)), (verts, faces)
 
 
 def _measured(verts, faces, dirs, count=MEASURED):

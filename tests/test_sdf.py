@@ -281,11 +281,14 @@ def test_an_offset_keeps_its_solid_parts_and_drops_voids_and_crumbs():
     verts = np.vstack([p.vertices for p in parts])
     offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
     faces = np.vstack([p.faces + o for p, o in zip(parts, offsets)])
-    solid = _clean(verts, faces)
+    solid, (kept_verts, kept_faces) = _clean(verts, faces)
     assert solid.volume() == pytest.approx(big.volume + second.volume, rel=1e-6)
     assert len(solid.decompose()) == 2  # the big sphere (solid, no void) and the second one
+    # the surface it gives back (the screens are measured on it) is the solid's, not the void's
+    assert len(kept_faces) == len(big.faces) + len(second.faces)
+    assert trimesh.Trimesh(kept_verts, kept_faces).volume == pytest.approx(big.volume + second.volume, rel=1e-6)
     # a clean surface comes through whole
-    assert _clean(big.vertices, big.faces).volume() == pytest.approx(big.volume, rel=1e-6)
+    assert _clean(big.vertices, big.faces)[0].volume() == pytest.approx(big.volume, rel=1e-6)
 
 
 def test_a_model_too_thin_for_its_screens_is_told_so():
