@@ -35,13 +35,33 @@ def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _children_private_mb():
+    """The memory (MB) this process's children hold of their own (the erasability check's forked
+    child shares the rest with it): their private pages."""
+    total = 0.0
+    for task in os.listdir("/proc/self/task"):
+        try:
+            with open("/proc/self/task/%s/children" % task) as handle:
+                pids = handle.read().split()
+        except OSError:
+            continue
+        for pid in pids:
+            try:
+                with open("/proc/%s/smaps_rollup" % pid) as handle:
+                    total += sum(int(line.split()[1]) for line in handle if line.startswith("Private_")) / 1024.0
+            except (OSError, ValueError, IndexError):
+                pass
+    return total
+
+
 class StagePeaks:
-    """The highest resident memory seen in each stage (sampled every 10 ms by a thread), MB."""
+    """The highest resident memory seen in each stage (sampled every 10 ms by a thread), MB, and
+    the highest of it with what children hold of their own beside it (`with_children`)."""
 
     def __init__(self):
         import threading
 
-        self.stage, self.peaks, self.done = "load+repair", {}, False
+        self.stage, self.peaks, self.done, self.with_children = "load+repair", {}, False, 0.0
         self.thread = threading.Thread(target=self._watch, daemon=True)
         self.thread.start()
 
@@ -51,6 +71,7 @@ class StagePeaks:
             with open("/proc/self/statm") as handle:
                 rss = int(handle.read().split()[1]) * page / 2 ** 20
             self.peaks[self.stage] = max(self.peaks.get(self.stage, 0.0), rss)
+            self.with_children = max(self.with_children, rss + _children_private_mb())
             time.sleep(0.01)
 
     def stop(self):
@@ -86,7 +107,11 @@ def run(name, up, size, baseline=0):
     from geometry.load import load_model
     from geometry.meshes import to_manifold
 
-    cpu = time.process_time()
+    def children_cpu():
+        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return usage.ru_utime + usage.ru_stime
+
+    cpu = time.process_time() + children_cpu()  # (the erasability check's child's CPU counts)
     marks = [("start", time.perf_counter())]
     names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "erasing": "erasability",
              "body": "body boolean+tray"}
@@ -108,7 +133,7 @@ def run(name, up, size, baseline=0):
     body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                                     progress=lambda stage: None if stage == "shell" else say(stage), **extra)
     say("end")
-    cpu = time.process_time() - cpu
+    cpu = time.process_time() + children_cpu() - cpu
     stage_peaks = peaks.stop()
     per_stage = ["%s %.1f s" % (names[a], tb - ta) for (a, ta), (_, tb) in zip(marks, marks[1:])]
     total = marks[-1][1] - marks[0][1]
@@ -121,8 +146,9 @@ def run(name, up, size, baseline=0):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s)"
-          % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks))
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s; with the erasability "
+          "check's child's own memory beside it: %.0f MB)"
+          % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks, peaks.with_children))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))

@@ -96,29 +96,45 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     shell = make_shell(mesh, depth=depth, screen=screen, grid=grid, surface=surface,
                        cells=(ends, largest + 2.0 * grid))
     side = _side_opening(surface, access_at, access, depth, screen) if access_at is not None and access > 0 else None
-    del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     say("cells")
     model = to_manifold(mesh)
     why = {"outside the wall": 0, "too close": 0, "access opening": 0, "buried": 0, "not erasable": 0}
     if shell.overlap:
         placed = _unburied(placed, mesh, depth, why)
-    layer, shell.outer = shell.outer - model, None  # the layer between M and M' (M' no longer needed)
-    candidates = _cut(placed, depth, layer, why)
-    del layer
-    if painted is not None:
-        candidates = _shallower(candidates, painted, depth, why)
-    widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
-    kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
-                           _injectable(shell.wall, layer_height, needle_gauge), why)
-    wall, kept, opening = _with_access(shell, model, access, kept, why, screen, side)
-    # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
-    model, shell.wall = None, None
-    erased = None
-    if eraser is not None and kept:
+    hole = (side if side is not None else _access_hole(shell, model, access, screen)) if access > 0 else None
+    del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
+    erasing = None
+    if eraser is not None:
         from . import erase
+        from .background import Background
 
-        say("erasing")
-        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
+        # in a child beside the cells' booleans, for every placed cell (each cell's answer is its
+        # own): nothing of it is left to wait for after them on the bunny (0.4 s before). The
+        # child makes its own search of M: what the parent frees while the child runs stays
+        # resident until the child ends, so the parent's is freed before it starts
+        erasing = Background(erase.erasability, mesh, [p[0] for p in placed], [p[1] for p in placed], screen,
+                             hole[1] if hole is not None else None, eraser)
+    try:
+        # (the layer between M and M' is never made whole: the cells are cut from M' and then M)
+        candidates = _cut(placed, depth, shell.outer, model, why)
+        shell.outer = None  # (M' no longer needed)
+        if painted is not None:
+            candidates = _shallower(candidates, painted, depth, why)
+        widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
+        kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
+                               _injectable(shell.wall, layer_height, needle_gauge), why)
+        wall, kept, opening = _with_access(shell, kept, why, hole)
+        # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
+        model, shell.wall = None, None
+        if erasing is not None and kept:
+            say("erasing")
+            of_foot = {p[0].tobytes(): r for p, r in zip(placed, erasing.result())}
+    finally:
+        if erasing is not None:
+            erasing.close()  # (a design that failed on the way leaves no child behind)
+    erased = None
+    if erasing is not None and kept:
+        reasons = [of_foot[k.foot.tobytes()] for k in kept]
         if unerasable == "drop":
             why["not erasable"] = sum(r is not None for r in reasons)
             kept = [k for k, r in zip(kept, reasons) if r is None]
@@ -174,10 +190,11 @@ def _unburied(placed, mesh, depth, why):
     return placed
 
 
-def _cut(placed, depth, layer, why):
-    """Each placed cell's solid in the layer (`_Cell`s); the ones with nothing inside it counted out."""
+def _cut(placed, depth, outer, model, why):
+    """Each placed cell's solid in the layer between M (`model`) and M' (`outer`), as `_Cell`s;
+    the ones with nothing inside it counted out."""
     candidates = []
-    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, layer)):
+    for (c, n, shp, sz, u), cell in zip(placed, _cells(placed, depth, outer, model)):
         if cell is None or cell.volume() <= 1e-6:
             why["outside the wall"] += 1
             continue
@@ -255,20 +272,18 @@ def _spaced(candidates, spacing, min_wall, depth, injectable, why):
     return [_Kept(x.foot, x.axis, kept[i], i in shrunk) for i, x in enumerate(candidates) if i in kept], shrunk
 
 
-def _with_access(shell, model, access, kept, why, screen, side=None):
-    """The wall with an opening of `access` mm into the hollow, for the erasing magnet (none when 0
-    or where it does not fit): through the base, or `side` (`_side_opening`); the cells it does not
-    cut; and the opening ({"start": its outer end (3,), "axis": inward (3,), "length", "radius"},
-    mm) or None."""
+def _with_access(shell, kept, why, hole):
+    """The wall with the access opening `hole` ((Manifold, its place) from `_access_hole` or
+    `_side_opening`, or None) cut into the hollow, for the erasing magnet; the cells it does not
+    cut; and the opening's place ({"start": its outer end (3,), "axis": inward (3,), "length",
+    "radius"}, mm) or None."""
     wall, opening = shell.wall, None
-    if access > 0:
-        hole = side if side is not None else _access_hole(shell, model, access, screen)
-        if hole is not None:
-            hole, opening = hole
-            wall = wall - hole
-            before = len(kept)
-            kept = [k for k in kept if (k.solid ^ hole).volume() <= 1e-9]
-            why["access opening"] += before - len(kept)
+    if hole is not None:
+        hole, opening = hole
+        wall = wall - hole
+        before = len(kept)
+        kept = [k for k in kept if (k.solid ^ hole).volume() <= 1e-9]
+        why["access opening"] += before - len(kept)
     return wall, kept, opening
 
 
@@ -460,11 +475,13 @@ def _thin(cell):
     return cell.simplify(CELL_TOLERANCE)
 
 
-def _cells(placed, depth, layer):
-    """The cells of every placed (c, n, shape, size, u): `_hull`s clipped to the layer (`_clip`).
-    The hulls that touch no other are clipped in one intersection and split back apart (one
-    boolean on the layer instead of one per cell); the rest one by one, within the layer's piece
-    inside all of them."""
+def _cells(placed, depth, outer, model):
+    """The cells of every placed (c, n, shape, size, u): `_hull`s clipped to the layer between M
+    (`model`) and M' (`outer`) (`_clip`). The hulls that touch no other are clipped in one
+    intersection and split back apart (one boolean on the layer instead of one per cell); the rest
+    one by one, within the layer's piece inside all of them. The layer itself is not made: M' cut
+    to the hulls and then M taken away is the same solid, and the hulls' share of M' is small (on
+    the bunny 0.4 s instead of 0.5 s)."""
     m3 = _require_manifold()
     hulls = [_hull(shp, sz, c, n, depth, u=u) for c, n, shp, sz, u in placed]
     boxes = np.array([h.bounding_box() for h in hulls])
@@ -478,7 +495,7 @@ def _cells(placed, depth, layer):
             alone[match[0]] = True
     pieces = {}
     if alone.any():
-        clipped = m3.Manifold.batch_boolean([hulls[i] for i in np.nonzero(alone)[0]], m3.OpType.Add) ^ layer
+        clipped = (m3.Manifold.batch_boolean([hulls[i] for i in np.nonzero(alone)[0]], m3.OpType.Add) ^ outer) - model
         axes = np.array([c + n * depth / 2.0 for c, n, _, _, _ in placed])
         for piece in parts(clipped):
             bb = np.array(piece.bounding_box())
@@ -492,6 +509,6 @@ def _cells(placed, depth, layer):
     # the hulls that touch others, each clipped to the layer within all of them (one boolean on
     # the layer for all, then one small one each; hull ^ (layer ^ union) is hull ^ layer)
     touching = [i for i in range(len(hulls)) if not alone[i]]
-    near = layer ^ m3.Manifold.batch_boolean([hulls[i] for i in touching], m3.OpType.Add) if touching else None
+    near = (m3.Manifold.batch_boolean([hulls[i] for i in touching], m3.OpType.Add) ^ outer) - model if touching else None
     return [_clip(hulls[i], near) if not alone[i] else _thin(pieces[i]) if i in pieces else None
             for i in range(len(hulls))]
