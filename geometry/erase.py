@@ -53,7 +53,6 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     Returns a list of n reasons (None: erasable), one of this module's NO_..., NOT_..., ... texts.
     """
     from scipy import ndimage
-    from scipy.spatial import cKDTree
 
     from .sdf import SignedDistance
     from .shell import Nodes, deeper_than
@@ -85,27 +84,21 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     clear = max(r, eraser.stick_diameter / 2.0)
     roomy = deeper_than(surface or SignedDistance(mesh), axes_pts, screen + clear)
     radius = float(opening["radius"])
-    # the opening's column: within its radius of the axis, up to a magnet's radius past its inner
-    # end (which lies in the hollow); beyond its outer end (t < 0) it is open air
-    rel = [axes_pts[k] - start[k] for k in range(3)]
-    t = rel[0][:, None, None] * way[0] + rel[1][None, :, None] * way[1] + rel[2][None, None, :] * way[2]
-    dist2 = rel[0][:, None, None] ** 2 + rel[1][None, :, None] ** 2 + rel[2][None, None, :] ** 2 - t ** 2
-    column = (dist2 <= max(radius - clear, 0.0) ** 2) & (t <= depth + clear)
+    column, outside = _column(axes_pts, start, way, max(radius - clear, 0.0), depth + clear)
     free = roomy | column  # where the magnet (and the stick behind it) fits
     backs = feet - axes * screen
-    ids = np.flatnonzero(free.ravel())
-    tree = cKDTree(pts[ids])
-    near = tree.query_ball_point(backs, r + eraser.reach + 0.5 * h)  # (to within the lattice)
     labels, _ = ndimage.label(free)
-    entry = np.unique(labels[column & (t < 0)])  # outside, beyond the opening's outer end
-    connected = np.isin(labels, entry[entry > 0]).ravel()
+    entry = np.unique(labels[outside])  # beyond the opening's outer end: open air
+    connected = np.isin(labels, entry[entry > 0])
+    del labels
+    reach = r + eraser.reach + 0.5 * h  # (to within the lattice)
     reasons = []
     for i in range(n):
-        got = np.asarray(near[i], dtype=np.int64)
+        got = _nodes_near(backs[i], reach, lo, h, free)
         if not len(got):
             reasons.append(NO_ROOM)
             continue
-        places = ids[got][connected[ids[got]]]
+        places = got[connected.ravel()[got]]
         if not len(places):
             reasons.append(NOT_CONNECTED)
             continue
@@ -116,11 +109,52 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
     return reasons
 
 
+def _column(axes, start, way, radius, depth):
+    """(column, outside): (shape) bool masks of the lattice with coordinates `axes` (three (k,)
+    arrays): the nodes within `radius` of the opening's axis (from `start`, inward along the unit
+    `way`) up to `depth` past its outer end, and those of them beyond its outer end (open air).
+    Worked out only in the part of the lattice the cylinder's box covers (a full lattice of
+    float64 per quantity was most of the check's memory)."""
+    shape = tuple(len(a) for a in axes)
+    column, outside = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=bool)
+    lo = np.array([a[0] for a in axes])
+    span = np.array([a[-1] - a[0] for a in axes])
+    far = float(np.linalg.norm(span)) + 1.0  # (past the lattice's far corner: the open air's end)
+    ends = np.array([start - way * far, start + way * depth])
+    h = [(a[1] - a[0]) if len(a) > 1 else 1.0 for a in axes]
+    box = []
+    for k in range(3):
+        a0 = int(np.clip(np.floor((ends[:, k].min() - radius - lo[k]) / h[k]), 0, shape[k]))
+        a1 = int(np.clip(np.ceil((ends[:, k].max() + radius - lo[k]) / h[k]) + 1, 0, shape[k]))
+        box.append(slice(a0, a1))
+    rel = [axes[k][box[k]] - start[k] for k in range(3)]
+    t = rel[0][:, None, None] * way[0] + rel[1][None, :, None] * way[1] + rel[2][None, None, :] * way[2]
+    dist2 = rel[0][:, None, None] ** 2 + rel[1][None, :, None] ** 2 + rel[2][None, None, :] ** 2 - t ** 2
+    inside = (dist2 <= radius ** 2) & (t <= depth)
+    column[tuple(box)] = inside
+    outside[tuple(box)] = inside & (t < 0)
+    return column, outside
+
+
+def _nodes_near(point, reach, lo, h, free):
+    """Flat indices of the `free` ((shape) bool, nodes lo + i h) lattice nodes within `reach` (mm)
+    of `point` (3,), in order of index."""
+    shape = np.array(free.shape)
+    a0 = np.clip(np.ceil((point - reach - lo) / h), 0, shape).astype(np.int64)
+    a1 = np.clip(np.floor((point + reach - lo) / h) + 1, 0, shape).astype(np.int64)
+    if np.any(a1 <= a0):
+        return np.zeros(0, dtype=np.int64)
+    idx = np.stack(np.meshgrid(*[np.arange(a, b) for a, b in zip(a0, a1)], indexing="ij"), axis=-1).reshape(-1, 3)
+    close = np.sum((lo + idx * h - point) ** 2, axis=1) <= reach ** 2
+    flat = np.ravel_multi_index(tuple(idx[close].T), free.shape)
+    return flat[free.ravel()[flat]]
+
+
 def _straight(pts, places, back, free, lo, h, start, way, radius, length):
     """None if a straight stick through the opening (entering at its outer end `start` within
     `radius` of its axis `way`; beyond is open air) reaches one of `places` (lattice node numbers
     near the cell's `back`) with room all along it, else why not."""
-    places = places[np.argsort(np.linalg.norm(pts[places] - back, axis=1))][:CANDIDATES]
+    places = places[np.argsort(np.linalg.norm(pts[places] - back, axis=1), kind="stable")][:CANDIDATES]
     ring = np.linspace(0.0, 2.0 * np.pi, (ENTRIES - 1) // 2, endpoint=False)
     e1, e2 = _frame(way)
     disk = [np.zeros(3)] + [(np.outer(np.cos(ring), e1) + np.outer(np.sin(ring), e2)) * radius * f for f in (0.5, 1.0)]
