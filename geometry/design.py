@@ -106,7 +106,7 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     erasing = None
     if eraser is not None:
         from . import erase
-        from .background import Background
+        from .forked import Background
 
         # in a child beside the cells' booleans, for every placed cell (each cell's answer is its
         # own): nothing of it is left to wait for after them on the bunny (0.4 s before). The
