@@ -35,19 +35,24 @@ def rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _children_private_mb():
-    """The memory (MB) this process's children hold of their own (the erasability check's forked
-    child shares the rest with it): their private pages."""
+def _rss_mb(pid):
+    with open("/proc/%d/statm" % pid) as handle:
+        return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+
+
+def _children_private_mb(pid, besides):
+    """The memory (MB) the children of `pid` (but `besides`) hold of their own (the erasability
+    check's forked child shares the rest with its parent): their private pages."""
     total = 0.0
-    for task in os.listdir("/proc/self/task"):
+    for task in os.listdir("/proc/%d/task" % pid):
         try:
-            with open("/proc/self/task/%s/children" % task) as handle:
-                pids = handle.read().split()
-        except OSError:
+            with open("/proc/%d/task/%s/children" % (pid, task)) as handle:
+                pids = [int(p) for p in handle.read().split() if int(p) != besides]
+        except (OSError, ValueError):
             continue
-        for pid in pids:
+        for child in pids:
             try:
-                with open("/proc/%s/smaps_rollup" % pid) as handle:
+                with open("/proc/%d/smaps_rollup" % child) as handle:
                     total += sum(int(line.split()[1]) for line in handle if line.startswith("Private_")) / 1024.0
             except (OSError, ValueError, IndexError):
                 pass
@@ -55,28 +60,63 @@ def _children_private_mb():
 
 
 class StagePeaks:
-    """The highest resident memory seen in each stage (sampled every 10 ms by a thread), MB, and
-    the highest of it with what children hold of their own beside it (`with_children`)."""
+    """The highest resident memory seen in each stage (sampled every 10 ms), MB, and the highest
+    of it with what the design's children hold of their own beside it (`with_children`). The
+    sampler is a forked process, not a thread: the design forks its erasability check only
+    where no other thread runs."""
 
     def __init__(self):
-        import threading
+        import json
 
-        self.stage, self.peaks, self.done, self.with_children = "load+repair", {}, False, 0.0
-        self.thread = threading.Thread(target=self._watch, daemon=True)
-        self.thread.start()
+        self.with_children, self.peaks = 0.0, {}
+        stages, answers = os.pipe(), os.pipe()
+        parent = os.getpid()
+        pid = os.fork()
+        if pid == 0:
+            code = 1
+            try:
+                os.close(stages[1])
+                os.close(answers[0])
+                os.set_blocking(stages[0], False)
+                stage, peaks, beside, text = "load+repair", {}, 0.0, b""
+                while True:
+                    try:
+                        text += os.read(stages[0], 4096)
+                    except BlockingIOError:
+                        pass
+                    *names, text = text.split(b"\n")
+                    if b"stop" in names:
+                        break
+                    if names:
+                        stage = names[-1].decode()
+                    rss = _rss_mb(parent)
+                    peaks[stage] = max(peaks.get(stage, 0.0), rss)
+                    beside = max(beside, rss + _children_private_mb(parent, os.getpid()))
+                    time.sleep(0.01)
+                os.write(answers[1], json.dumps([peaks, beside]).encode())
+                code = 0
+            finally:
+                os._exit(code)
+        os.close(stages[0])
+        os.close(answers[1])
+        self._pid, self._stages, self._answers = pid, stages[1], answers[0]
 
-    def _watch(self):
-        page = os.sysconf("SC_PAGE_SIZE")
-        while not self.done:
-            with open("/proc/self/statm") as handle:
-                rss = int(handle.read().split()[1]) * page / 2 ** 20
-            self.peaks[self.stage] = max(self.peaks.get(self.stage, 0.0), rss)
-            self.with_children = max(self.with_children, rss + _children_private_mb())
-            time.sleep(0.01)
+    @property
+    def stage(self):
+        return None
+
+    @stage.setter
+    def stage(self, name):
+        os.write(self._stages, (name + "\n").encode())
 
     def stop(self):
-        self.done = True
-        self.thread.join()
+        import json
+
+        os.write(self._stages, b"stop\n")
+        with os.fdopen(self._answers, "rb") as handle:
+            self.peaks, self.with_children = json.loads(handle.read().decode())
+        os.waitpid(self._pid, 0)
+        os.close(self._stages)
         return ", ".join("%s %.0f MB" % kv for kv in self.peaks.items())
 
 
@@ -146,8 +186,8 @@ def run(name, up, size, baseline=0):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s; with the erasability "
-          "check's child's own memory beside it: %.0f MB)"
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s; with the "
+          "design's children's own memory beside it: %.0f MB)"
           % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks, peaks.with_children))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),

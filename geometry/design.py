@@ -103,38 +103,25 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
         placed = _unburied(placed, mesh, depth, why)
     hole = (side if side is not None else _access_hole(shell, model, access, screen)) if access > 0 else None
     del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
-    erasing = None
-    if eraser is not None:
-        from . import erase
-        from .forked import Background
-
-        # in a child beside the cells' booleans, for every placed cell (each cell's answer is its
-        # own): nothing of it is left to wait for after them on the bunny (0.4 s before). The
-        # child makes its own search of M: what the parent frees while the child runs stays
-        # resident until the child ends, so the parent's is freed before it starts
-        erasing = Background(erase.erasability, mesh, [p[0] for p in placed], [p[1] for p in placed], screen,
-                             hole[1] if hole is not None else None, eraser)
-    try:
-        # (the layer between M and M' is never made whole: the cells are cut from M' and then M)
-        candidates = _cut(placed, depth, shell.outer, model, why)
-        shell.outer = None  # (M' no longer needed)
-        if painted is not None:
-            candidates = _shallower(candidates, painted, depth, why)
-        widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
-        kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
-                               _injectable(shell.wall, layer_height, needle_gauge), why)
-        wall, kept, opening = _with_access(shell, kept, why, hole)
-        # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
-        model, shell.wall = None, None
-        if erasing is not None and kept:
-            say("erasing")
-            of_foot = {p[0].tobytes(): r for p, r in zip(placed, erasing.result())}
-    finally:
-        if erasing is not None:
-            erasing.close()  # (a design that failed on the way leaves no child behind)
+    # (the layer between M and M' is never made whole: the cells are cut from M' and then M)
+    candidates = _cut(placed, depth, shell.outer, model, why)
+    shell.outer = None  # (M' no longer needed)
+    if painted is not None:
+        candidates = _shallower(candidates, painted, depth, why)
+    widest = max([gap] + [g.gap for g in (painted[1] if painted else ())])
+    kept, shrunk = _spaced(candidates, largest + widest, min_wall, depth,
+                           _injectable(shell.wall, layer_height, needle_gauge), why)
+    wall, kept, opening = _with_access(shell, kept, why, hole)
+    # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
+    model, shell.wall = None, None
     erased = None
-    if erasing is not None and kept:
-        reasons = [of_foot[k.foot.tobytes()] for k in kept]
+    if eraser is not None and kept:
+        from . import erase
+
+        # (here, not in a forked child beside the cells' booleans: 0.4 s sooner on the bunny, but
+        # what the parent frees while a child runs stays resident: 290-320 MB in all)
+        say("erasing")
+        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
         if unerasable == "drop":
             why["not erasable"] = sum(r is not None for r in reasons)
             kept = [k for k, r in zip(kept, reasons) if r is None]

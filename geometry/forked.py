@@ -1,7 +1,5 @@
 """Work in forked copies of this process, for the other cores: the engine's two heavy loops (the
-scan of a large file, the search of many cells) split over processes, and the design's
-erasability check beside its booleans (manifold3d holds the interpreter while it works, so a
-thread beside it waits).
+scan of a large file, the search of many cells) split over processes.
 
 A child shares the parent's memory as it was when forked (what the parent frees while the child
 runs stays resident until the child ends), does its part and sends the answer back pickled
@@ -51,34 +49,6 @@ def fork_map(fn, parts):
     for part, answer in zip(parts[1:], answers):
         results.append(answer[1] if answer is not None else fn(part))
     return results
-
-
-class Background:
-    """`fn(*args, **kwargs)` started in a forked child (where `workers()` allows one); `result()`
-    is its answer, `close()` ends the child if its answer was not asked for (a design that failed
-    on the way leaves no child behind)."""
-
-    def __init__(self, fn, *args, **kwargs):
-        self._call = (fn, args, kwargs)
-        self._child = _start(lambda: fn(*args, **kwargs)) if workers() >= 2 else None
-
-    def result(self):
-        """The answer: the child's, or worked out here where the child gave none."""
-        child, self._child = self._child, None
-        answer = _collect(child) if child is not None else None
-        if answer is not None:
-            return answer[1]
-        fn, args, kwargs = self._call
-        return fn(*args, **kwargs)
-
-    def close(self):
-        child, self._child = self._child, None
-        if child is not None:
-            try:
-                os.kill(child[0], signal.SIGKILL)
-            except OSError:
-                pass
-            _collect(child)
 
 
 def _start(call):
