@@ -6,7 +6,7 @@ runs stays resident until the child ends), does its part and sends the answer ba
 through a pipe; it runs with the garbage collector off (it would write to every shared page)
 and, on Linux, ends with its parent. A child that fails (an exception, a crash, an answer that
 cannot be read) costs only time: its part is done again here, where an exception then reaches
-the caller. The children never call manifold3d (its thread pool does not survive a fork).
+the caller.
 """
 
 import gc
@@ -59,7 +59,7 @@ def _start(call):
     try:
         with warnings.catch_warnings():
             # (3.12+ warns of forking with threads of C libraries running: manifold3d's idle
-            # pool, which the child never uses)
+            # pool; `workers` already refuses where Python threads run)
             warnings.simplefilter("ignore", DeprecationWarning)
             pid = os.fork()
     except OSError:
