@@ -278,9 +278,15 @@ def _offset(mesh, sd, g, level, where=None, stray=1, surface=False):
         return sd.project(points, level, directions=True, side=side)
 
     def height(points):
+        if side is None:
+            # near the model, how far the point lies from where it projects (a closest face's
+            # side is not the union's where parts overlap: a buried face's would count as
+            # straying, and the splits pulled the cow's inner offset toward its buried faces)
+            on, out = project(points)
+            return np.einsum("ij,ij->i", points - on, out)
         # (one search a point: the projection's second, for points moved away from the surface,
         # only places them, and the centroids tested are not placed)
-        return level - (side * sd.unsigned(points) if side is not None else sd(points))
+        return level - side * sd.unsigned(points)
 
     verts, dirs = project(verts)
     verts, faces, dirs = refine_creases(verts, faces, dirs, project, height, where=where, stray=stray)
