@@ -294,7 +294,10 @@ def test_the_state_is_pushed_to_browsers_and_shown(server, live, browser):
                                timeout=30000)
         s = _state(server)
         assert page.inner_text("#mag-print-cells") == "%d / 4" % s["cells_done"]
-        assert page.inner_text("#mag-navbar").strip().startswith("Block 1/1 · %d/4 cells" % s["cells_done"])
+        # (the pause can land after the block's last move, on a busy host: then the navbar counts
+        # the blocks done)
+        navbar = ("Block 1/1 · %d/4 cells" if s.get("block") else "1/1 blocks · %d/4 cells") % s["cells_done"]
+        assert page.inner_text("#mag-navbar").strip().startswith(navbar), (page.inner_text("#mag-navbar"), s)
         dark.append(_dark_share(page))
         page.locator("#sidebar_plugin_magnetophoretic_wrapper").screenshot(path=os.path.join(ARTIFACTS, "print-sidebar.png"))
         page.locator("#mag-print-view").screenshot(path=os.path.join(ARTIFACTS, "print-3d.png"))
