@@ -40,35 +40,15 @@ def _rss_mb(pid):
         return int(handle.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
 
 
-def _children_private_mb(pid, besides):
-    """The memory (MB) the children of `pid` (but `besides`) hold of their own (the erasability
-    check's forked child shares the rest with its parent): their private pages."""
-    total = 0.0
-    for task in os.listdir("/proc/%d/task" % pid):
-        try:
-            with open("/proc/%d/task/%s/children" % (pid, task)) as handle:
-                pids = [int(p) for p in handle.read().split() if int(p) != besides]
-        except (OSError, ValueError):
-            continue
-        for child in pids:
-            try:
-                with open("/proc/%d/smaps_rollup" % child) as handle:
-                    total += sum(int(line.split()[1]) for line in handle if line.startswith("Private_")) / 1024.0
-            except (OSError, ValueError, IndexError):
-                pass
-    return total
-
-
 class StagePeaks:
-    """The highest resident memory seen in each stage (sampled every 10 ms), MB, and the highest
-    of it with what the design's children hold of their own beside it (`with_children`). The
-    sampler is a forked process, not a thread: the design forks its erasability check only
-    where no other thread runs."""
+    """The highest resident memory seen in each stage (sampled every 10 ms), MB. The sampler is a
+    forked process, not a thread: a thread cannot run while manifold3d holds the interpreter, and
+    missed the body boolean's peak (250-260 MB shown where it is 280-286 MB)."""
 
     def __init__(self):
         import json
 
-        self.with_children, self.peaks = 0.0, {}
+        self.peaks = {}
         stages, answers = os.pipe(), os.pipe()
         parent = os.getpid()
         pid = os.fork()
@@ -78,7 +58,7 @@ class StagePeaks:
                 os.close(stages[1])
                 os.close(answers[0])
                 os.set_blocking(stages[0], False)
-                stage, peaks, beside, text = "load+repair", {}, 0.0, b""
+                stage, peaks, text = "load+repair", {}, b""
                 while True:
                     try:
                         text += os.read(stages[0], 4096)
@@ -89,11 +69,9 @@ class StagePeaks:
                         break
                     if names:
                         stage = names[-1].decode()
-                    rss = _rss_mb(parent)
-                    peaks[stage] = max(peaks.get(stage, 0.0), rss)
-                    beside = max(beside, rss + _children_private_mb(parent, os.getpid()))
+                    peaks[stage] = max(peaks.get(stage, 0.0), _rss_mb(parent))
                     time.sleep(0.01)
-                os.write(answers[1], json.dumps([peaks, beside]).encode())
+                os.write(answers[1], json.dumps(peaks).encode())
                 code = 0
             finally:
                 os._exit(code)
@@ -101,12 +79,8 @@ class StagePeaks:
         os.close(answers[1])
         self._pid, self._stages, self._answers = pid, stages[1], answers[0]
 
-    @property
-    def stage(self):
-        return None
-
-    @stage.setter
-    def stage(self, name):
+    def enter(self, name):
+        """The stage `name` begins now."""
         os.write(self._stages, (name + "\n").encode())
 
     def stop(self):
@@ -114,7 +88,7 @@ class StagePeaks:
 
         os.write(self._stages, b"stop\n")
         with os.fdopen(self._answers, "rb") as handle:
-            self.peaks, self.with_children = json.loads(handle.read().decode())
+            self.peaks = json.loads(handle.read().decode())
         os.waitpid(self._pid, 0)
         os.close(self._stages)
         return ", ".join("%s %.0f MB" % kv for kv in self.peaks.items())
@@ -147,11 +121,7 @@ def run(name, up, size, baseline=0):
     from geometry.load import load_model
     from geometry.meshes import to_manifold
 
-    def children_cpu():
-        usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return usage.ru_utime + usage.ru_stime
-
-    cpu = time.process_time() + children_cpu()  # (the erasability check's child's CPU counts)
+    cpu = time.process_time()
     marks = [("start", time.perf_counter())]
     names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "erasing": "erasability",
              "body": "body boolean+tray"}
@@ -159,7 +129,7 @@ def run(name, up, size, baseline=0):
 
     def say(stage):
         marks.append((stage, time.perf_counter()))  # `stage` begins now
-        peaks.stage = names.get(stage, stage)
+        peaks.enter(names.get(stage, stage))
 
     mesh, _ = load_model(os.path.join(MODELS, name), size=size, up=up)
     say("shell")
@@ -173,7 +143,7 @@ def run(name, up, size, baseline=0):
     body, cells, info = make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
                                     progress=lambda stage: None if stage == "shell" else say(stage), **extra)
     say("end")
-    cpu = time.process_time() + children_cpu() - cpu
+    cpu = time.process_time() - cpu
     stage_peaks = peaks.stop()
     per_stage = ["%s %.1f s" % (names[a], tb - ta) for (a, ta), (_, tb) in zip(marks, marks[1:])]
     total = marks[-1][1] - marks[0][1]
@@ -186,9 +156,8 @@ def run(name, up, size, baseline=0):
     close = sum(1 for i, j in cKDTree(centres).query_pairs(12.0) if solids[i].min_gap(solids[j], 0.4) < 0.4 - 1e-6)
     stl = io.BytesIO()
     body.export(stl, file_type="stl")
-    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s; with the "
-          "design's children's own memory beside it: %.0f MB)"
-          % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks, peaks.with_children))
+    print("%-18s total %5.1f s (%s); CPU %.1f s; peak RSS %4.0f MB (by stage: %s)"
+          % (name, total, ", ".join(per_stage), cpu, rss_mb(), stage_peaks))
     print("%18s %d cells, %d shrunk, %d dropped; injectable %d (%.1f %%); pairs under the 0.4 mm wall: %d"
           % ("", len(cells), info["fixes"], info["dropped"], injectable, 100.0 * injectable / max(len(cells), 1),
              close))

@@ -346,8 +346,7 @@ def refine_creases(verts, faces, dirs, project, height, tol=CREASE_SAG, rounds=3
 
     verts (n, 3), faces (m, 3), dirs (n, 3) unit offset directions; `project` maps (k, 3) points
     to (points on the offset, their directions); `height` maps (k, 3) points to (k,) how far (mm)
-    they lie outward of the offset (the offset's level minus their signed distance: what thins a
-    screen is how near the model they come); `where`, if given, maps (k, 3) points to a (k,)
+    they lie outward of the offset; `where`, if given, maps (k, 3) points to a (k,)
     bool mask of where to refine. Returns (verts, faces, dirs).
     """
     todo = np.arange(len(faces))  # faces to look at: all, then those that came of a split

@@ -418,7 +418,7 @@ def test_fewest_stops_is_optimal_and_keeps_stops_high():
 FORK_CHECK = r"""
 import os, sys
 sys.path.insert(0, %(root)r)
-from geometry import forked
+from octoprint_magnetophoretic.engine import forked
 
 def part(p):
     if p == "die" and os.getpid() != parent:

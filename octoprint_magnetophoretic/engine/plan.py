@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from geometry.forked import fork_map, workers
 from geometry.injection import Injection, find_injections, injection_windows
 
 from .clearance import MARGIN, _inside
+from .forked import fork_map, workers
 from .parts import brush
 from .registration import register
 from .scan import GcodeError

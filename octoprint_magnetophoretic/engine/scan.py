@@ -9,9 +9,8 @@ this module feeds it the file, in two processes for large files. The data it ret
 import os
 import re
 
-from geometry.forked import fork_map, workers
-
 from . import cura, mark, prusa
+from .forked import fork_map, workers
 from .layers import ForeignGcode, GcodeError, Layer, Scan  # noqa: F401 (this module's API)
 
 #: The readers, each with `header(text, head)` (its facts, or None for another slicer's file) and a

@@ -1,24 +1,17 @@
-"""Work in forked copies of this process, for the other cores: the engine's two heavy loops (the
-scan of a large file, the search of many cells) split over processes.
+"""Work split over forked copies of this process: the engine's two heavy loops (the scan of a
+large file, the search of many cells) use the machine's other cores without a process pool.
 
-A child shares the parent's memory as it was when forked (what the parent frees while the child
-runs stays resident until the child ends), does its part and sends the answer back pickled
-through a pipe; it runs with the garbage collector off (it would write to every shared page)
-and, on Linux, ends with its parent. A child that fails (an exception, a crash, an answer that
-cannot be read) costs only time: its part is done again here, where an exception then reaches
-the caller.
+A child shares the parent's memory until it writes, does its part and sends the answer back
+pickled through a pipe. A child that fails (an exception, a crash, an answer that cannot be read)
+costs only time: its part is done again here, where an exception then reaches the caller.
 """
 
-import gc
 import os
 import pickle
-import signal
 import threading
-import warnings
 
 #: Most processes one map uses (a Raspberry Pi 4 has 4 cores).
 MAX_WORKERS = 4
-PR_SET_PDEATHSIG = 1  # prctl(2)
 
 
 def workers():
@@ -42,7 +35,7 @@ def fork_map(fn, parts):
     children = []
     try:
         for part in parts[1:]:
-            children.append(_start(lambda part=part: fn(part)))
+            children.append(_start(fn, part))
         results = [fn(parts[0])]
     finally:
         answers = [_collect(child) for child in children]  # always reaped, also when fn failed here
@@ -51,28 +44,14 @@ def fork_map(fn, parts):
     return results
 
 
-def _start(call):
-    """(pid, read end) of a child that writes ("ok", call()) pickled to the pipe, or None where
-    the fork failed."""
+def _start(fn, part):
     read_end, write_end = os.pipe()
-    parent = os.getpid()
-    try:
-        with warnings.catch_warnings():
-            # (3.12+ warns of forking with threads of C libraries running: manifold3d's idle
-            # pool; `workers` already refuses where Python threads run)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            pid = os.fork()
-    except OSError:
-        os.close(read_end)
-        os.close(write_end)
-        return None
+    pid = os.fork()
     if pid == 0:  # child: never returns
         code = 1
         try:
             os.close(read_end)
-            gc.disable()
-            _die_with(parent)
-            payload = pickle.dumps(("ok", call()), protocol=pickle.HIGHEST_PROTOCOL)
+            payload = pickle.dumps(("ok", fn(part)), protocol=pickle.HIGHEST_PROTOCOL)
             code = 0
         except BaseException:
             payload = b""
@@ -86,9 +65,7 @@ def _start(call):
 
 
 def _collect(child):
-    """("ok", result) from a child, or None if it failed (or was not started)."""
-    if child is None:
-        return None
+    """("ok", result) from a child, or None if it failed."""
     pid, read_end = child
     try:
         with os.fdopen(read_end, "rb") as inp:
@@ -102,15 +79,3 @@ def _collect(child):
     except Exception:
         return None
     return answer if isinstance(answer, tuple) and answer[:1] == ("ok",) else None
-
-
-def _die_with(parent):
-    """Linux: the child is killed when its parent ends (a cancelled design's worker)."""
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:  # (it ended before the signal was asked for)
-        os._exit(1)
