@@ -165,42 +165,74 @@ def repair(mesh):
         repairs.append("removed %d degenerate or duplicate triangles" % (before_f - len(mesh.faces)))
     if len(mesh.faces) < 4:
         raise ModelError("the model has fewer than 4 usable triangles")
-    if not mesh.is_watertight:
+    closed, consistent, bodies = edge_use(mesh.faces)
+    if not closed:
         filled = _fill_holes(mesh)
         if filled:
             repairs.append("closed %d hole%s" % (filled, "" if filled == 1 else "s"))
-    if not mesh.is_watertight:
+            closed, consistent, bodies = edge_use(mesh.faces)
+    if not closed:
         raise ModelError("the model has open edges that are not simple holes (non-manifold or torn surface); "
                          "repair it in a mesh editor")
-    if not mesh.is_winding_consistent:
+    if not consistent:
         trimesh.repair.fix_winding(mesh)
         repairs.append("made the triangle winding consistent")
-    if mesh.volume < 0:
+    if signed_volume(mesh.vertices, mesh.faces) < 0:
         mesh.invert()
         repairs.append("turned the inside-out surface outward")
-    bodies = mesh.split(only_watertight=False)
-    if len(bodies) > 1:
+    if bodies > 1:
         solids = []
-        for body in bodies:
+        for body in mesh.split(only_watertight=False):
             if body.volume < 0:
                 body.invert()
             try:
                 solids.append(to_manifold(body))
             except ValueError:
-                raise ModelError("one of the model's %d bodies is not a closed solid" % len(bodies)) from None
+                raise ModelError("one of the model's %d bodies is not a closed solid" % bodies) from None
         import manifold3d
 
         union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add)
         mesh = to_trimesh(union)
-        repairs.append("united %d bodies into %d" % (len(bodies), sum(p.volume() > 0 for p in parts(union))))
+        repairs.append("united %d bodies into %d" % (bodies, sum(p.volume() > 0 for p in parts(union))))
     else:
         try:
             to_manifold(mesh)
         except ValueError as exc:
             raise ModelError("the repaired model is still not a closed solid: %s" % exc) from None
-    if mesh.volume <= 0:
+    if signed_volume(mesh.vertices, mesh.faces) <= 0:
         raise ModelError("the model encloses no volume")
     return mesh, repairs
+
+
+def edge_use(faces):
+    """What the repairs ask of a triangle surface, from one sort of its edges (trimesh's
+    watertight, winding and split checks sort them once each: a fifth of the bunny's load).
+
+    faces : (m, 3) int vertex indices, no degenerate triangle
+    Returns (closed, consistent, bodies): every edge is shared by exactly two triangles; (closed
+    only, else None) the two run it in opposite directions; and how many groups of triangles
+    joined across edges it has (trimesh's `split`), else None.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f = np.asarray(faces, dtype=np.int64)
+    a, b = f.ravel(), f[:, [1, 2, 0]].ravel()  # edge 3i + j runs from corner j to the next
+    keys = np.minimum(a, b) * (int(f.max()) + 1) + np.maximum(a, b)
+    order = np.argsort(keys)
+    ordered = keys[order]
+    if len(ordered) % 2 or np.any(ordered[0::2] != ordered[1::2]) or np.any(ordered[1:-1:2] == ordered[2::2]):
+        return False, None, None
+    first, second = order[0::2], order[1::2]
+    consistent = bool(np.all(a[first] == b[second]))
+    graph = coo_matrix((np.ones(len(first), dtype=np.int8), (first // 3, second // 3)), shape=(len(f), len(f)))
+    return True, consistent, int(connected_components(graph, directed=False)[0])
+
+
+def signed_volume(vertices, faces):
+    """The volume (mm3) a closed triangle surface encloses, negative where it faces inward."""
+    v = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
+    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
 
 
 def _flat_patch(vertices, ring):

@@ -95,3 +95,34 @@ def test_the_up_axis_guess_takes_the_largest_flat_face_and_keeps_z_without_one(t
     # loading it the guessed way up puts that base on the bed
     mesh, _ = load_model(str(tmp_path / "side.stl"), up=guesses["side"][0])
     assert mesh.extents[2] == pytest.approx(10.0)
+
+
+def test_the_one_sort_edge_checks_agree_with_trimesh_on_damaged_surfaces():
+    """`edge_use` (closed, winding, bodies from one sort of the edges) says what trimesh's own
+    watertight, winding and split checks say, on a closed model and on copies broken each way."""
+    import numpy as np
+    import trimesh
+
+    from geometry.load import edge_use, signed_volume
+
+    cow, _ = load_model(model("cow.obj"), size=50.0)
+    far = cow.copy()
+    far.apply_translation([200.0, 0.0, 0.0])
+    flipped = cow.copy()
+    flipped.faces[:40] = flipped.faces[:40, ::-1]
+    cases = {"closed": cow, "open": trimesh.Trimesh(cow.vertices, cow.faces[1:], process=False),
+             "two bodies": trimesh.util.concatenate([cow, far]), "flipped patch": flipped,
+             "inside out": trimesh.Trimesh(cow.vertices, cow.faces[:, ::-1], process=False)}
+    for name, mesh in cases.items():
+        closed, consistent, bodies = edge_use(mesh.faces)
+        assert closed == mesh.is_watertight, name
+        if closed:
+            assert consistent == mesh.is_winding_consistent, name
+            assert bodies == len(mesh.split(only_watertight=False)), name
+            if consistent:  # (trimesh's volume of a surface wound both ways is its own)
+                assert signed_volume(mesh.vertices, mesh.faces) == pytest.approx(mesh.volume, rel=1e-9), name
+        else:
+            assert consistent is None and bodies is None, name
+    assert [edge_use(cases[k].faces)[1:] for k in ("closed", "two bodies", "flipped patch")] == [
+        (True, 1), (True, 2), (False, 1)]
+    assert signed_volume(cases["inside out"].vertices, cases["inside out"].faces) < 0 < np.float64(cow.volume)
