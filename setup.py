@@ -25,6 +25,9 @@ setup(
     # their feeds (about 10x the regular expressions' speed), where engine.prusa falls back the same way
     ext_modules=[Extension("geometry._bvh", ["geometry/_bvh.c"], optional=True, extra_compile_args=["-O3"],
                            libraries=[] if os.name == "nt" else ["m"]),
+                 # (no fused multiply-add: the lines are sampled exactly where erase's numpy samples them)
+                 Extension("geometry._lattice", ["geometry/_lattice.c"], optional=True,
+                           extra_compile_args=["-O3", "-ffp-contract=off"], libraries=[] if os.name == "nt" else ["m"]),
                  Extension("octoprint_magnetophoretic.engine._moves", ["octoprint_magnetophoretic/engine/_moves.c"],
                            optional=True, extra_compile_args=["-O3"], libraries=[] if os.name == "nt" else ["m"])],
     # lower bounds: the versions .ci/oldest.txt pins, tested by .ci/run on Python 3.9; upper

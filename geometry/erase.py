@@ -17,6 +17,11 @@ import numpy as np
 
 from .placement import _frame
 
+try:
+    from . import _lattice  # compiled by setup.py where a C compiler is at hand (optional)
+except ImportError:  # pragma: no cover - without a compiler
+    _lattice = None
+
 #: Why a cell cannot be erased, as the report and the editor say it.
 NO_OPENING = "no access opening"
 NARROW_OPENING = "the access opening is narrower than the magnet"
@@ -165,15 +170,31 @@ def _straight(pts, places, back, free, lo, h, start, way, radius, length):
     # (one sample per node: the free space is eroded by the magnet's radius, so what blocks it is
     # at least a magnet thick)
     steps = int(np.ceil(np.linalg.norm(seg, axis=2).max() / h)) + 1
-    t = np.linspace(0.0, 1.0, steps)
-    samples = entries[None, :, None, :] + seg[:, :, None, :] * t[None, None, :, None]
-    idx = np.clip(np.rint((samples - lo) / h).astype(np.int64), 0, np.array(free.shape) - 1)
-    open_line = free[idx[..., 0], idx[..., 1], idx[..., 2]].all(axis=2)
+    open_line = _open_lines(free, lo, h, entries, targets, steps)
     if not open_line.any():
         return OUT_OF_LINE
     if not (open_line & (inside_len <= length)).any():
         return TOO_FAR
     return None
+
+
+def _open_lines(free, lo, h, entries, targets, steps):
+    """(t, e) bool: the straight lines from each of `entries` (e, 3) to each of `targets` (t, 3), mm,
+    whose `steps` evenly spaced samples (ends included) all round to `free` nodes (the lattice's
+    (shape) bool, nodes lo + i h; samples beyond it are clipped into it). In C where it was built
+    (each line given up at its first blocked sample; the bunny's check 0.2 s sooner), else numpy."""
+    if _lattice is not None:
+        out = np.empty((len(targets), len(entries)), dtype=np.uint8)
+        free = np.ascontiguousarray(free, dtype=bool)
+        _lattice.open_lines(free.view(np.uint8), tuple(int(n) for n in free.shape),
+                            tuple(float(v) for v in lo), float(h), np.ascontiguousarray(entries, dtype=np.float64),
+                            np.ascontiguousarray(targets, dtype=np.float64), int(steps), out)
+        return out.view(bool)
+    t = np.linspace(0.0, 1.0, steps)
+    seg = targets[:, None, :] - entries[None, :, :]
+    samples = entries[None, :, None, :] + seg[:, :, None, :] * t[None, None, :, None]
+    idx = np.clip(np.rint((samples - lo) / h).astype(np.int64), 0, np.array(free.shape) - 1)
+    return free[idx[..., 0], idx[..., 1], idx[..., 2]].all(axis=2)
 
 
 def summary(reasons):

@@ -2,7 +2,10 @@
 independent check of the straight stick's answers with the boxes' distances worked out by hand
 (not the signed distance and lattice the analysis uses)."""
 
+import os
+
 import numpy as np
+import pytest
 import trimesh
 
 from geometry import erase
@@ -157,3 +160,28 @@ def test_an_opening_on_a_side_chosen_by_its_direction(tmp_path):
     with open(path) as handle:
         opening = json.load(handle)["parameters"]["opening"]
     assert np.allclose(opening["axis"], [1.0, 0.0, 0.0], atol=1e-6) and opening["start"][0] < -15.0
+
+
+def test_the_compiled_line_test_says_what_numpy_says(monkeypatch):
+    """The straight-stick test's lines through the free lattice, in C, against numpy's sampling of
+    every line whole: the same answer on lines that leave the lattice, graze blocked nodes and
+    end at samples halfway between nodes."""
+    if erase._lattice is None:
+        if os.environ.get("CI"):
+            pytest.fail("geometry._lattice was not built (setup.py compiles it)")
+        pytest.skip("geometry._lattice is not built here (no C compiler): numpy is the only path")
+    rng = np.random.default_rng(7)
+    free = rng.random((23, 17, 29)) > 0.08
+    lo, h = np.array([-3.0, 1.5, -7.25]), 0.75
+    span = lo + h * (np.array(free.shape) - 1)
+    entries = rng.uniform(lo - 2.0, span + 2.0, (13, 3))
+    targets = np.vstack([rng.uniform(lo, span, (40, 3)),
+                         lo + h * (rng.integers(0, 16, (10, 3)) + 0.5)])  # exactly between nodes
+    numpy_only = {}
+    for steps in (2, 7, 40):
+        got = erase._open_lines(free, lo, h, entries, targets, steps)
+        monkeypatch.setattr(erase, "_lattice", None)
+        numpy_only[steps] = erase._open_lines(free, lo, h, entries, targets, steps)
+        monkeypatch.undo()
+        assert got.dtype == bool and np.array_equal(got, numpy_only[steps]), steps
+    assert 0 < numpy_only[40].sum() < numpy_only[40].size  # some lines blocked, some open
