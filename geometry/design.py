@@ -102,6 +102,13 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     if shell.overlap:
         placed = _unburied(placed, mesh, depth, why)
     hole = (side if side is not None else _access_hole(shell, model, access, screen)) if access > 0 else None
+    hollow = None
+    if eraser is not None:
+        from . import erase
+
+        # where the magnet fits needs no cells: made while M's search is at hand (made again
+        # after the cells, it cost 0.04 s on the bunny; kept until then, its 40 MB)
+        hollow = erase.hollow(mesh, screen, hole[1] if hole is not None else None, eraser, surface=surface)
     del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     # (the layer between M and M' is never made whole: the cells are cut from M' and then M)
     candidates = _cut(placed, depth, shell.outer, model, why)
@@ -115,13 +122,12 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     # (the solids of M and of the wall as it was: 45 MB on the bunny, not needed from here on)
     model, shell.wall = None, None
     erased = None
-    if eraser is not None and kept:
-        from . import erase
-
-        # (here, not in a forked child beside the cells' booleans: 0.4 s sooner on the bunny, but
-        # what the parent frees while a child runs stays resident: 290-320 MB in all)
+    if hollow is not None and kept:
+        # (the hollow in this process, not in a forked child beside the cells' booleans: that was
+        # 0.4 s sooner on the bunny, but what the parent frees while a child runs stays resident:
+        # 290-320 MB in all)
         say("erasing")
-        reasons = erase.erasability(mesh, [k.foot for k in kept], [k.axis for k in kept], screen, opening, eraser)
+        reasons = erase.reasons(hollow, [k.foot for k in kept], [k.axis for k in kept])
         if unerasable == "drop":
             why["not erasable"] = sum(r is not None for r in reasons)
             kept = [k for k, r in zip(kept, reasons) if r is None]

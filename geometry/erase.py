@@ -56,20 +56,48 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
       a passage the magnet just fits through, 0.8 mm to spare, stays open)
 
     Returns a list of n reasons (None: erasable), one of this module's NO_..., NOT_..., ... texts.
+    The same as `reasons(hollow(mesh, screen, opening, eraser, spacing, surface), feet, axes)`.
     """
+    return reasons(hollow(mesh, screen, opening, eraser, spacing, surface), feet, axes)
+
+
+@dataclass
+class Hollow:
+    """Where the eraser's magnet fits inside M, on a lattice (`hollow` makes it); `reasons` asks
+    it of each cell. Of no opening or one narrower than the magnet, only `why` (the reason for
+    every cell)."""
+    why: str = None
+    eraser: Eraser = None
+    screen: float = 0.0
+    free: np.ndarray = None       # (shape) bool: the magnet (and the stick behind it) fits there
+    connected: np.ndarray = None  # (shape) bool: free and joined to the open air beyond the opening
+    lo: np.ndarray = None         # (3,) the first node, mm
+    h: float = 0.0                # the spacing, mm
+    start: np.ndarray = None      # the opening's outer end, its inward unit axis, mm
+    way: np.ndarray = None
+    radius: float = 0.0           # how far from the opening's axis the stick's axis may enter, mm
+
+    @property
+    def nodes(self):
+        from .shell import Nodes
+
+        return Nodes([self.lo[k] + self.h * np.arange(n) for k, n in enumerate(self.free.shape)])
+
+
+def hollow(mesh, screen, opening, eraser=Eraser(), spacing=None, surface=None):
+    """The `Hollow` of the model `mesh` behind an inner screen `screen` mm thick, reached through
+    `opening` (see `erasability`). Needs no cells: the design makes it while it still has M's
+    `surface` (SignedDistance), and asks it of the cells once they are cut."""
     from scipy import ndimage
 
     from .sdf import SignedDistance
-    from .shell import Nodes, deeper_than
+    from .shell import deeper_than
 
-    feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
-    axes = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
-    n = len(feet)
     if opening is None:
-        return [NO_OPENING] * n
+        return Hollow(NO_OPENING)
     r = eraser.magnet / 2.0
     if opening["radius"] < r:
-        return [NARROW_OPENING] * n
+        return Hollow(NARROW_OPENING)
     start = np.asarray(opening["start"], dtype=np.float64)
     way = np.asarray(opening["axis"], dtype=np.float64) / np.linalg.norm(opening["axis"])
     depth = float(opening["length"])
@@ -85,33 +113,43 @@ def erasability(mesh, feet, axes, screen, opening, eraser=Eraser(), spacing=None
                 lo[k] = start[k] - h * np.ceil((start[k] - lo[k]) / h)
     counts = np.ceil((hi - lo) / h).astype(int) + 1
     axes_pts = [lo[k] + h * np.arange(counts[k]) for k in range(3)]
-    pts = Nodes(axes_pts)
     clear = max(r, eraser.stick_diameter / 2.0)
     roomy = deeper_than(surface or SignedDistance(mesh), axes_pts, screen + clear)
     radius = float(opening["radius"])
     column, outside = _column(axes_pts, start, way, max(radius - clear, 0.0), depth + clear)
     free = roomy | column  # where the magnet (and the stick behind it) fits
-    backs = feet - axes * screen
     labels, _ = ndimage.label(free)
     entry = np.unique(labels[outside])  # beyond the opening's outer end: open air
     connected = np.isin(labels, entry[entry > 0])
-    del labels
-    reach = r + eraser.reach + 0.5 * h  # (to within the lattice)
-    reasons = []
-    for i in range(n):
-        got = _nodes_near(backs[i], reach, lo, h, free)
+    return Hollow(None, eraser, float(screen), free, connected, lo, h, start, way, radius - clear)
+
+
+def reasons(hollow, feet, axes):
+    """Why each cell (its inner end's point on M and outward unit axis: `feet`, `axes` (n, 3))
+    cannot be erased from inside `hollow` (a `Hollow`), or None where it can; see `erasability`."""
+    feet = np.asarray(feet, dtype=np.float64).reshape(-1, 3)
+    axes = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
+    if hollow.why is not None:
+        return [hollow.why] * len(feet)
+    eraser, lo, h, free = hollow.eraser, hollow.lo, hollow.h, hollow.free
+    pts = hollow.nodes
+    backs = feet - axes * hollow.screen
+    reach = eraser.magnet / 2.0 + eraser.reach + 0.5 * h  # (to within the lattice)
+    out = []
+    for back in backs:
+        got = _nodes_near(back, reach, lo, h, free)
         if not len(got):
-            reasons.append(NO_ROOM)
+            out.append(NO_ROOM)
             continue
-        places = got[connected.ravel()[got]]
+        places = got[hollow.connected.ravel()[got]]
         if not len(places):
-            reasons.append(NOT_CONNECTED)
+            out.append(NOT_CONNECTED)
             continue
         if eraser.stick == "flexible":
-            reasons.append(None)
+            out.append(None)
             continue
-        reasons.append(_straight(pts, places, backs[i], free, lo, h, start, way, radius - clear, eraser.length))
-    return reasons
+        out.append(_straight(pts, places, back, free, lo, h, hollow.start, hollow.way, hollow.radius, eraser.length))
+    return out
 
 
 def _column(axes, start, way, radius, depth):
