@@ -15,7 +15,7 @@ from . import cells as cellgeom
 from .meshes import _require_manifold, part_boxes, parts, to_manifold, to_trimesh
 from .placement import _frame, place_cells
 from .sdf import SignedDistance
-from .shell import make_shell
+from .shell import SPACING, make_shell
 from .spacing import STEPS, resolve
 
 #: Inner end of a cell relative to its outer end (cells converge on convex regions).
@@ -335,8 +335,14 @@ def _body(m3, wall, cells, placement, tray=None):
 
 
 def _warnings(shell, screen, why):
-    """What the user should know of the shell: overlapping parts, offsets off by more than half the
-    screen, thin screens in the offsets' creases."""
+    """What the user should know of the shell: overlapping parts, screens thinner than asked, and
+    surfaces farther from their offsets than the lattice resolves.
+
+    A surface off its offset the harmless way (a screen thicker than asked: where a flat face cuts
+    across a crease of the inner offset or bulges out over one of the outer screen) is what the
+    lattice gives, up to a step of it (0.3-0.4 mm on the bunny at grid 1.0, whose thinnest screens
+    are 0.56 mm of 0.6): it is told of only beyond that step. The harmful way is told of whenever
+    it thins a screen, by how thin (`deviation["screens"]`, measured where the cells are)."""
     warnings = []
     worst = max(shell.deviation["wall"]["max"], shell.deviation["outer"]["max"])
     thinnest = min(shell.deviation["screens"].values())
@@ -344,15 +350,16 @@ def _warnings(shell, screen, why):
         warnings.append("parts of the model overlap (its surface passes through itself): the shell follows their "
                         "outer surface, %d cells on buried faces were left out, and the hollow keeps a wall around "
                         "the buried faces" % why["buried"])
-    if worst > screen / 2.0:
-        # either the grid is too coarse or parts of the model overlap (the inner offset keeps its
-        # distance to the buried faces)
-        warnings.append("the shell deviates up to %.2f mm from the requested offsets (99 %% within %.2f mm): use a "
-                        "finer grid, or repair self-intersections of the model" % (worst, shell.deviation["wall"]["p99"]))
-    elif thinnest < 0.9 * screen:
-        # flat faces cut the creases of the offsets (where two parts of the model are equally near)
-        warnings.append("the thinnest screen is %.2f mm (asked: %.2f mm), in creases of the offsets; a finer grid "
-                        "(--grid) makes it thicker" % (thinnest, screen))
+    if thinnest < 0.9 * screen:
+        # flat faces cut the creases of the offsets (where two parts of the model are equally
+        # near), or the inner offset keeps its distance to a buried face of overlapping parts
+        warnings.append("the thinnest screen is %.2f mm (asked: %.2f mm), in creases of the offsets%s; a finer grid "
+                        "(--grid) makes it thicker" % (thinnest, screen,
+                                                       " or where parts of the model overlap" if shell.overlap else ""))
+    if worst > SPACING * shell.grid:
+        warnings.append("the shell strays up to %.2f mm from the requested offsets (99 %% within %.2f mm), more than "
+                        "its grid resolves: repair self-intersections of the model, or use a finer grid"
+                        % (worst, shell.deviation["wall"]["p99"]))
     return warnings
 
 

@@ -43,3 +43,26 @@ def test_the_bunny_s_ears_leave_no_room_for_the_eraser(bunny):
     assert sum(a == erase.NO_ROOM for a in low) <= 0.1 * len(low)
     reached = design.parameters["erase"]["erasable"]
     assert 0 < reached == sum(a is None for a in answers) < len(answers) - len(no_room)
+
+
+def test_the_bunny_s_shell_is_not_warned_of_where_its_screens_hold(bunny):
+    """The default bunny's screens come out within 10 % of the 0.6 mm asked; its offsets stray
+    more (0.3-0.4 mm) only the harmless way, a screen thicker in creases, within a lattice step:
+    the design says nothing of the shell (it sent every user of the default bunny to a finer grid
+    for nothing), and says something of it when a screen is thin (below, on the same figures)."""
+    from types import SimpleNamespace
+
+    from geometry.bundle import load_design
+    from geometry.design import _warnings
+
+    design = load_design(bunny)
+    dev = design.parameters["shell_deviation"]
+    assert min(dev["screens"].values()) >= 0.9 * 0.6 and dev["wall"]["max"] > 0.3  # the harmless way
+    assert not [w for w in design.warnings if "screen" in w or "offset" in w], design.warnings
+    why = {"buried": 0}
+    thin = dict(dev, screens={"outer": dev["screens"]["outer"], "inner": 0.43})
+    assert any("thinnest screen is 0.43 mm" in w for w in _warnings(SimpleNamespace(deviation=thin, overlap=0, grid=1.0),
+                                                                     0.6, why))
+    astray = dict(dev, wall=dict(dev["wall"], max=1.2))  # beyond a lattice step (0.8 mm at grid 1.0)
+    assert any("strays up to 1.20 mm" in w for w in _warnings(SimpleNamespace(deviation=astray, overlap=0, grid=1.0),
+                                                              0.6, why))
