@@ -106,8 +106,8 @@ def make_design(mesh, shape="hexagon", size=4.0, gap=1.0, depth=4.0, screen=0.6,
     if eraser is not None:
         from . import erase
 
-        # where the magnet fits needs no cells: made while M's search is at hand (made again
-        # after the cells, it cost 0.04 s on the bunny; kept until then, its 40 MB)
+        # where the magnet fits needs no cells: made while M's search is at hand (after the
+        # cells it needed a search of its own, 0.04 s on the bunny)
         hollow = erase.hollow(mesh, screen, hole[1] if hole is not None else None, eraser, surface=surface)
     del surface  # (its search structures: 40 MB on the bunny, not needed from here on)
     # (the layer between M and M' is never made whole: the cells are cut from M' and then M)

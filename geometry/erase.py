@@ -73,8 +73,8 @@ class Hollow:
     connected: np.ndarray = None  # (shape) bool: free and joined to the open air beyond the opening
     lo: np.ndarray = None         # (3,) the first node, mm
     h: float = 0.0                # the spacing, mm
-    start: np.ndarray = None      # the opening's outer end, its inward unit axis, mm
-    way: np.ndarray = None
+    start: np.ndarray = None      # (3,) the opening's outer end, mm
+    way: np.ndarray = None        # (3,) its inward unit axis
     radius: float = 0.0           # how far from the opening's axis the stick's axis may enter, mm
 
     @property
@@ -220,7 +220,7 @@ def _open_lines(free, lo, h, entries, targets, steps):
     """(t, e) bool: the straight lines from each of `entries` (e, 3) to each of `targets` (t, 3), mm,
     whose `steps` evenly spaced samples (ends included) all round to `free` nodes (the lattice's
     (shape) bool, nodes lo + i h; samples beyond it are clipped into it). In C where it was built
-    (each line given up at its first blocked sample; the bunny's check 0.2 s sooner), else numpy."""
+    (each line given up at its first blocked sample: the bunny's lines 0.19 -> 0.035 s), else numpy."""
     if _lattice is not None:
         out = np.empty((len(targets), len(entries)), dtype=np.uint8)
         free = np.ascontiguousarray(free, dtype=bool)
