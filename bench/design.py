@@ -14,7 +14,9 @@ triangles.
     .venv/bin/python bench/design.py [--baseline[=PAIRS]] [--one-core] [--numpy] [model ...]
 
 `--one-core` pins the run (and the slice) to one core, the stand-in for a Raspberry Pi's budget;
-`--numpy` measures the fallback used where geometry._bvh (C) was not built.
+`--numpy` measures the fallbacks used where geometry._bvh and geometry._lattice (C) were not built.
+The stage "erasability" is each cell's answer; the hollow it is asked of is made right after the
+shell, in "cells+overlaps".
 """
 
 import io
@@ -123,7 +125,7 @@ def run(name, up, size, baseline=0):
 
     cpu = time.process_time()
     marks = [("start", time.perf_counter())]
-    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "erasing": "erasability",
+    names = {"start": "load+repair", "shell": "shell", "cells": "cells+overlaps", "erasing": "erasability (its cells)",
              "body": "body boolean+tray"}
     peaks = StagePeaks()
 
@@ -205,15 +207,17 @@ def preview_time():
 def main():
     if "--one-core" in sys.argv[1:]:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # inherited by CuraEngine
+    import geometry.erase
     import geometry.sdf
     from geometry.memory import return_freed_memory
 
     return_freed_memory()  # as the command line and the editor's worker do
     print("cores: %d" % len(os.sched_getaffinity(0)))
     if "--numpy" in sys.argv[1:]:
-        geometry.sdf._bvh = None
-    print("closest points: %s; CPU time is printed beside wall time (this VM's wall time moves with "
-          "other guests' load)" % ("C (geometry._bvh)" if geometry.sdf._bvh else "numpy fallback"))
+        geometry.sdf._bvh = geometry.erase._lattice = None
+    print("closest points: %s; the eraser's lines: %s; CPU time is printed beside wall time (this VM's wall "
+          "time moves with other guests' load)" % ("C (geometry._bvh)" if geometry.sdf._bvh else "numpy fallback",
+                                                   "C (geometry._lattice)" if geometry.erase._lattice else "numpy"))
     preview_time()
     only = [a for a in sys.argv[1:] if not a.startswith("--")]
     pairs = 0

@@ -60,9 +60,11 @@ def test_the_bunny_s_shell_is_not_warned_of_where_its_screens_hold(bunny):
     assert min(dev["screens"].values()) >= 0.9 * 0.6 and dev["wall"]["max"] > 0.3  # the harmless way
     assert not [w for w in design.warnings if "screen" in w or "offset" in w], design.warnings
     why = {"buried": 0}
-    thin = dict(dev, screens={"outer": dev["screens"]["outer"], "inner": 0.43})
-    assert any("thinnest screen is 0.43 mm" in w for w in _warnings(SimpleNamespace(deviation=thin, overlap=0, grid=1.0),
-                                                                     0.6, why))
-    astray = dict(dev, wall=dict(dev["wall"], max=1.2))  # beyond a lattice step (0.8 mm at grid 1.0)
-    assert any("strays up to 1.20 mm" in w for w in _warnings(SimpleNamespace(deviation=astray, overlap=0, grid=1.0),
-                                                              0.6, why))
+
+    def told(deviation):
+        return _warnings(SimpleNamespace(deviation=deviation, overlap=0, grid=1.0), 0.6, why)
+
+    assert any("thinnest screen is 0.43 mm" in w
+               for w in told(dict(dev, screens={"outer": dev["screens"]["outer"], "inner": 0.43})))
+    # beyond a lattice step (0.8 mm at grid 1.0)
+    assert any("strays up to 1.20 mm" in w for w in told(dict(dev, wall=dict(dev["wall"], max=1.2))))
