@@ -7,7 +7,7 @@ what cannot is refused with the reason.
 
 import numpy as np
 
-from .meshes import parts, to_manifold, to_trimesh
+from .meshes import edge_keys, parts, to_manifold, to_trimesh
 
 FORMATS = (".stl", ".obj", ".ply", ".3mf", ".off", ".glb", ".gltf")
 #: Inputs with more faces than this are refused (memory and time on a Raspberry Pi).
@@ -217,8 +217,8 @@ def edge_use(faces):
     from scipy.sparse.csgraph import connected_components
 
     f = np.asarray(faces, dtype=np.int64)
-    a, b = f.ravel(), f[:, [1, 2, 0]].ravel()  # edge 3i + j runs from corner j to the next
-    keys = np.minimum(a, b) * (int(f.max()) + 1) + np.maximum(a, b)
+    a, b = f.ravel(), np.roll(f, -1, axis=1).ravel()  # edge 3i + j runs from corner j to the next
+    keys = edge_keys(f).ravel()
     order = np.argsort(keys)
     ordered = keys[order]
     if len(ordered) % 2 or np.any(ordered[0::2] != ordered[1::2]) or np.any(ordered[1:-1:2] == ordered[2::2]):
@@ -310,9 +310,8 @@ def _fill_holes(mesh):
     """Close every boundary loop with a fan around its centroid; return the count closed."""
     import trimesh
 
-    edges = np.asarray(mesh.edges_sorted, dtype=np.int64)
-    # one int64 per edge: 1-d unique and isin are ~10x faster than on rows
-    keys = edges[:, 0] * np.int64(len(mesh.vertices)) + edges[:, 1]
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    keys = edge_keys(faces).ravel()
     unique, counts = np.unique(keys, return_counts=True)
     boundary = unique[counts == 1]
     if len(boundary) == 0:
@@ -320,7 +319,7 @@ def _fill_holes(mesh):
     if np.any(counts > 2):
         return 0  # non-manifold edges: not a hole problem
     # directed boundary edges, oriented as in their face, form loops
-    directed = mesh.edges[np.isin(keys, boundary)]
+    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)[np.isin(keys, boundary)]
     nxt = {}
     for a, b in directed:
         if a in nxt:

@@ -16,6 +16,15 @@ except ImportError as exc:  # fail at use, not at import
     _MANIFOLD_ERROR = exc
 
 
+def edge_keys(faces):
+    """(m, 3) int64 keys of the edges (k, k + 1) of faces (m, 3) (vertex numbers under 2^31): the
+    same for both faces of an edge, and in the order of the edges' sorted ends (one int64 per
+    edge: a 1-d sort, unique or isin is ~10-30x faster than on rows)."""
+    faces = np.asarray(faces, dtype=np.int64)
+    ends = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2), axis=2)
+    return ends[..., 0] << 32 | ends[..., 1]
+
+
 def _require_manifold():
     if manifold3d is None:
         raise ImportError("manifold3d is required for this operation: %s" % _MANIFOLD_ERROR)

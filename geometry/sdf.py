@@ -15,6 +15,8 @@ from functools import cached_property
 
 import numpy as np
 
+from .meshes import edge_keys
+
 try:
     from . import _bvh  # compiled by setup.py where a C compiler is at hand (optional)
 except ImportError:
@@ -145,10 +147,7 @@ class SignedDistance:
             np.add.at(vn, self.f[:, k], self.fn * ang[:, None])
         self.vn = vn / np.maximum(np.linalg.norm(vn, axis=1), 1e-300)[:, None]
         # edge pseudonormals: sum of the two faces' normals, per (face, edge k) with edge k = (k, k+1)
-        edges = np.stack([self.f, np.roll(self.f, -1, axis=1)], axis=2).reshape(-1, 2)
-        key = np.sort(edges, axis=1)
-        # one int64 per edge: a 1-d unique is ~30x faster than unique rows
-        _, inv = np.unique(key[:, 0] * np.int64(len(self.v)) + key[:, 1], return_inverse=True)
+        _, inv = np.unique(edge_keys(self.f).ravel(), return_inverse=True)
         acc = np.zeros((inv.max() + 1, 3))
         np.add.at(acc, inv, np.repeat(self.fn, 3, axis=0))
         en = acc[inv]

@@ -16,7 +16,7 @@ import numpy as np
 from scipy import ndimage
 
 from .levelset import level_set
-from .meshes import _require_manifold, face_parts, to_manifold, to_trimesh
+from .meshes import _require_manifold, edge_keys, face_parts, to_manifold, to_trimesh
 from .sdf import THREADS, SignedDistance
 from .winding import grid_winding
 
@@ -363,7 +363,7 @@ def refine_creases(verts, faces, dirs, project, height, tol=CREASE_SAG, rounds=3
         if not far.any():
             break
         # the edges of the straying faces are halved, in every face that has one of them
-        keys = _edge_keys(faces)
+        keys = edge_keys(faces)
         split = np.unique(keys[maybe[far]])
         new_verts, new_dirs = project((verts[split >> 32] + verts[split & 0xFFFFFFFF]) / 2.0)
         at = np.minimum(np.searchsorted(split, keys), len(split) - 1)
@@ -373,12 +373,6 @@ def refine_creases(verts, faces, dirs, project, height, tol=CREASE_SAG, rounds=3
         faces = _split_faces(faces, mids)
         todo = np.arange(kept, len(faces))  # _split_faces puts the unsplit faces first
     return verts, faces, dirs
-
-
-def _edge_keys(faces):
-    """(m, 3) int64 keys of the edges (k, k + 1) of faces (m, 3): the same for both faces of an edge."""
-    ends = np.sort(np.stack([faces, np.roll(faces, -1, axis=1)], axis=2), axis=2)
-    return ends[..., 0] << 32 | ends[..., 1]
 
 
 def _sag(verts, dirs, a, b):
